@@ -1,0 +1,24 @@
+"""empbench: a benchmark and plugin framework for estimating empowerment in MuJoCo scenes.
+
+Importing empbench picks a headless OpenGL backend for MuJoCo (EGL, then OSMesa, unless ``MUJOCO_GL`` is set)
+and registers the gymnasium ids ``empbench/Pendulum-v0`` and ``empbench/DoubleTunnel-v0``.
+All empowerment values are in nats.
+"""
+
+from empbench.rendering import choose_gl_backend
+
+GL_BACKEND = choose_gl_backend()  # must run before the first `import mujoco`
+
+from empbench.hookspecs import hookimpl  # noqa: E402
+from empbench.envs import register_gymnasium_envs  # noqa: E402
+
+register_gymnasium_envs()
+
+try:
+    from importlib.metadata import version as _version
+
+    __version__ = _version("empbench")
+except Exception:  # running from a source tree that is not installed
+    __version__ = "0+unknown"
+
+__all__ = ["hookimpl", "__version__", "GL_BACKEND"]

@@ -1,0 +1,175 @@
+"""Gymnasium envs over any :class:`~empbench.scene.Scene`.
+
+``gymnasium.make("empbench/Pendulum-v0", obs="pixels"|"state", reset="random"|"start")``.
+
+* ``obs="state"``: the normalised declared state (float32), e.g. (theta/pi wrapped, theta_dot/8).
+* ``obs="pixels"``: (64, 64, 3*frames) uint8 RGB. With ``frames`` > 1 the frames show the state at
+  t - (frames-1)*dt, ..., t, where earlier poses are q - j*dt*qdot: the observation is a function of the state
+  alone, so a landscape over a grid of states is well defined and rendering a grid state needs no history.
+* ``reset="random"`` draws from the declared reset box (data collection); ``"start"`` uses the fixed start (RL).
+* Reward: 1 on reaching the declared goal box (which also ends the episode), else 0; episodes are truncated
+  after ``episode_steps``. ``info["state"]`` carries the raw state; :meth:`EmpowermentEnv.set_state` sets it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from empbench.rendering import FrameRenderer, is_blank
+from empbench.scene import Scene
+
+IMAGE_SIZE = 64
+
+
+class PixelRenderer:
+    """Renders the (possibly stacked) pixel observation of raw states for one scene."""
+
+    def __init__(self, scene: Scene, *, size: int = IMAGE_SIZE) -> None:
+        self.scene = scene
+        self.frames = scene.spec.frames
+        self._data = mujoco.MjData(scene.model)
+        self._renderer = FrameRenderer(scene.model, size=size, camera=scene.spec.camera)
+        self._pos_mask = np.array([c.kind == "pos" for c in scene.spec.state])
+        self._vel_of_pos = self._velocity_partners()
+
+    def _velocity_partners(self) -> np.ndarray:
+        comps = self.scene.spec.state
+        partner = np.full(len(comps), -1)
+        for i, c in enumerate(comps):
+            if c.kind == "pos":
+                for j, v in enumerate(comps):
+                    if v.kind == "vel" and v.joint == c.joint:
+                        partner[i] = j
+        return partner
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (self._renderer.size, self._renderer.size, 3 * self.frames)
+
+    def render(self, raw_states: np.ndarray) -> np.ndarray:
+        """(n, d) raw states -> (n, H, W, 3*frames) uint8."""
+        raw_states = np.atleast_2d(raw_states)
+        out = np.empty((len(raw_states),) + self.shape, dtype=np.uint8)
+        dt = self.scene.spec.control_dt
+        for i, s in enumerate(raw_states):
+            for f in range(self.frames):
+                back = self.frames - 1 - f
+                pose = s.copy()
+                if back:
+                    has_vel = self._vel_of_pos >= 0
+                    pose[has_vel] = s[has_vel] - back * dt * s[self._vel_of_pos[has_vel]]
+                self.scene.write_state(self._data, pose)
+                out[i, :, :, 3 * f:3 * f + 3] = self._renderer.render(self._data)
+        return out
+
+    def close(self) -> None:
+        self._renderer.close()
+
+
+class EmpowermentEnv(gymnasium.Env):
+    """A gymnasium env over an empbench scene (see module docstring)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, scene: Scene | str = "pendulum", obs: str = "state", reset: str = "random",
+                 render_mode: str | None = None) -> None:
+        if isinstance(scene, str):
+            from empbench.scenes import load_scene
+
+            scene = load_scene(scene)
+        if obs not in ("state", "pixels"):
+            raise ValueError(f"obs must be 'state' or 'pixels', got {obs!r}")
+        if reset not in ("random", "start"):
+            raise ValueError(f"reset must be 'random' or 'start', got {reset!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.scene = scene
+        self.obs_mode = obs
+        self.reset_mode = reset
+        self.render_mode = render_mode
+        spec = scene.spec
+        self.action_space = spaces.Box(spec.action_low.astype(np.float32), spec.action_high.astype(np.float32),
+                                       dtype=np.float32)
+        self._pixels: PixelRenderer | None = None
+        if obs == "pixels":
+            self._pixels = PixelRenderer(scene)
+            self.observation_space = spaces.Box(0, 255, self._pixels.shape, dtype=np.uint8)
+        else:
+            self.observation_space = spaces.Box(-np.inf, np.inf, (scene.state_dim,), dtype=np.float32)
+        self._data = mujoco.MjData(scene.model)
+        self._steps = 0
+        self._render_view: PixelRenderer | None = None
+
+    # ------------------------------------------------------------------------------------------- state
+    def get_state(self) -> np.ndarray:
+        """The raw declared state (e.g. theta, theta_dot), exact."""
+        return self.scene.read_state(self._data)
+
+    def set_state(self, raw_state: np.ndarray) -> None:
+        """Set the simulator exactly to a raw declared state (velocities of undeclared joints zero)."""
+        self.scene.write_state(self._data, np.asarray(raw_state, dtype=np.float64))
+
+    def _observation(self) -> np.ndarray:
+        state = self.get_state()
+        if self._pixels is not None:
+            return self._pixels.render(state)[0]
+        return self.scene.normalise(state).astype(np.float32)
+
+    # ------------------------------------------------------------------------------------------- gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        mujoco.mj_resetData(self.scene.model, self._data)
+        mode = (options or {}).get("reset", self.reset_mode)
+        if "state" in (options or {}):
+            start = np.asarray(options["state"], dtype=np.float64)
+        elif mode == "start":
+            start = self.scene.spec.start
+        else:
+            start = self.scene.sample_reset(self.np_random, 1)[0]
+        self.set_state(start)
+        self._steps = 0
+        return self._observation(), {"state": self.get_state()}
+
+    def step(self, action: np.ndarray):
+        action = np.asarray(action, dtype=np.float64).reshape(self.scene.nu)
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be finite, got {action}")
+        self._data.ctrl[:] = self.scene.clip_actions(action)
+        mujoco.mj_step(self.scene.model, self._data, nstep=self.scene.n_substeps)
+        self._steps += 1
+        state = self.get_state()
+        goal = self.scene.spec.goal
+        reached = bool(goal is not None and goal.contains(state))
+        truncated = self._steps >= self.scene.spec.episode_steps
+        return self._observation(), float(reached), reached, truncated, {"state": state}
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        if self._render_view is None:
+            self._render_view = self._pixels or PixelRenderer(self.scene)
+        frame = self._render_view.render(self.get_state())[0][..., -3:]
+        return frame
+
+    def close(self) -> None:
+        for view in {id(v): v for v in (self._pixels, self._render_view) if v is not None}.values():
+            view.close()
+        self._pixels = self._render_view = None
+
+
+ENV_IDS = {"empbench/Pendulum-v0": "pendulum", "empbench/DoubleTunnel-v0": "double_tunnel"}
+
+
+def register_gymnasium_envs() -> None:
+    """Register the built-in scenes with gymnasium (idempotent)."""
+    for env_id, scene in ENV_IDS.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(env_id, entry_point="empbench.envs:EmpowermentEnv", kwargs={"scene": scene})
+
+
+__all__ = ["EmpowermentEnv", "PixelRenderer", "register_gymnasium_envs", "is_blank", "ENV_IDS"]

@@ -1,0 +1,143 @@
+"""The Estimator protocol: what every estimator plugin, built-in or third-party, implements.
+
+Life cycle, driven by :mod:`empbench.runner`::
+
+    est = factory(scene, preset=..., seed=..., device=...)
+    est.fit(context)                # collect experience / train; may be a no-op
+    values = est.evaluate(batch)    # (n,) empowerment in nats, one per state in the batch
+
+``evaluate`` gets a :class:`StateBatch`. A ``"pixels"`` estimator receives rendered observations and may not
+read the states (the batch refuses); a ``"state"`` estimator receives raw states. Estimators with
+``needs_simulator`` may use ``context.scene`` / ``batch.scene`` for exact rollouts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from empbench.scene import Scene
+
+OBSERVATIONS = ("state", "pixels")
+
+
+class ObservationNotGranted(PermissionError):
+    """An estimator read an observation it did not declare (e.g. a pixel estimator reading states)."""
+
+
+@dataclasses.dataclass
+class StateBatch:
+    """States to evaluate. ``states`` are raw (n, d); ``pixels`` are (n, H, W, C) uint8 observations."""
+
+    scene: Scene
+    observation: str
+    _states: np.ndarray | None = None
+    _pixels: np.ndarray | None = None
+
+    @property
+    def states(self) -> np.ndarray:
+        if self._states is None:
+            raise ObservationNotGranted(
+                "this estimator declared observation='pixels' and may not read states; declare 'state' instead")
+        return self._states
+
+    @property
+    def pixels(self) -> np.ndarray:
+        if self._pixels is None:
+            raise ObservationNotGranted("this estimator declared observation='state'; no pixels were rendered")
+        return self._pixels
+
+    def __len__(self) -> int:
+        arr = self._states if self._states is not None else self._pixels
+        return 0 if arr is None else len(arr)
+
+
+class Recorder(Protocol):
+    """Where estimators stream training curves (implemented by :mod:`empbench.recording`)."""
+
+    def log_scalars(self, step: int, values: dict[str, float], *, prefix: str = "train") -> None: ...
+
+    def log_image(self, path: str, image: np.ndarray) -> None: ...
+
+
+class NullRecorder:
+    """A recorder that drops everything (library use without a run folder)."""
+
+    def log_scalars(self, step: int, values: dict[str, float], *, prefix: str = "train") -> None:
+        pass
+
+    def log_image(self, path: str, image: np.ndarray) -> None:
+        pass
+
+
+@dataclasses.dataclass
+class FitContext:
+    """What ``fit`` gets: the scene, a seeded generator, where to write checkpoints and where to log.
+
+    Estimators report the environment transitions they consume with :meth:`count_transitions`, so the
+    leaderboard can compare sample cost across methods.
+    """
+
+    scene: Scene
+    seed: int
+    device: str = "cpu"
+    work_dir: Path | None = None
+    recorder: Recorder = dataclasses.field(default_factory=NullRecorder)
+    progress: bool = True
+    transitions: int = 0
+    extras: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @property
+    def rng(self) -> np.random.Generator:
+        return np.random.default_rng(self.seed)
+
+    def count_transitions(self, n: int) -> None:
+        self.transitions += int(n)
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """An empowerment estimator. Values are in nats and must be finite and >= 0."""
+
+    def fit(self, context: FitContext) -> None: ...
+
+    def evaluate(self, batch: StateBatch) -> np.ndarray: ...
+
+
+@dataclasses.dataclass(frozen=True)
+class EstimatorInfo:
+    """A registered estimator: how to build it and what it declares."""
+
+    name: str
+    factory: Callable[..., Estimator]
+    observation: str
+    needs_simulator: bool
+    presets: Sequence[str]
+    default_preset: str
+    description: str
+    plugin: str = "?"
+
+    def build(self, scene: Scene, *, preset: str | None = None, seed: int = 0, device: str = "cpu") -> Estimator:
+        from empbench.errors import UnknownNameError
+
+        preset = preset or self.default_preset
+        if preset not in self.presets:
+            raise UnknownNameError(f"preset of estimator {self.name!r}", preset, self.presets)
+        return self.factory(scene, preset=preset, seed=seed, device=device)
+
+
+@contextmanager
+def timed() -> Iterator[dict[str, float]]:
+    """``with timed() as t: ...`` then ``t['seconds']``."""
+    out: dict[str, float] = {}
+    start = time.perf_counter()
+    try:
+        yield out
+    finally:
+        out["seconds"] = time.perf_counter() - start

@@ -1,0 +1,253 @@
+"""A scene = a compiled MuJoCo model + the channel it declares: exact state access, batched k-step rollouts,
+the landscape grid and the reset distributions. Pure physics; gymnasium lives in :mod:`empbench.envs`."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+from collections.abc import Mapping
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+
+from empbench.spec import ChannelSpec, ChannelSpecError, spec_from_mapping, spec_from_model
+
+FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+class SceneError(ValueError):
+    """A scene file could not be read or compiled; the message names the file and the fix."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Grid:
+    """The landscape grid: ``axes[i]`` holds the values of state component i; ``points`` are all grid states
+    (raw units) in C order, shape (prod(shape), d); ``mask`` (shape) marks the states that count."""
+
+    axes: tuple[np.ndarray, ...]
+    labels: tuple[str, ...]
+    mask: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(a) for a in self.axes)
+
+    @cached_property
+    def points(self) -> np.ndarray:
+        mesh = np.meshgrid(*self.axes, indexing="ij")
+        return np.stack([m.ravel() for m in mesh], axis=-1)
+
+    @property
+    def varying(self) -> tuple[int, ...]:
+        """Indices of the components with more than one grid value (the landscape's image axes)."""
+        return tuple(i for i, a in enumerate(self.axes) if len(a) > 1)
+
+
+class Scene:
+    """A MuJoCo scene with its declared channel.
+
+    Raw states are the declared components (e.g. theta, theta_dot) in the simulator's units; normalised states
+    are ``wrap(raw) / state_scale``. Components not in the state are held at the model's ``qpos0`` and zero
+    velocity whenever a state is written.
+    """
+
+    def __init__(self, model: mujoco.MjModel, spec: ChannelSpec, *, name: str, xml: str, source: str) -> None:
+        self.model = model
+        self.spec = spec
+        self.name = name
+        self.xml = xml
+        self.source = source
+        self.n_substeps = int(round(spec.control_dt / model.opt.timestep))
+        self._data = mujoco.MjData(model)
+        self._probe_layout()
+
+    # ----------------------------------------------------------------------------------------- construction
+    @classmethod
+    def from_xml_path(cls, path: str | os.PathLike[str], *, name: str | None = None,
+                      channel: Mapping[str, Any] | None = None) -> "Scene":
+        path = Path(path)
+        if not path.is_file():
+            raise SceneError(f"scene file {str(path)!r} does not exist; pass the path of an MJCF .xml file")
+        try:
+            xml = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise SceneError(f"scene file {str(path)!r} could not be read as text: {exc}") from exc
+        return cls._compile(xml, name=name or path.stem, source=str(path), channel=channel,
+                            compile_from=path)
+
+    @classmethod
+    def from_xml_string(cls, xml: str, *, name: str, assets: Mapping[str, bytes] | None = None,
+                        channel: Mapping[str, Any] | None = None, source: str | None = None) -> "Scene":
+        return cls._compile(xml, name=name, source=source or name, channel=channel, assets=assets)
+
+    @classmethod
+    def _compile(cls, xml: str, *, name: str, source: str, channel: Mapping[str, Any] | None,
+                 assets: Mapping[str, bytes] | None = None, compile_from: Path | None = None) -> "Scene":
+        if not xml.strip():
+            raise SceneError(f"scene {source!r} is empty; it must be an MJCF <mujoco> document")
+        try:
+            if compile_from is not None:  # keeps <include> and mesh paths relative to the file
+                model = mujoco.MjModel.from_xml_path(str(compile_from))
+            else:
+                model = mujoco.MjModel.from_xml_string(xml, dict(assets or {}))
+        except ValueError as exc:
+            raise SceneError(f"scene {source!r} is not a valid MuJoCo MJCF file: {exc}") from exc
+        try:
+            spec = spec_from_mapping(model, channel, source=source) if channel is not None else spec_from_model(
+                model, source=source)
+        except ChannelSpecError:
+            raise
+        return cls(model, spec, name=name, xml=xml, source=source)
+
+    # --------------------------------------------------------------------------------------------- identity
+    @cached_property
+    def content_hash(self) -> str:
+        """A digest of the scene's MJCF text and channel: changes whenever the physics or the channel do."""
+        h = hashlib.sha256()
+        h.update(self.xml.encode())
+        h.update(repr(sorted(self.spec.as_dict().items())).encode())
+        return h.hexdigest()[:16]
+
+    @property
+    def nu(self) -> int:
+        return int(self.model.nu)
+
+    @property
+    def horizon(self) -> int:
+        return self.spec.horizon
+
+    @property
+    def state_dim(self) -> int:
+        return self.spec.state_dim
+
+    @property
+    def action_dim(self) -> int:
+        """Length of a flattened k-step action sequence, k * nu."""
+        return self.spec.horizon * self.nu
+
+    # ------------------------------------------------------------------------------------------ state maps
+    def _probe_layout(self) -> None:
+        m, d = self.model, self._data
+        mujoco.mj_resetData(m, d)
+        self._nstate = mujoco.mj_stateSize(m, FULL)
+        self._template = np.empty(self._nstate)
+        mujoco.mj_getState(m, d, self._template, FULL)
+        # locate qpos and qvel inside the full-physics state vector
+        probe = np.empty(self._nstate)
+        d.qpos[:] = np.arange(m.nq) + 1e6
+        d.qvel[:] = np.arange(m.nv) + 2e6
+        mujoco.mj_getState(m, d, probe, FULL)
+        idx = {float(v): i for i, v in enumerate(probe)}
+        self._qpos_index = np.array([idx[float(i + 1e6)] for i in range(m.nq)], dtype=int)
+        self._qvel_index = np.array([idx[float(i + 2e6)] for i in range(m.nv)], dtype=int)
+        mujoco.mj_resetData(m, d)
+        self._state_index = np.array([
+            self._qpos_index[c.address] if c.kind == "pos" else self._qvel_index[c.address]
+            for c in self.spec.state
+        ], dtype=int)
+
+    def wrap(self, raw: np.ndarray) -> np.ndarray:
+        """Wrap the angle components of raw states into [-pi, pi)."""
+        raw = np.asarray(raw, dtype=np.float64)
+        w = self.spec.state_wrap.astype(bool)
+        if not w.any():
+            return raw
+        out = raw.copy()
+        out[..., w] = (out[..., w] + np.pi) % (2 * np.pi) - np.pi
+        return out
+
+    def normalise(self, raw: np.ndarray) -> np.ndarray:
+        """Raw states (..., d) -> the normalised state space in which noise_std is declared."""
+        return self.wrap(raw) / self.spec.state_scale
+
+    def physics_states(self, raw: np.ndarray) -> np.ndarray:
+        """Raw states (n, d) -> full-physics MuJoCo state vectors (n, nstate) for :func:`mujoco.rollout`."""
+        raw = np.atleast_2d(np.asarray(raw, dtype=np.float64))
+        out = np.repeat(self._template[None], raw.shape[0], axis=0)
+        out[:, self._state_index] = raw
+        return out
+
+    def states_from_physics(self, physics: np.ndarray) -> np.ndarray:
+        """Full-physics state vectors (..., nstate) -> raw declared states (..., d)."""
+        return np.asarray(physics)[..., self._state_index]
+
+    def write_state(self, data: mujoco.MjData, raw: np.ndarray) -> None:
+        """Set ``data`` exactly to a raw state (other coordinates at qpos0, velocities 0) and run mj_forward."""
+        mujoco.mj_setState(self.model, data, self.physics_states(raw)[0], FULL)
+        mujoco.mj_forward(self.model, data)
+
+    def read_state(self, data: mujoco.MjData) -> np.ndarray:
+        full = np.empty(self._nstate)
+        mujoco.mj_getState(self.model, data, full, FULL)
+        return self.states_from_physics(full)
+
+    def clip_actions(self, actions: np.ndarray) -> np.ndarray:
+        return np.clip(actions, self.spec.action_low, self.spec.action_high)
+
+    # ------------------------------------------------------------------------------------------- rollouts
+    @cached_property
+    def _rollout_datas(self) -> list[mujoco.MjData]:
+        return [mujoco.MjData(self.model) for _ in range(max(1, os.cpu_count() or 1))]
+
+    def rollout(self, raw_states: np.ndarray, actions: np.ndarray, *, every_step: bool = False) -> np.ndarray:
+        """Roll k-step action sequences out from exact states, in C across threads (``mujoco.rollout``).
+
+        raw_states (n, d); actions (n, k, nu) held constant over each control step's physics substeps.
+        Returns the raw state after the last step (n, d), or after each control step (n, k, d) if
+        ``every_step``. Non-finite results raise (a simulation that blew up is never returned as data).
+        """
+        raw_states = np.atleast_2d(raw_states)
+        actions = np.asarray(actions, dtype=np.float64)
+        n, k = actions.shape[0], actions.shape[1]
+        if raw_states.shape[0] != n:
+            raw_states = np.broadcast_to(raw_states, (n, raw_states.shape[1]))
+        control = np.repeat(self.clip_actions(actions), self.n_substeps, axis=1)
+        init = self.physics_states(raw_states)
+        state, _ = mujoco.rollout.rollout(self.model, self._rollout_datas, init, control)
+        idx = np.arange(self.n_substeps - 1, k * self.n_substeps, self.n_substeps)
+        out = self.states_from_physics(state[:, idx] if every_step else state[:, -1])
+        if not np.all(np.isfinite(out)):
+            raise FloatingPointError(f"{self.name}: a rollout produced non-finite states")
+        return out
+
+    # --------------------------------------------------------------------------------------- grid & resets
+    def grid(self, shape: tuple[int, ...] | None = None) -> Grid:
+        """The declared landscape grid (or the same box at another resolution), with its mask."""
+        spec = self.spec
+        shape = tuple(shape) if shape is not None else spec.grid_shape
+        axes = tuple(np.linspace(lo, hi, n) if n > 1 else np.array([lo])
+                     for lo, hi, n in zip(spec.grid_low, spec.grid_high, shape))
+        grid = Grid(axes=axes, labels=spec.state_labels, mask=np.ones(shape, dtype=bool))
+        if spec.grid_mask == "collision-free":
+            grid = dataclasses.replace(grid, mask=self.collision_free(grid.points).reshape(shape))
+        return grid
+
+    def collision_free(self, raw: np.ndarray) -> np.ndarray:
+        """Boolean (n,) mask of states at which no two geoms of the scene penetrate."""
+        m, d = self.model, self._data
+        ok = np.empty(len(raw), dtype=bool)
+        for i, s in enumerate(np.atleast_2d(raw)):
+            self.write_state(d, s)
+            ok[i] = not any(d.contact[j].dist < -1e-6 for j in range(d.ncon))
+        return ok
+
+    def sample_reset(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
+        """n states from the declared random-reset box (rejecting penetrating states when the grid masks them)."""
+        box = self.spec.reset
+        out = np.empty((0, self.state_dim))
+        for _ in range(100):
+            draw = rng.uniform(box.low, box.high, size=(max(n, 8) * 2, self.state_dim))
+            if self.spec.grid_mask == "collision-free":
+                draw = draw[self.collision_free(draw)]
+            out = np.concatenate([out, draw])
+            if len(out) >= n:
+                return out[:n]
+        raise RuntimeError(f"{self.name}: could not draw collision-free reset states from {box}")
+
+    def __repr__(self) -> str:
+        return f"Scene({self.name!r}, source={self.source!r}, k={self.horizon}, nu={self.nu}, d={self.state_dim})"

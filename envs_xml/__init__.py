@@ -1,0 +1,1 @@
+"""The MJCF scenes shipped with empbench (loaded with importlib.resources)."""
