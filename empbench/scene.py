@@ -165,6 +165,11 @@ class Scene:
         """Raw states (..., d) -> the normalised state space in which noise_std is declared."""
         return self.wrap(raw) / self.spec.state_scale
 
+    def scaled(self, raw: np.ndarray) -> np.ndarray:
+        """Raw states divided by the declared scale, angles left unwrapped: the coordinates in which distances
+        between the end points of rollouts from one start are measured (no false jump at +-pi)."""
+        return np.asarray(raw, dtype=np.float64) / self.spec.state_scale
+
     def physics_states(self, raw: np.ndarray) -> np.ndarray:
         """Raw states (n, d) -> full-physics MuJoCo state vectors (n, nstate) for :func:`mujoco.rollout`."""
         raw = np.atleast_2d(np.asarray(raw, dtype=np.float64))

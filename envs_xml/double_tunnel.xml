@@ -7,9 +7,11 @@
   and a wide one on the right (x in [5, 10], 5 units wide). The goal (red, visual only) sits in the bottom section
   below the narrow tunnel.
 
-  Control: one velocity servo per axis (implicit integration, kv = 300, top speed 5 units/s), so one control
-  step of 0.1 s moves the ball by at most 0.5 in x and in y (0.48 from rest at full command). Contacts are
-  frictionless (condim 1), so the walls push the ball back out to their surface without dragging it.
+  Control: one velocity servo per axis (kv = 1000, top speed 5 units/s, integrated implicitly over 10 physics
+  steps of 0.01 s), so one control step of 0.1 s moves the ball by at most 0.5 in x and in y (0.495 from rest at
+  full command). Contacts are frictionless (condim 1) and stiff (solref -100000 -2000: direct stiffness and
+  damping; the softer default let the servo push the ball ~0.2 into walls, stiffer ones made it bounce), so the
+  walls push the ball back out to their surface (it rests within 0.04 of it) without dragging it along.
   Gravity is off: the scene is top-down. The channel's state is the position (x, y), normalised by 10;
   grid states that put the ball inside a wall are masked out (grid_mask = collision-free), and random resets
   are drawn from collision-free positions only. Horizon k = 5; 200-step episodes; the RL start is in the top-left
@@ -24,7 +26,7 @@
     <global offwidth="64" offheight="64"/>
   </visual>
   <default>
-    <geom condim="1" solimp="0.99 0.999 0.001" rgba="0.45 0.45 0.45 1"/>
+    <geom condim="1" solimp="0.99 0.999 0.001" solref="-100000 -2000" rgba="0.45 0.45 0.45 1"/>
     <default class="wall">
       <geom type="box" contype="1" conaffinity="1"/>
     </default>
@@ -48,10 +50,10 @@
     </body>
   </worldbody>
   <actuator>
-    <general name="vx" joint="x" ctrllimited="true" ctrlrange="-1 1" gainprm="1500" biastype="affine"
-             biasprm="0 0 -300" forcelimited="true" forcerange="-500 500"/>
-    <general name="vy" joint="y" ctrllimited="true" ctrlrange="-1 1" gainprm="1500" biastype="affine"
-             biasprm="0 0 -300" forcelimited="true" forcerange="-500 500"/>
+    <general name="vx" joint="x" ctrllimited="true" ctrlrange="-1 1" gainprm="5000" biastype="affine"
+             biasprm="0 0 -1000"/>
+    <general name="vy" joint="y" ctrllimited="true" ctrlrange="-1 1" gainprm="5000" biastype="affine"
+             biasprm="0 0 -1000"/>
   </actuator>
   <custom>
     <numeric name="empbench:control_dt" data="0.1"/>

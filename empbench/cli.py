@@ -1,0 +1,197 @@
+"""The ``empbench`` command line. Each command is a thin layer over a library function."""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+import click
+
+from empbench.errors import EmpbenchError
+from empbench.scene import SceneError
+from empbench.spec import ChannelSpecError
+
+USER_ERRORS = (EmpbenchError, SceneError, ChannelSpecError)
+
+
+def _user_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Turn the errors meant for users into one clear line and exit status 2 (no traceback)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except USER_ERRORS as exc:
+            click.echo(f"error: {exc}", err=True)
+            sys.exit(2)
+
+    return wrapper
+
+
+def _command_line() -> list[str]:
+    return ["empbench", *sys.argv[1:]]
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(package_name="empbench")
+def main() -> None:
+    """empbench: estimate empowerment in MuJoCo scenes and score estimators against an exact reference.
+
+    \b
+    Typical use:
+      empbench run analytic pendulum          fit, evaluate on the grid, score, record
+      empbench reference double_tunnel        compute (or show) the reference landscape
+      empbench leaderboard                    regenerate leaderboards/<env>.md
+      empbench plugins                        what is installed
+
+    ENV is a registered env name (see `empbench envs`) or the path of an MJCF file with an empbench channel
+    block. All empowerment values are in nats.
+    """
+
+
+# --------------------------------------------------------------------------------------------- listings
+@main.command()
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+def plugins(as_json: bool) -> None:
+    """List every plugin (built-ins included) with its distribution, version, hooks and what it provides."""
+    from empbench.plugins import get_plugins
+
+    records = sorted(get_plugins().records.values(), key=lambda r: r.name)
+    if as_json:
+        click.echo(json.dumps([r.as_dict() for r in records], indent=2))
+        return
+    for r in records:
+        status = "FAILED" if r.error else "ok"
+        click.echo(f"{r.name:<14} {status:<6} {r.distribution or '?'} {r.version or '?'}  hooks: "
+                   f"{', '.join(r.hooks) or '-'}")
+        if r.provides:
+            click.echo(f"{'':<22}provides: {', '.join(r.provides)}")
+        if r.error:
+            click.echo(f"{'':<22}error: {r.error.splitlines()[0]}")
+
+
+@main.command()
+def envs() -> None:
+    """List the registered envs."""
+    from empbench.plugins import get_plugins
+
+    for info in sorted(get_plugins().envs.values(), key=lambda e: e.name):
+        click.echo(f"{info.name:<24} [{info.plugin}] {info.description}")
+
+
+@main.command()
+def estimators() -> None:
+    """List the registered estimators with their observation, presets and plugin."""
+    from empbench.plugins import get_plugins
+
+    for info in sorted(get_plugins().estimators.values(), key=lambda e: e.name):
+        sim = "simulator" if info.needs_simulator else "experience"
+        click.echo(f"{info.name:<16} {info.observation:<6} {sim:<10} presets: {', '.join(info.presets)} "
+                   f"(default {info.default_preset}) [{info.plugin}]")
+        if info.description:
+            click.echo(f"{'':<17}{info.description}")
+
+
+# ---------------------------------------------------------------------------------------------- running
+@main.command()
+@click.argument("estimator")
+@click.argument("env")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed for every random choice (>= 0).")
+@click.option("--preset", default=None, help="Estimator preset (default: the estimator's own default).")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("empbench-runs"), show_default=True,
+              help="Folder that receives the run folder <run-id>/.")
+@click.option("--device", default="cpu", show_default=True, help="cpu or cuda[:N] for learned estimators.")
+@click.option("--leaderboard", type=click.Path(path_type=Path), default=None,
+              help="Also write the result into LEADERBOARD/results/<env>/<estimator>/<preset>-seed<N>.json.")
+@click.option("--no-progress", is_flag=True, help="Hide progress bars.")
+@_user_errors
+def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, device: str,
+        leaderboard: Path | None, no_progress: bool) -> None:
+    """Fit ESTIMATOR on ENV, evaluate it on the env's grid and score it against the reference.
+
+    Writes OUT/<run-id>/ with metrics.json, landscape.npz, landscape.png and run.rrd.
+    """
+    from empbench.runner import RunConfig, flat_metrics
+    from empbench.runner import run as do_run
+
+    result = do_run(RunConfig(estimator=estimator, env=env, seed=seed, preset=preset, out=out, device=device,
+                              progress=not no_progress, leaderboard=leaderboard, command=_command_line()))
+    flat = flat_metrics(result.metrics)
+    click.echo(f"run folder: {result.run_dir}")
+    for key in ("spearman", "pearson", "nrmse_affine", "argmax_error", "top10_iou", "mean_signed_error",
+                "fit_seconds", "eval_states_per_s", "env_transitions", "wall_seconds"):
+        if key in flat:
+            click.echo(f"  {key:<18} {flat[key]:.4g}")
+    click.echo("  (empowerment in nats)")
+
+
+@main.command()
+@click.argument("env")
+@click.option("--levels", type=int, default=None, help="Action levels per dimension (default: sized per scene).")
+@click.option("--refine/--no-refine", default=True, show_default=True,
+              help="Also compute with levels+1 on a coarser grid and report how much the landscape moves.")
+@click.option("--no-progress", is_flag=True)
+@_user_errors
+def reference(env: str, levels: int | None, refine: bool, no_progress: bool) -> None:
+    """Compute (or show from the cache) the Blahut–Arimoto reference landscape of ENV."""
+    import numpy as np
+
+    from empbench.scenes import load_scene
+    from empbench_reference.compute import default_levels, grid_reference, refinement_report
+
+    if levels is not None and levels < 2:
+        raise EmpbenchError(f"--levels must be >= 2, got {levels}")
+    scene = load_scene(env)
+    grid = scene.grid()
+    levels = levels or default_levels(scene)
+    land = grid_reference(scene, grid, levels=levels, progress=not no_progress)
+    m = grid.mask.ravel()
+    v = land.value[m]
+    click.echo(f"reference of {scene.name}: {int(m.sum())} grid states, {land.sequences} action sequences per state "
+               f"({levels} levels), {'from cache' if land.cached else f'computed in {land.seconds:.1f} s'}")
+    click.echo(f"  value  min {v.min():.3f}  mean {v.mean():.3f}  max {v.max():.3f} nats")
+    click.echo(f"  bounds mean lower {np.nanmean(land.lower):.3f}  mean upper {np.nanmean(land.upper):.3f} nats "
+               "(Kolchinsky-Tracey, certified)")
+    i = int(np.nanargmax(land.value))
+    click.echo(f"  argmax at {dict(zip(grid.labels, np.round(grid.points[i], 3).tolist()))}")
+    if refine:
+        click.echo(refinement_report(scene, levels, progress=not no_progress))
+
+
+@main.command()
+@click.option("--dir", "root", type=click.Path(path_type=Path), default=Path("leaderboards"), show_default=True)
+@_user_errors
+def leaderboard(root: Path) -> None:
+    """Regenerate <dir>/<env>.md from the result files in <dir>/results/."""
+    from empbench.leaderboard import regenerate
+
+    try:
+        written = regenerate(root)
+    except ValueError as exc:
+        raise EmpbenchError(str(exc)) from exc
+    if not written:
+        click.echo(f"no results under {root / 'results'}; run `empbench run ... --leaderboard {root}` first")
+    for path in written:
+        click.echo(f"wrote {path}")
+
+
+@main.command()
+@click.argument("run_dir", type=click.Path(path_type=Path))
+@_user_errors
+def view(run_dir: Path) -> None:
+    """Open RUN_DIR/run.rrd (or an .rrd file) in the rerun viewer, or print the command to do so."""
+    from empbench.recording import open_in_viewer, rerun_command
+
+    path = run_dir / "run.rrd" if run_dir.is_dir() else run_dir
+    if not path.exists():
+        raise EmpbenchError(f"no recording at {str(path)!r}; pass a run folder written by `empbench run`")
+    if not open_in_viewer(path):
+        click.echo("no display available; open the recording with:")
+        click.echo("  " + " ".join(rerun_command(path)))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,148 @@
+"""The shared scoreboard: scale-free comparisons of an estimated landscape with the reference one.
+
+Latent units are arbitrary, so the headline metrics are invariant to an affine change of the estimate:
+Spearman rank correlation, Pearson after an affine fit, normalised RMSE after that fit, the argmax location
+error and the IoU of the top-10% regions. ``mean_signed_error`` (nats) is reported too, meaningful only where
+the estimator's units are nats of the same channel. All metrics are computed over the grid's mask.
+Metrics are ordinary plugins: this module registers the built-ins through ``register_metrics``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+from scipy import stats
+
+from empbench.hookspecs import hookimpl
+from empbench.scene import Grid
+
+
+@dataclasses.dataclass(frozen=True)
+class MetricInputs:
+    """What a metric sees: estimate and reference over the masked grid states (flat), the states themselves
+    (raw and normalised), and the grid."""
+
+    estimate: np.ndarray
+    reference: np.ndarray
+    states: np.ndarray
+    normalised_states: np.ndarray
+    grid: Grid
+    wrap: np.ndarray  # per component: 1 where the normalised coordinate is periodic on [-1, 1)
+
+    @classmethod
+    def from_landscapes(cls, estimate: np.ndarray, reference: np.ndarray, grid: Grid, scene) -> "MetricInputs":
+        mask = grid.mask.ravel()
+        points = grid.points[mask]
+        return cls(np.asarray(estimate, dtype=np.float64).ravel()[mask],
+                   np.asarray(reference, dtype=np.float64).ravel()[mask], points, scene.normalise(points), grid,
+                   scene.spec.state_wrap)
+
+
+def affine_fit(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """The least-squares affine map of the estimate onto the reference, applied to the estimate."""
+    design = np.stack([estimate, np.ones_like(estimate)], axis=1)
+    coef, *_ = np.linalg.lstsq(design, reference, rcond=None)
+    return design @ coef
+
+
+def _constant(x: np.ndarray) -> bool:
+    return bool(np.ptp(x) <= 1e-12 * max(1.0, float(np.abs(x).max(initial=0.0))))
+
+
+def spearman(m: MetricInputs) -> float:
+    if _constant(m.estimate) or _constant(m.reference):
+        return 0.0
+    return float(stats.spearmanr(m.estimate, m.reference).statistic)
+
+
+def pearson(m: MetricInputs) -> float:
+    """Pearson correlation with the reference; an affine fit of the estimate leaves it unchanged."""
+    if _constant(m.estimate) or _constant(m.reference):
+        return 0.0
+    return float(np.corrcoef(m.estimate, m.reference)[0, 1])
+
+
+def nrmse_affine(m: MetricInputs) -> float:
+    """RMSE of the affinely fitted estimate, divided by the reference's range (0 is perfect)."""
+    span = float(np.ptp(m.reference)) or 1.0
+    return float(np.sqrt(np.mean((affine_fit(m.estimate, m.reference) - m.reference) ** 2)) / span)
+
+
+def _periodic_distance(a: np.ndarray, b: np.ndarray, wrap: np.ndarray) -> np.ndarray:
+    diff = np.abs(a - b)
+    diff = np.where(wrap.astype(bool), np.minimum(diff, 2.0 - diff), diff)
+    return np.sqrt(np.sum(diff**2, axis=-1))
+
+
+def argmax_error(m: MetricInputs) -> dict[str, float]:
+    """Distance between the estimate's and the reference's argmax states: Euclidean in the normalised state
+    (angles periodic), and per component in raw units."""
+    i, j = int(np.argmax(m.estimate)), int(np.argmax(m.reference))
+    out = {"argmax_error": float(_periodic_distance(m.normalised_states[i], m.normalised_states[j], m.wrap))}
+    raw_diff = np.abs(m.states[i] - m.states[j])
+    for c, label in enumerate(m.grid.labels):
+        if m.wrap[c]:
+            raw_diff[c] = min(raw_diff[c], 2 * np.pi - raw_diff[c])
+        out[f"argmax_error_{label}"] = float(raw_diff[c])
+    return out
+
+
+def top10_iou(m: MetricInputs) -> float:
+    """Intersection over union of the top-10% states of the estimate and of the reference."""
+    n = max(1, int(round(0.1 * len(m.estimate))))
+    top_e = set(np.argsort(-m.estimate, kind="stable")[:n].tolist())
+    top_r = set(np.argsort(-m.reference, kind="stable")[:n].tolist())
+    return len(top_e & top_r) / len(top_e | top_r)
+
+
+def mean_signed_error(m: MetricInputs) -> float:
+    """Mean of estimate - reference in nats (meaningful only where the estimate is in nats of this channel)."""
+    return float(np.mean(m.estimate - m.reference))
+
+
+BUILTIN: dict[str, tuple[Callable[[MetricInputs], float | dict[str, float]], str, bool | None]] = {
+    "spearman": (spearman, "Spearman rank correlation with the reference", True),
+    "pearson": (pearson, "Pearson correlation (affine-invariant)", True),
+    "nrmse_affine": (nrmse_affine, "RMSE after an affine fit / reference range", False),
+    "argmax_error": (argmax_error, "argmax distance (normalised state units; per component raw)", False),
+    "top10_iou": (top10_iou, "IoU of the top-10% regions", True),
+    "mean_signed_error": (mean_signed_error, "mean estimate - reference (nats)", None),
+}
+
+
+@hookimpl
+def register_metrics(register: Callable[..., None]) -> None:
+    for name, (fn, description, higher) in BUILTIN.items():
+        register(name, fn, description=description, higher_is_better=higher)
+
+
+def score(estimate: np.ndarray, reference: np.ndarray, grid: Grid, scene,
+          metrics: dict[str, Callable[[MetricInputs], float | dict[str, float]]] | None = None) -> dict[str, float]:
+    """All registered metrics (or the given ones) of an estimated landscape against the reference."""
+    if metrics is None:
+        from empbench.plugins import get_plugins
+
+        metrics = {name: info.fn for name, info in get_plugins().metrics.items()}
+    inputs = MetricInputs.from_landscapes(estimate, reference, grid, scene)
+    out: dict[str, float] = {}
+    for name, fn in metrics.items():
+        value = fn(inputs)
+        if isinstance(value, dict):
+            out.update({k: float(v) for k, v in value.items()})
+        else:
+            out[name] = float(value)
+    return out
+
+
+def region_means(values: np.ndarray, grid: Grid, scene) -> dict[str, float]:
+    """Mean of a landscape inside each region the scene declares (masked states excluded)."""
+    mask = grid.mask.ravel()
+    flat = np.asarray(values).ravel()
+    out = {}
+    for name, box in scene.spec.regions.items():
+        inside = box.contains(grid.points) & mask
+        if inside.any():
+            out[name] = float(flat[inside].mean())
+    return out

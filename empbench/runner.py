@@ -1,0 +1,362 @@
+"""``empbench run``: fit an estimator, evaluate it on the env's grid, score it against the reference, record.
+
+A run writes into a staging folder ``OUT/.<run-id>.partial`` and renames it to ``OUT/<run-id>`` when it is
+complete, so a run folder with a ``metrics.json`` is always a whole result. A run that fails still leaves
+``OUT/<run-id>/error.json`` (and whatever recording it had flushed) so the failure is not lost.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import json
+import os
+import platform
+import resource
+import shutil
+import subprocess
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from empbench import atomic
+from empbench.errors import EmpbenchError
+from empbench.estimator import EstimatorInfo, FitContext, StateBatch
+from empbench.metrics import affine_fit, region_means, score
+from empbench.plugins import get_plugins
+from empbench.scene import Grid, Scene
+from empbench.scenes import is_path, load_scene
+
+DEFAULT_OUT = Path("empbench-runs")
+EVAL_BATCH = 4096
+VERSION_PACKAGES = ("empbench", "numpy", "scipy", "torch", "mujoco", "gymnasium", "dm-control", "rerun-sdk",
+                    "pluggy", "stable-baselines3")
+
+
+class EstimatorOutputError(EmpbenchError):
+    """An estimator returned values of the wrong shape, non-finite values or negative empowerment."""
+
+
+@dataclasses.dataclass
+class RunConfig:
+    """Everything that defines a run (the CLI's flags)."""
+
+    estimator: str
+    env: str
+    seed: int = 0
+    preset: str | None = None
+    out: Path = DEFAULT_OUT
+    device: str = "cpu"
+    progress: bool = True
+    leaderboard: Path | None = None  # a leaderboards/ folder to also write results/<env>/<est>/... into
+    reference_preset: str = "default"
+    command: list[str] | None = None
+
+    def validate(self) -> None:
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise EmpbenchError(f"--seed must be a whole number >= 0, got {self.seed!r}")
+        if self.device != "cpu" and not self.device.startswith("cuda"):
+            raise EmpbenchError(f"--device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
+
+
+@dataclasses.dataclass
+class RunResult:
+    run_dir: Path
+    metrics: dict[str, Any]
+    estimate: np.ndarray
+    reference: np.ndarray
+    grid: Grid
+
+
+def env_slug(env: str) -> str:
+    """A file-system-safe name for an env (``dmc:pendulum-swingup`` -> ``dmc-pendulum-swingup``)."""
+    if is_path(env):
+        return Path(env).stem
+    return "".join(c if c.isalnum() or c in "-_" else "-" for c in env)
+
+
+# ---------------------------------------------------------------------------------------------- provenance
+def package_versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {}
+    for name in VERSION_PACKAGES + extra:
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:
+            out[name] = "not installed"
+    out["python"] = platform.python_version()
+    return out
+
+
+def git_commit() -> str | None:
+    src = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(["git", "-C", str(src), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5)
+        dirty = subprocess.run(["git", "-C", str(src), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if out.returncode != 0:
+        return None
+    return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
+def hardware() -> dict[str, Any]:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    gpu = None
+    try:
+        import torch
+
+        if torch.cuda.is_available():
+            gpu = torch.cuda.get_device_name(0)
+    except Exception:  # noqa: BLE001 - provenance only
+        pass
+    return {"cpu": cpu, "cpu_count": os.cpu_count(), "gpu": gpu, "platform": platform.platform()}
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process so far, MiB."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+# -------------------------------------------------------------------------------------------- evaluation
+def evaluate_grid(estimator: Any, info: EstimatorInfo, scene: Scene, grid: Grid, *,
+                  progress: bool = False) -> tuple[np.ndarray, dict[str, float]]:
+    """The estimate over the grid (NaN outside the mask), and timing figures. Validates the estimator's output."""
+    from tqdm.auto import tqdm
+
+    mask = grid.mask.ravel()
+    states = grid.points[mask]
+    values = np.full(mask.size, np.nan)
+    out = np.empty(len(states))
+    render_seconds = eval_seconds = 0.0
+    renderer = None
+    if info.observation == "pixels":
+        from empbench.envs import PixelRenderer
+
+        renderer = PixelRenderer(scene)
+    try:
+        bar = tqdm(total=len(states), desc=f"evaluate {info.name}", unit="state", disable=not progress,
+                   leave=False)
+        for lo in range(0, len(states), EVAL_BATCH):
+            block = states[lo: lo + EVAL_BATCH]
+            if renderer is not None:
+                t0 = time.perf_counter()
+                batch = StateBatch(scene, "pixels", _pixels=renderer.render(block))
+                render_seconds += time.perf_counter() - t0
+            else:
+                batch = StateBatch(scene, "state", _states=block.copy())
+            t0 = time.perf_counter()
+            result = estimator.evaluate(batch)
+            eval_seconds += time.perf_counter() - t0
+            out[lo: lo + len(block)] = check_output(result, len(block), info.name)
+            bar.update(len(block))
+        bar.close()
+    finally:
+        if renderer is not None:
+            renderer.close()
+    values[mask] = out
+    timing = {"eval_seconds": eval_seconds, "render_seconds": render_seconds,
+              "eval_states_per_s": len(states) / eval_seconds if eval_seconds > 0 else float("inf")}
+    return values, timing
+
+
+def check_output(result: Any, n: int, name: str) -> np.ndarray:
+    """Validate an estimator's evaluate() output: (n,) finite, >= 0 (tiny negative round-off is clipped)."""
+    try:
+        arr = np.asarray(result, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise EstimatorOutputError(f"estimator {name!r} returned something that is not an array of numbers: "
+                                   f"{exc}") from exc
+    if arr.shape != (n,):
+        raise EstimatorOutputError(f"estimator {name!r} returned shape {arr.shape} for {n} states; evaluate() "
+                                   f"must return one value per state, shape ({n},)")
+    if not np.all(np.isfinite(arr)):
+        raise EstimatorOutputError(f"estimator {name!r} returned {int(np.sum(~np.isfinite(arr)))} non-finite "
+                                   "value(s); empowerment must be finite")
+    if np.any(arr < -1e-9):
+        raise EstimatorOutputError(f"estimator {name!r} returned negative empowerment (min {arr.min():.3g} nats); "
+                                   "channel capacity is >= 0")
+    return np.maximum(arr, 0.0)
+
+
+def reference_for(scene: Scene, grid: Grid, *, preset: str = "default", progress: bool = False):
+    """The reference landscape (values with bounds) from the registered ``reference`` estimator."""
+    ref = get_plugins().estimator("reference").build(scene, preset=preset, seed=0)
+    return ref, ref.landscape(grid, progress=progress)
+
+
+# ---------------------------------------------------------------------------------------------- the run
+def run(config: RunConfig) -> RunResult:
+    """Run one estimator on one env end to end (see module docstring)."""
+    config.validate()
+    plugins = get_plugins()
+    info = plugins.estimator(config.estimator)
+    preset = config.preset or info.default_preset
+    if preset not in info.presets:
+        from empbench.errors import UnknownNameError
+
+        raise UnknownNameError(f"preset of estimator {info.name!r}", preset, info.presets)
+    scene = load_scene(config.env)
+    slug = env_slug(config.env)
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S")
+    run_id = f"{stamp}-{info.name}-{slug}-{preset}-seed{config.seed}"
+    out = Path(config.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".{run_id}.probe"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise EmpbenchError(f"output folder {str(out)!r} is not writable ({exc.strerror}); pass --out DIR with a "
+                            "folder you can write to") from exc
+    staging = out / f".{run_id}.partial"
+    final = out / run_id
+    staging.mkdir(parents=True)
+    started = time.perf_counter()
+    from empbench.recording import Recording
+
+    recording = Recording(staging / "run.rrd", run_id=run_id,
+                          description=f"{info.name} on {config.env}, preset {preset}, seed {config.seed}")
+    try:
+        result = _run_stages(config, info, preset, scene, slug, run_id, staging, recording, started)
+        recording.close()
+        os.replace(staging, final)
+        result.run_dir = final
+        if config.leaderboard is not None:
+            from empbench.leaderboard import write_result
+
+            write_result(config.leaderboard, result.metrics)
+        return result
+    except BaseException as exc:
+        recording.log_text(f"run failed: {type(exc).__name__}: {exc}", level="ERROR")
+        recording.close()
+        atomic.write_json(staging / "error.json", {
+            "run_id": run_id, "estimator": info.name, "plugin": info.plugin, "env": config.env, "seed": config.seed,
+            "preset": preset, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
+            "command": config.command or sys.argv,
+        })
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(staging, final)
+        raise
+
+
+def _seed_everything(seed: int) -> None:
+    np.random.seed(seed % (2**32))
+    try:
+        import torch
+
+        torch.manual_seed(seed)
+    except ImportError:
+        pass
+
+
+def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scene, slug: str, run_id: str,
+                staging: Path, recording: Any, started: float) -> RunResult:
+    _seed_everything(config.seed)
+    estimator = info.build(scene, preset=preset, seed=config.seed, device=config.device)
+    context = FitContext(scene=scene, seed=config.seed, device=config.device, work_dir=staging / "work",
+                         recorder=recording, progress=config.progress)
+    context.work_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    estimator.fit(context)
+    fit_seconds = time.perf_counter() - t0
+    grid = scene.grid()
+
+    t0 = time.perf_counter()
+    if info.name == "reference":
+        land = estimator.landscape(grid, progress=config.progress)
+        estimate = land.value
+        timing = {"eval_seconds": land.seconds, "render_seconds": 0.0,
+                  "eval_states_per_s": float(grid.mask.sum()) / land.seconds if land.seconds > 0 else float("inf")}
+    else:
+        estimate, timing = evaluate_grid(estimator, info, scene, grid, progress=config.progress)
+        _, land = reference_for(scene, grid, preset=config.reference_preset, progress=config.progress)
+    reference = land.value
+    stage_eval = time.perf_counter() - t0
+
+    scores = score(estimate, reference, grid, scene)
+    report = {k: v for k, v in getattr(estimator, "report", {}).items()}
+    transitions = context.transitions + int(report.pop("eval_transitions", 0))
+    metrics: dict[str, Any] = {
+        "run_id": run_id, "estimator": info.name, "plugin": info.plugin, "observation": info.observation,
+        "needs_simulator": info.needs_simulator, "env": config.env, "env_slug": slug, "scene_hash": scene.content_hash,
+        "seed": config.seed, "preset": preset, "device": config.device, "units": "nats",
+        "metrics": scores,
+        "region_means": {"estimate": region_means(estimate, grid, scene),
+                         "reference": region_means(reference, grid, scene)},
+        "reference": {"preset": config.reference_preset, "levels": int(land.levels),
+                      "sequences_per_state": int(land.sequences), "cached": bool(land.cached),
+                      "seconds": float(land.seconds),
+                      "mean_bound_gap": float(np.nanmean(land.upper - land.lower)),
+                      "value_range": [float(np.nanmin(reference)), float(np.nanmax(reference))]},
+        "estimate_range": [float(np.nanmin(estimate)), float(np.nanmax(estimate))],
+        "cost": {"fit_seconds": fit_seconds, "env_transitions": transitions, "peak_rss_mb": peak_rss_mb(),
+                 **timing, "evaluate_and_reference_seconds": stage_eval},
+        "estimator_report": report,
+        "grid": {"shape": list(grid.shape), "labels": list(grid.labels), "states": int(grid.mask.sum())},
+        "channel": scene.spec.as_dict(),
+        "provenance": {"command": config.command or sys.argv, "git_commit": git_commit(),
+                       "versions": package_versions(), "hardware": hardware(),
+                       "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")},
+    }
+    metrics["cost"]["wall_seconds"] = time.perf_counter() - started
+
+    fitted = np.full_like(estimate, np.nan)
+    m = grid.mask.ravel()
+    fitted[m] = affine_fit(estimate[m], reference[m])
+    error = fitted - reference
+    atomic.write_npz(staging / "landscape.npz", axes_names=np.array(grid.labels),
+                     **{f"axis_{i}": a for i, a in enumerate(grid.axes)}, mask=grid.mask,
+                     estimate=estimate.reshape(grid.shape), reference=reference.reshape(grid.shape),
+                     reference_lower=land.lower.reshape(grid.shape), reference_upper=land.upper.reshape(grid.shape),
+                     error_affine=error.reshape(grid.shape))
+    from empbench.figures import landscape_figure
+
+    panels = {"estimate": estimate, "reference": reference, "error": error}
+    atomic.write_bytes(staging / "landscape.png",
+                       landscape_figure(grid, panels, title=f"{info.name} on {config.env} (seed {config.seed})"))
+    _record(recording, grid, panels, metrics)
+    atomic.write_json(staging / "metrics.json", metrics)
+    return RunResult(staging, metrics, estimate, reference, grid)
+
+
+def flat_metrics(metrics: dict[str, Any]) -> dict[str, float]:
+    """The numeric headline and cost figures of a metrics.json, flattened for tables and recordings."""
+    flat = {k: v for k, v in metrics["metrics"].items()}
+    for k in ("fit_seconds", "env_transitions", "eval_states_per_s", "peak_rss_mb", "wall_seconds"):
+        if k in metrics["cost"]:
+            flat[k] = metrics["cost"][k]
+    return flat
+
+
+def _record(recording: Any, grid: Grid, panels: dict[str, np.ndarray], metrics: dict[str, Any]) -> None:
+    varying = grid.varying
+    if len(varying) == 2:
+        axes = (grid.axes[varying[0]], grid.axes[varying[1]])
+        labels = (grid.labels[varying[0]], grid.labels[varying[1]])
+        shape2 = (len(axes[0]), len(axes[1]))
+        mask = grid.mask.reshape(shape2)
+        ref = panels["reference"]
+        finite = ref[np.isfinite(ref)]
+        for name, values in panels.items():
+            kwargs: dict[str, Any] = {"signed": name == "error"}
+            if name != "error" and name == "reference" and finite.size:
+                kwargs.update(vmin=float(finite.min()), vmax=float(finite.max()))
+            recording.log_landscape(name, values.reshape(shape2), axes=axes, labels=labels, mask=mask, **kwargs)
+    recording.log_metrics(flat_metrics(metrics))
+    recording.log_text(json.dumps({k: metrics[k] for k in ("estimator", "env", "seed", "preset")}))

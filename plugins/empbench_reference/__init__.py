@@ -1,0 +1,34 @@
+"""The ``reference`` estimator: empowerment of a discrete action alphabet, computed from the simulator.
+
+For each state: enumerate every k-step sequence over ``levels`` evenly spaced values per action dimension,
+roll each out exactly in MuJoCo (``mujoco.rollout``, threaded C), take the normalised final states as the means
+of a Gaussian mixture with the scene's declared noise std, and optimise the input distribution with a
+Blahut–Arimoto-style iteration on the Kolchinsky–Tracey pairwise-distance bounds. The landscape value is a
+Monte Carlo estimate of I(q) at the optimised q (common random numbers, seeded), with the certified lower and
+upper bounds on the capacity reported beside it. Deterministic; grid landscapes are cached on disk.
+
+Angles are not wrapped when distances between end points are measured (all end points of one start lie within
+far less than 2*pi of each other), so a hanging pendulum's futures that straddle +-pi are not torn apart.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import empbench
+from empbench_reference.compute import ReferenceEstimator, default_levels, reference_landscape
+
+PRESETS = ("default", "coarse", "fine")
+
+
+def _factory(scene, *, preset: str, seed: int, device: str) -> ReferenceEstimator:
+    return ReferenceEstimator(scene, preset=preset, seed=seed)
+
+
+@empbench.hookimpl
+def register_estimators(register: Callable[..., None]) -> None:
+    register("reference", _factory, observation="state", needs_simulator=True, presets=PRESETS,
+             description="exact: Blahut-Arimoto on a discrete action alphabet rolled out in MuJoCo (certified bounds)")
+
+
+__all__ = ["ReferenceEstimator", "default_levels", "reference_landscape", "register_estimators"]

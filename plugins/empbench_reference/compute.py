@@ -1,0 +1,175 @@
+"""Reference landscapes: alphabet enumeration, exact rollouts, Gaussian-mixture Blahut–Arimoto, disk cache."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import time
+
+import numpy as np
+from tqdm.auto import tqdm
+
+import empbench
+from empbench.cache import ArrayCache, make_key
+from empbench.channel import gaussian_mixture_capacity
+from empbench.estimator import FitContext, StateBatch
+from empbench.scene import Grid, Scene
+
+MAX_SEQUENCES = 1024  # default alphabet size cap per state
+ALGORITHM = "kt-ba-mc/1"  # bump when the computation changes: it is part of the cache key
+MC_SAMPLES = 16
+TOL = 1e-4
+# End points on one lattice cell of this fraction of sigma are merged into one output. Moving a mean by
+# delta changes each output law by KL <= delta^2 / (2 sigma^2) (here <= 1.25e-3 nats), so bounds and values move
+# by about that much; in exchange Blahut-Arimoto sees tens instead of hundreds of near-identical inputs.
+MERGE_FRACTION = 0.05
+
+
+def default_levels(scene: Scene, cap: int = MAX_SEQUENCES) -> int:
+    """The largest number of levels per action dimension (>= 2, <= 3) whose alphabet fits in ``cap``."""
+    n = scene.action_dim
+    for levels in (3, 2):
+        if levels**n <= cap:
+            return levels
+    return 2
+
+
+def action_alphabet(scene: Scene, levels: int) -> np.ndarray:
+    """Every k-step sequence over ``levels`` evenly spaced values per actuator: (levels**(k*nu), k, nu)."""
+    if levels < 2:
+        raise ValueError(f"levels must be >= 2, got {levels}")
+    per_dim = [np.linspace(lo, hi, levels) for lo, hi in zip(scene.spec.action_low, scene.spec.action_high)]
+    steps = list(itertools.product(*per_dim))  # one control step: levels**nu choices
+    seqs = np.array(list(itertools.product(steps, repeat=scene.horizon)), dtype=np.float64)
+    return seqs.reshape(-1, scene.horizon, scene.nu)
+
+
+@dataclasses.dataclass
+class ReferenceLandscape:
+    """Values, certified lower and upper bounds (nats) for each state; with cost figures."""
+
+    value: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    levels: int
+    sequences: int
+    transitions: int
+    seconds: float
+    cached: bool = False
+
+
+def _distinct_means(finals: np.ndarray, sigma: float) -> tuple[np.ndarray, int]:
+    """Merge identical end points (inputs with the same output are one input for the capacity); pad every
+    state's list to the same length with copies of its first mean (copies change no bound or value)."""
+    keys = np.round(finals / (sigma * MERGE_FRACTION))
+    uniq = [np.unique(k, axis=0, return_index=True)[1] for k in keys]
+    width = max(len(u) for u in uniq)
+    out = np.empty((finals.shape[0], width, finals.shape[2]))
+    for i, u in enumerate(uniq):
+        idx = np.sort(u)
+        out[i, : len(idx)] = finals[i, idx]
+        out[i, len(idx):] = finals[i, idx[0]]
+    return out, width
+
+
+def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None = None, seed: int = 0,
+                        chunk: int = 16, progress: bool = True) -> ReferenceLandscape:
+    """Compute the reference at raw states (n, d) (no cache; see :func:`grid_reference` for the cached grid)."""
+    levels = levels or default_levels(scene)
+    alphabet = action_alphabet(scene, levels)
+    m = len(alphabet)
+    sigma = scene.spec.noise_std
+    states = np.atleast_2d(states)
+    n = len(states)
+    value, lower, upper = (np.zeros(n) for _ in range(3))
+    start = time.perf_counter()
+    bar = tqdm(total=n, desc=f"reference {scene.name} ({m} sequences/state)", unit="state",
+               disable=not progress, leave=False)
+    for lo in range(0, n, chunk):
+        block = states[lo: lo + chunk]
+        init = np.repeat(block, m, axis=0)
+        actions = np.tile(alphabet, (len(block), 1, 1))
+        finals = scene.scaled(scene.rollout(init, actions)).reshape(len(block), m, -1)
+        means, _ = _distinct_means(finals, sigma)
+        res = gaussian_mixture_capacity(means, sigma, tol=TOL, mc_samples=MC_SAMPLES, seed=seed)
+        value[lo: lo + chunk], lower[lo: lo + chunk], upper[lo: lo + chunk] = res.value, res.lower, res.upper
+        bar.update(len(block))
+    bar.close()
+    return ReferenceLandscape(value, lower, upper, levels, m, n * m * scene.horizon,
+                              time.perf_counter() - start)
+
+
+def grid_reference(scene: Scene, grid: Grid | None = None, *, levels: int | None = None, seed: int = 0,
+                   progress: bool = True, use_cache: bool = True) -> ReferenceLandscape:
+    """The reference over a grid (NaN outside the grid's mask), cached on disk by
+    scene content, channel, grid, alphabet, algorithm and empbench version."""
+    grid = grid or scene.grid()
+    levels = levels or default_levels(scene)
+    key = make_key("reference", ALGORITHM, empbench.__version__, scene.content_hash,
+                   [a.tolist() for a in grid.axes], levels, seed, MC_SAMPLES, TOL)
+    cache = ArrayCache("reference")
+    if use_cache:
+        hit = cache.get(key)
+        if hit is not None:
+            return ReferenceLandscape(hit["value"], hit["lower"], hit["upper"], levels,
+                                      int(hit["sequences"]), 0, float(hit["seconds"]), cached=True)
+    mask = grid.mask.ravel()
+    part = reference_landscape(scene, grid.points[mask], levels=levels, seed=seed, progress=progress)
+    full = {name: np.full(mask.size, np.nan) for name in ("value", "lower", "upper")}
+    for name, arr in full.items():
+        arr[mask] = getattr(part, name)
+    land = dataclasses.replace(part, **full)
+    cache.put(key, {"value": land.value, "lower": land.lower, "upper": land.upper,
+                    "sequences": np.array(land.sequences), "seconds": np.array(land.seconds)},
+              {"scene": scene.name, "levels": levels, "algorithm": ALGORITHM, "version": empbench.__version__})
+    return land
+
+
+REFINE_MAX_SEQUENCES = 4096
+
+
+def refinement_report(scene: Scene, levels: int, *, progress: bool = True) -> str:
+    """How much the landscape moves when the alphabet is refined from ``levels`` to ``levels + 1`` per action
+    dimension, on a grid of about half the declared resolution (both landscapes computed fresh there)."""
+    from scipy import stats
+
+    finer = (levels + 1) ** scene.action_dim
+    if finer > REFINE_MAX_SEQUENCES:
+        return (f"  refinement: not computed ({levels + 1} levels give {finer} sequences per state, over the "
+                f"{REFINE_MAX_SEQUENCES} this check allows)")
+    coarse_shape = tuple(max(1, (n + 1) // 2) if n > 1 else 1 for n in scene.spec.grid_shape)
+    grid = scene.grid(coarse_shape)
+    pts = grid.points[grid.mask.ravel()]
+    a = reference_landscape(scene, pts, levels=levels, progress=progress).value
+    b = reference_landscape(scene, pts, levels=levels + 1, progress=progress).value
+    rho = float(stats.spearmanr(a, b).statistic) if np.ptp(a) > 0 and np.ptp(b) > 0 else float("nan")
+    return (f"  refinement {levels} -> {levels + 1} levels on a {'x'.join(map(str, coarse_shape))} grid: "
+            f"max |change| {np.max(np.abs(b - a)):.3f} nats, mean change {np.mean(b - a):+.3f} nats, "
+            f"Spearman {rho:.3f}")
+
+
+class ReferenceEstimator:
+    """The reference as an ordinary estimator (state observation, needs the simulator).
+
+    Presets: ``default`` (scene default levels), ``coarse`` (2 levels), ``fine`` (default + 1 levels).
+    ``landscape(grid)`` gives values with bounds (cached); ``evaluate`` works at arbitrary states.
+    """
+
+    def __init__(self, scene: Scene, *, preset: str = "default", seed: int = 0) -> None:
+        self.scene = scene
+        base = default_levels(scene)
+        self.levels = {"default": base, "coarse": 2, "fine": base + 1}[preset]
+        self.seed = seed
+        self.report: dict[str, float] = {"levels": self.levels}
+
+    def fit(self, context: FitContext) -> None:
+        """Nothing to learn: the reference reads the simulator."""
+
+    def landscape(self, grid: Grid, *, progress: bool = True) -> ReferenceLandscape:
+        land = grid_reference(self.scene, grid, levels=self.levels, seed=self.seed, progress=progress)
+        self.report.update(sequences=land.sequences, reference_seconds=land.seconds, cached=float(land.cached))
+        return land
+
+    def evaluate(self, batch: StateBatch) -> np.ndarray:
+        return reference_landscape(self.scene, batch.states, levels=self.levels, seed=self.seed,
+                                   progress=False).value

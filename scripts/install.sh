@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Install empbench into ./.venv on a fresh Debian/Ubuntu machine, system GL libraries included.
+#   bash scripts/install.sh            # runtime + test dependencies
+# As root, missing system packages are installed with apt-get; otherwise the exact command is printed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PYTHON=${PYTHON:-python3}
+GL_PACKAGES=(libegl1 libgl1-mesa-dri libopengl0 libosmesa6)
+
+missing=()
+for pkg in "${GL_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "installing system GL libraries: ${missing[*]}"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -qq
+    apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+  else
+    echo "empbench renders offscreen and needs these system libraries: ${missing[*]}" >&2
+    echo "install them with:  sudo apt-get install -y ${missing[*]}" >&2
+    exit 1
+  fi
+fi
+
+if [ ! -x .venv/bin/python ]; then
+  "$PYTHON" -m venv .venv
+fi
+# torch==2.13.0 is pinned to the CPU wheel; pip's other choices would pull a multi-GB CUDA build.
+.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]"
+.venv/bin/python -c "import empbench, mujoco; print('empbench', empbench.__version__, '| mujoco', mujoco.__version__, '| MUJOCO_GL =', empbench.GL_BACKEND)"

@@ -1,0 +1,105 @@
+"""Gymnasium envs: registration, check_env in both observation modes, determinism, exact state, real pixels."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import empbench
+from empbench.envs import ENV_IDS, EmpowermentEnv, PixelRenderer
+from empbench.rendering import is_blank
+
+
+@pytest.mark.parametrize("env_id", sorted(ENV_IDS))
+@pytest.mark.parametrize("obs", ["state", "pixels"])
+def test_check_env_passes(env_id, obs):
+    env = gymnasium.make(env_id, obs=obs)
+    try:
+        check_env(env.unwrapped, skip_render_check=True)
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("env_id", sorted(ENV_IDS))
+def test_same_seed_same_rollout(env_id):
+    def rollout(seed):
+        env = gymnasium.make(env_id, obs="state")
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        out = [obs]
+        for _ in range(20):
+            obs, *_ = env.step(env.action_space.sample())
+            out.append(obs)
+        env.close()
+        return np.array(out)
+
+    assert np.array_equal(rollout(3), rollout(3))
+    assert not np.array_equal(rollout(3), rollout(4))
+
+
+def test_pixel_observation_shapes():
+    env = gymnasium.make("empbench/Pendulum-v0", obs="pixels")
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (64, 64, 6) and obs.dtype == np.uint8
+    env.close()
+    env = gymnasium.make("empbench/DoubleTunnel-v0", obs="pixels")
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (64, 64, 3)
+    env.close()
+
+
+def test_frames_are_not_blank_and_depend_on_the_state(pendulum, tunnel):
+    for scene, a, b in ((pendulum, [0.0, 0.0], [2.0, 0.0]), (tunnel, [-5.0, 8.0], [5.0, -8.0])):
+        view = PixelRenderer(scene)
+        try:
+            frames = view.render(np.array([a, b]))
+        finally:
+            view.close()
+        for f in frames:
+            assert not is_blank(f)
+        assert np.abs(frames[0].astype(int) - frames[1].astype(int)).sum() > 1000
+
+
+def test_pendulum_stacked_frames_encode_velocity(pendulum):
+    view = PixelRenderer(pendulum)
+    try:
+        still, moving = view.render(np.array([[1.0, 0.0], [1.0, 5.0]]))
+    finally:
+        view.close()
+    assert np.array_equal(still[..., :3], still[..., 3:])  # at rest both frames agree
+    assert not np.array_equal(moving[..., :3], moving[..., 3:])
+    assert np.array_equal(still[..., 3:], moving[..., 3:])  # the current frame shows the same pose
+
+
+def test_pendulum_rendering_lights_enough_pixels(pendulum):
+    view = PixelRenderer(pendulum)
+    try:
+        frame = view.render(np.array([[0.5, 0.0]]))[0, ..., :3].astype(int)
+    finally:
+        view.close()
+    background = frame[0, 0]
+    lit = np.abs(frame - background).sum(-1) > 60
+    assert lit.mean() > 0.04  # a thick pole and bob, not a 1-px rod
+
+
+def test_set_state_is_exact_and_reset_modes():
+    env = EmpowermentEnv("pendulum", obs="state", reset="start")
+    obs, info = env.reset(seed=0)
+    assert np.allclose(info["state"], [np.pi, 0.0])
+    env.set_state(np.array([0.25, -1.5]))
+    assert np.array_equal(env.get_state(), [0.25, -1.5])
+    env.close()
+
+
+def test_tunnel_goal_gives_reward_and_ends_episode():
+    env = EmpowermentEnv("double_tunnel", obs="state")
+    env.reset(seed=0, options={"state": [0.0, -6.5]})
+    _, reward, terminated, truncated, _ = env.step(np.array([0.0, -1.0], dtype=np.float32))
+    assert reward == 1.0 and terminated and not truncated
+    env.close()
+
+
+def test_gl_backend_selected():
+    assert empbench.GL_BACKEND in ("egl", "osmesa", "glfw", "glx") or empbench.GL_BACKEND is not None
