@@ -31,8 +31,7 @@ def landscape_figure(grid: Grid, panels: dict[str, np.ndarray], *, title: str = 
         extent = [xs[0], xs[-1], ys[0], ys[-1]]
         for ax, (name, values) in zip(axes[0], panels.items()):
             img = np.asarray(values, dtype=float).reshape(shape2).T  # rows = y
-            cmap = plt.get_cmap("RdBu_r" if name == "error" else "viridis").copy()
-            cmap.set_bad("0.6")
+            cmap = plt.get_cmap("RdBu_r" if name == "error" else "viridis").with_extremes(bad="0.6")
             kwargs = {}
             if name == "error":
                 lim = float(np.nanmax(np.abs(img))) if np.isfinite(img).any() else 1.0

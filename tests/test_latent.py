@@ -1,0 +1,178 @@
+"""The latent water-filling estimator plugin (tiny preset: seconds)."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+
+import empbench  # noqa: F401
+from empbench.envs import PixelRenderer
+from empbench.estimator import FitContext, ObservationNotGranted, StateBatch
+from empbench.plugins import get_plugins
+from empbench.scenes import load_scene
+from empbench_latent.estimator import CHECKPOINT, FIGURE, LatentEstimator
+from empbench_latent.presets import PRESETS
+
+
+class ListRecorder:
+    def __init__(self):
+        self.scalars, self.images = [], []
+
+    def log_scalars(self, step, values, *, prefix="train"):
+        self.scalars.append((step, prefix, dict(values)))
+
+    def log_image(self, path, image):
+        self.images.append((path, image))
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    return load_scene("pendulum")
+
+
+@pytest.fixture(scope="module")
+def grid_pixels(pendulum):
+    r = PixelRenderer(pendulum)
+    try:
+        return r.render(pendulum.grid((7, 7)).points)
+    finally:
+        r.close()
+
+
+def pixel_batch(scene, pixels):
+    return StateBatch(scene=scene, observation="pixels", _pixels=pixels)
+
+
+def fit(scene, *, seed=0, work_dir=None, observation="pixels", recorder=None, **overrides):
+    est = LatentEstimator(scene, preset="tiny", seed=seed, observation=observation, **overrides)
+    ctx = FitContext(scene=scene, seed=seed, work_dir=work_dir, progress=False)
+    if recorder is not None:
+        ctx.recorder = recorder
+    est.fit(ctx)
+    return est, ctx
+
+
+@pytest.fixture(scope="module")
+def fitted(pendulum, tmp_path_factory):
+    rec = ListRecorder()
+    work = tmp_path_factory.mktemp("latent")
+    est, ctx = fit(pendulum, work_dir=work, recorder=rec)
+    return est, ctx, rec, work
+
+
+def test_plugin_is_registered():
+    plugins = get_plugins()
+    assert "latent" not in plugins.failures
+    info = plugins.estimator("latent")
+    assert info.observation == "pixels" and not info.needs_simulator
+    assert {"paper", "cpu", "tiny"} <= set(info.presets) and info.default_preset == "cpu"
+    assert plugins.estimator("latent-state").observation == "state"
+
+
+def test_factory_builds_through_plugin_system(pendulum):
+    est = get_plugins().estimator("latent").build(pendulum, preset="tiny", seed=1)
+    assert isinstance(est, LatentEstimator) and est.observation == "pixels"
+
+
+def test_fit_shapes_report_and_logging(fitted, pendulum, grid_pixels):
+    est, ctx, rec, work = fitted
+    values = est.evaluate(pixel_batch(pendulum, grid_pixels))
+    assert values.shape == (49,) and values.dtype == np.float64
+    assert np.all(np.isfinite(values)) and np.all(values >= 0)
+    assert ctx.transitions == PRESETS["tiny"].n_trajectories * PRESETS["tiny"].steps_per_trajectory
+    for key in ("heldout_latent_mse", "heldout_image_mse", "train_steps", "train_seconds"):
+        assert np.isfinite(est.report[key])
+    assert est.report["train_steps"] == PRESETS["tiny"].steps
+    logged = {k for _, prefix, vals in rec.scalars for k in vals if prefix == "train"}
+    assert {"latent/obs", "latent/act", "latent/lat", "latent/org", "latent/reg_z", "latent/reg_b"} <= logged
+    assert rec.images and rec.images[0][0] == "latent/predictions" and rec.images[0][1].ndim == 3
+    assert (work / FIGURE).is_file() and (work / FIGURE).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (work / CHECKPOINT).is_file()
+
+
+def test_pixel_estimator_reads_only_pixels(fitted, pendulum, grid_pixels):
+    est = fitted[0]
+    batch = pixel_batch(pendulum, grid_pixels)
+    with pytest.raises(ObservationNotGranted):
+        batch.states
+    assert len(est.evaluate(batch)) == len(grid_pixels)
+
+
+def test_same_seed_bit_identical_landscape(fitted, pendulum, grid_pixels):
+    again, _ = fit(pendulum)
+    batch = pixel_batch(pendulum, grid_pixels)
+    assert np.array_equal(fitted[0].evaluate(batch), again.evaluate(batch))
+    assert fitted[0].loss_history == again.loss_history
+
+
+def test_loss_decreases(fitted):
+    h = fitted[0].loss_history
+    assert len(h) == PRESETS["tiny"].steps
+    assert np.mean(h[-5:]) < np.mean(h[:5])
+
+
+def test_checkpoint_round_trip_safetensors_only(fitted, pendulum, grid_pixels, tmp_path):
+    est = fitted[0]
+    path = est.save_checkpoint(tmp_path / "c.safetensors")
+    raw = path.read_bytes()
+    header_len = int.from_bytes(raw[:8], "little")
+    header = json.loads(raw[8:8 + header_len])  # a safetensors file: a JSON header then raw tensor bytes
+    assert header["__metadata__"]["estimator"] == "latent"
+    fresh = LatentEstimator(pendulum, preset="tiny", seed=123)
+    batch = pixel_batch(pendulum, grid_pixels)
+    assert not np.array_equal(fresh.evaluate(batch), est.evaluate(batch))
+    fresh.load_checkpoint(path)
+    assert np.array_equal(fresh.evaluate(batch), est.evaluate(batch))
+    wrong = LatentEstimator(pendulum, preset="cpu", seed=0)
+    with pytest.raises(ValueError, match="preset"):
+        wrong.load_checkpoint(path)
+
+
+def test_fit_resumes_from_work_dir(pendulum, grid_pixels, tmp_path):
+    straight, _ = fit(pendulum, steps=12)
+    fit(pendulum, work_dir=tmp_path, steps=6)
+    resumed, _ = fit(pendulum, work_dir=tmp_path, steps=12)
+    assert resumed.report["train_steps"] == 12
+    batch = pixel_batch(pendulum, grid_pixels)
+    assert np.array_equal(resumed.evaluate(batch), straight.evaluate(batch))
+
+
+def test_state_variant(pendulum):
+    est = get_plugins().estimator("latent-state").build(pendulum, preset="tiny", seed=0)
+    est.fit(FitContext(scene=pendulum, seed=0, progress=False))
+    states = pendulum.grid((5, 5)).points
+    v = est.evaluate(StateBatch(scene=pendulum, observation="state", _states=states))
+    assert v.shape == (25,) and np.all(np.isfinite(v)) and np.all(v >= 0)
+    assert "heldout_state_mse" in est.report
+
+
+@pytest.mark.parametrize("preset", ["seed-cpu", "cpu-whiten"])
+def test_variant_presets_take_a_step(pendulum, preset):
+    est = LatentEstimator(pendulum, preset=preset, seed=0)
+    px = np.random.default_rng(0).integers(0, 255, size=(4, 64, 64, 6), dtype=np.uint8)
+    terms = est.model.losses(torch.from_numpy(px), torch.zeros(4, 5), torch.from_numpy(px))
+    terms["loss"].backward()
+    est.optimizer.step()
+    assert np.isfinite(est.evaluate(pixel_batch(pendulum, px))).all()
+
+
+@pytest.mark.skipif(not os.environ.get("EMPBENCH_SLOW"), reason="paper preset (~300M parameters): EMPBENCH_SLOW=1")
+def test_paper_preset_one_step(pendulum):
+    est = LatentEstimator(pendulum, preset="paper", seed=0)
+    assert est.n_parameters > 250_000_000
+    px = np.random.default_rng(0).integers(0, 255, size=(2, 64, 64, 6), dtype=np.uint8)
+    terms = est.model.losses(torch.from_numpy(px), torch.zeros(2, 5), torch.from_numpy(px))
+    terms["loss"].backward()
+    est.optimizer.step()
+    assert np.isfinite(est.evaluate(pixel_batch(pendulum, px))).all()
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_cuda_device(pendulum, grid_pixels):
+    est = LatentEstimator(pendulum, preset="tiny", seed=0, device="cuda")
+    est.fit(FitContext(scene=pendulum, seed=0, device="cuda", progress=False))
+    assert np.isfinite(est.evaluate(pixel_batch(pendulum, grid_pixels))).all()

@@ -1,0 +1,79 @@
+"""Shared metrics: scale-free, mask-respecting, periodic where the state is."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from empbench.metrics import MetricInputs, region_means, score
+
+BUILTIN_ONLY = None
+
+
+def landscape(grid, fn):
+    return fn(grid.points[:, 0], grid.points[:, 1])
+
+
+@pytest.fixture(scope="module")
+def pgrid(pendulum):
+    return pendulum.grid()
+
+
+def test_identical_landscapes_score_perfectly(pendulum, pgrid):
+    ref = landscape(pgrid, lambda t, v: np.cos(t) - 0.01 * v**2)
+    m = score(ref, ref, pgrid, pendulum)
+    assert m["spearman"] == pytest.approx(1) and m["pearson"] == pytest.approx(1)
+    assert m["nrmse_affine"] == pytest.approx(0, abs=1e-12) and m["argmax_error"] == 0 and m["top10_iou"] == 1
+    assert m["mean_signed_error"] == 0
+
+
+def test_headline_metrics_are_invariant_to_affine_rescaling(pendulum, pgrid):
+    rng = np.random.default_rng(0)
+    ref = landscape(pgrid, lambda t, v: np.cos(t) - 0.01 * v**2)
+    est = ref + 0.1 * rng.normal(size=ref.shape)
+    a, b = score(est, ref, pgrid, pendulum), score(7.0 * est + 3.0, ref, pgrid, pendulum)
+    for key in ("spearman", "pearson", "nrmse_affine", "argmax_error", "top10_iou"):
+        assert a[key] == pytest.approx(b[key])
+    assert a["mean_signed_error"] != pytest.approx(b["mean_signed_error"])
+    inverted = score(-est, ref, pgrid, pendulum)
+    assert inverted["spearman"] == pytest.approx(-a["spearman"]) and inverted["spearman"] < 0
+
+
+def test_argmax_error_is_periodic_in_angles(pendulum, pgrid):
+    ref = np.zeros(pgrid.points.shape[0])
+    est = np.zeros_like(ref)
+    theta, vel = pgrid.points[:, 0], pgrid.points[:, 1]
+    ref[(np.isclose(theta, -np.pi)) & (vel == 0)] = 1.0
+    est[(np.isclose(theta, np.pi)) & (vel == 0)] = 1.0
+    m = score(est, ref, pgrid, pendulum)
+    assert m["argmax_error"] == pytest.approx(0.0, abs=1e-12)  # -pi and pi are the same angle
+    assert m["argmax_error_hinge.pos"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_masked_states_do_not_count(tunnel):
+    grid = tunnel.grid()
+    ref = grid.points[:, 0].copy()
+    est = ref.copy()
+    est[~grid.mask.ravel()] = -1e6  # garbage where the ball would be inside a wall
+    assert score(est, ref, grid, tunnel)["spearman"] == pytest.approx(1.0)
+    inputs = MetricInputs.from_landscapes(est, ref, grid, tunnel)
+    assert len(inputs.estimate) == grid.mask.sum()
+
+
+def test_region_means(tunnel):
+    grid = tunnel.grid()
+    values = np.where(tunnel.spec.regions["open_top"].contains(grid.points), 2.0, 1.0)
+    means = region_means(values, grid, tunnel)
+    assert means["open_top"] == 2.0 and means["wide_tunnel"] == 1.0
+
+
+def test_plugin_metrics_are_picked_up(pendulum, pgrid):
+    from empbench.plugins import get_plugins
+
+    system = get_plugins()
+    system._add_metric("always_42", lambda m: 42.0, plugin_name="test")
+    try:
+        ref = landscape(pgrid, lambda t, v: np.cos(t))
+        assert score(ref, ref, pgrid, pendulum)["always_42"] == 42.0
+    finally:
+        del system.metrics["always_42"]

@@ -1,0 +1,76 @@
+"""The Blahut–Arimoto reference: sanity of the landscapes, bounds, determinism, caching."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from empbench.cache import ArrayCache
+from empbench.scenes import load_scene
+from empbench_reference.compute import action_alphabet, default_levels, grid_reference, reference_landscape
+
+
+def test_alphabet_enumerates_every_sequence(pendulum, tunnel):
+    alpha = action_alphabet(pendulum, 3)
+    assert alpha.shape == (243, 5, 1) and len(np.unique(alpha.reshape(243, -1), axis=0)) == 243
+    assert set(np.unique(alpha)) == {-1.0, 0.0, 1.0}
+    assert action_alphabet(tunnel, 2).shape == (1024, 5, 2)
+    assert default_levels(pendulum) == 3 and default_levels(tunnel) == 2
+
+
+def test_pendulum_reference_peaks_upright_and_is_lowest_hanging(data_dir):
+    scene = load_scene(str(data_dir / "pendulum_9x9.xml"))  # the 9 x 9 grid holds theta in {0, +-pi}, vel 0
+    grid = scene.grid()
+    land = grid_reference(scene, grid, progress=False)
+    value = land.value.reshape(grid.shape)
+    theta, vel = grid.axes
+    upright = value[np.argmin(np.abs(theta)), np.argmin(np.abs(vel))]
+    hanging = value[np.argmin(np.abs(theta - np.pi)), np.argmin(np.abs(vel))]
+    rest = value[:, np.argmin(np.abs(vel))]
+    assert upright == rest.max() and hanging == rest.min()
+    assert upright > hanging + 0.2
+    assert np.all(land.lower <= land.value + 1e-12) and np.all(land.value <= land.upper + 1e-12)
+
+
+def test_tunnel_reference_is_lower_inside_the_narrow_tunnel(tunnel):
+    rng = np.random.default_rng(0)
+    narrow = np.column_stack([rng.uniform(-0.5, 0.5, 12), rng.uniform(-3.0, 3.0, 12)])
+    open_space = np.column_stack([rng.uniform(-6.0, 6.0, 12), rng.uniform(6.5, 8.5, 12)])
+    land = reference_landscape(tunnel, np.vstack([narrow, open_space]), progress=False)
+    assert land.value[:12].mean() < land.value[12:].mean() - 0.2
+
+
+def test_reference_is_deterministic(pendulum):
+    states = np.array([[0.3, 1.0], [2.0, -3.0]])
+    a = reference_landscape(pendulum, states, progress=False)
+    b = reference_landscape(pendulum, states, progress=False)
+    assert np.array_equal(a.value, b.value) and np.array_equal(a.lower, b.lower)
+
+
+def test_grid_reference_is_cached_and_a_corrupt_entry_is_recomputed(data_dir, _isolated_cache):
+    scene = load_scene(str(data_dir / "pendulum_9x9.xml"))
+    grid = scene.grid((3, 3))
+    first = grid_reference(scene, grid, progress=False)
+    assert not first.cached
+    second = grid_reference(scene, grid, progress=False)
+    assert second.cached and np.array_equal(first.value, second.value, equal_nan=True)
+    entry = next((_isolated_cache / "reference").glob("*.npz"))
+    entry.write_bytes(entry.read_bytes()[:-20])  # truncate: the recorded digest no longer matches
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        third = grid_reference(scene, grid, progress=False)
+    assert not third.cached and np.array_equal(first.value, third.value, equal_nan=True)
+    assert any("ignoring cache entry" in str(w.message) for w in caught)
+    meta = json.loads(next((_isolated_cache / "reference").glob("*.json")).read_text())
+    assert meta["levels"] == 3 and len(meta["sha256"]) == 64
+
+
+def test_cache_never_trusts_a_file_it_did_not_write(tmp_path):
+    cache = ArrayCache("x", root=tmp_path)
+    cache.put("k", {"a": np.arange(3)})
+    (tmp_path / "x" / "k.npz").write_bytes(b"PK\x03\x04 not ours")
+    with pytest.warns(UserWarning, match="ignoring cache entry"):
+        assert cache.get("k") is None
