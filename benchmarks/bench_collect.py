@@ -1,0 +1,62 @@
+"""Collection throughput against raw mujoco.Renderer on the same scene, same run.
+
+    python benchmarks/bench_collect.py [--scene pendulum] [--trajectories 100] [--steps 20]
+
+Prints rendered frames/s of empbench.collect.collect (physics + random policy + PixelRenderer, every stacked frame
+counted) and of a bare loop (set qpos, mj_forward, update_scene, render) over the same number of frames, and their
+ratio (collection / raw; 1.0 means collection adds no overhead over rendering itself).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import empbench  # noqa: F401  (GL backend before mujoco)
+import mujoco
+import numpy as np
+
+from empbench.collect import collect
+from empbench.scenes import load_scene
+
+
+def raw_renderer_fps(scene, n_frames: int, seed: int = 0) -> float:
+    model = scene.model
+    data = mujoco.MjData(model)
+    renderer = mujoco.Renderer(model, height=64, width=64)
+    camera = scene.spec.camera if scene.spec.camera is not None else -1
+    rng = np.random.default_rng(seed)
+    states = scene.sample_reset(rng, n_frames)
+    try:
+        t = time.perf_counter()
+        for s in states:
+            scene.write_state(data, s)  # set qpos/qvel and mj_forward
+            renderer.update_scene(data, camera=camera)
+            renderer.render()
+        return n_frames / (time.perf_counter() - t)
+    finally:
+        renderer.close()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="pendulum")
+    ap.add_argument("--trajectories", type=int, default=100)
+    ap.add_argument("--steps", type=int, default=20)
+    args = ap.parse_args()
+    scene = load_scene(args.scene)
+    t = time.perf_counter()
+    data = collect(scene, args.trajectories, args.steps, seed=0, progress=False)
+    seconds = time.perf_counter() - t
+    n_frames = data.frames.shape[0] * data.frames.shape[1] * scene.spec.frames
+    coll = n_frames / seconds
+    raw = raw_renderer_fps(scene, n_frames)
+    print(f"scene={scene.name} trajectories={args.trajectories} steps={args.steps} frames/obs={scene.spec.frames}")
+    print(f"collect:          {coll:9.1f} frames/s ({data.transitions} transitions, {seconds:.2f} s, "
+          f"{data.nbytes / 1e6:.1f} MB)")
+    print(f"raw mujoco.Renderer: {raw:9.1f} frames/s")
+    print(f"ratio collect/raw: {coll / raw:.3f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,97 @@
+"""Evaluation speed of the latent estimator: grid states/s, rendering excluded (evaluate() gets pixels).
+
+    python benchmarks/bench_latent_eval.py [--preset cpu] [--scene pendulum] [--n 10000] [--observation pixels]
+
+The network weights do not change the cost, so an unfitted estimator is timed. Target: >= 10,000 states/s for the
+cpu preset on 2 cores.
+
+With ``--fit-seconds S`` it instead fits the preset for S seconds of training and scores the landscape on the
+scene's grid against the local stand-in (exact linearised water-filling in normalised state coordinates,
+:mod:`empbench_latent.standin`): Spearman for both channel spaces, and for the tunnel the mean estimate inside
+the narrow tunnel against open space.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import empbench  # noqa: F401
+import numpy as np
+import torch
+
+from empbench.envs import PixelRenderer
+from empbench.estimator import StateBatch
+from empbench.scenes import load_scene
+from empbench_latent.estimator import LatentEstimator
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="cpu")
+    ap.add_argument("--scene", default="pendulum")
+    ap.add_argument("--n", type=int, default=10_000)
+    ap.add_argument("--observation", default="pixels", choices=["pixels", "state"])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--fit-seconds", type=float, default=None, help="fit, then score against the stand-in")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    scene = load_scene(args.scene)
+    if args.fit_seconds is not None:
+        score(scene, args)
+        return
+    side = int(np.ceil(np.sqrt(args.n)))
+    states = scene.grid((side, side)).points[:args.n] if scene.state_dim == 2 else scene.sample_reset(
+        np.random.default_rng(0), args.n)
+    est = LatentEstimator(scene, preset=args.preset, seed=0, observation=args.observation)
+    if args.observation == "pixels":
+        r = PixelRenderer(scene)
+        t = time.perf_counter()
+        px = r.render(states)
+        render_s = time.perf_counter() - t
+        r.close()
+        batch = StateBatch(scene=scene, observation="pixels", _pixels=px)
+        print(f"rendering (excluded): {len(px) / render_s:.0f} states/s")
+    else:
+        batch = StateBatch(scene=scene, observation="state", _states=states)
+    est.evaluate(StateBatch(scene=scene, observation=batch.observation,
+                            _pixels=batch._pixels[:64] if batch._pixels is not None else None,
+                            _states=batch._states[:64] if batch._states is not None else None))  # warm-up
+    best = np.inf
+    for _ in range(args.repeats):
+        t = time.perf_counter()
+        v = est.evaluate(batch)
+        best = min(best, time.perf_counter() - t)
+    assert np.isfinite(v).all()
+    rate = len(v) / best
+    print(f"latent[{args.preset}] {args.observation} on {scene.name}: {len(v)} states in {best:.3f} s = "
+          f"{rate:.0f} states/s on {torch.get_num_threads()} threads (target 10000: ratio {rate / 10_000:.2f})")
+
+
+def score(scene, args) -> None:
+    from scipy.stats import spearmanr
+
+    from empbench.estimator import FitContext
+    from empbench_latent.standin import linearised_landscape
+
+    grid = scene.grid()
+    pts, mask = grid.points, grid.mask.ravel()
+    ref = linearised_landscape(scene, pts)
+    est = LatentEstimator(scene, preset=args.preset, seed=args.seed, observation=args.observation,
+                          seconds=args.fit_seconds)
+    est.fit(FitContext(scene=scene, seed=args.seed, progress=True))
+    print({k: round(v, 4) for k, v in est.report.items()})
+    for space in ("latent", "output"):
+        v = est.landscape(pts, space=space)
+        rho = spearmanr(v[mask], ref[mask])[0]
+        line = f"space={space}: spearman vs stand-in {rho:+.3f}, mean {v[mask].mean():.3f} nats"
+        regions = scene.spec.regions
+        if "narrow_tunnel" in regions:
+            tunnel = regions["narrow_tunnel"].contains(pts) & mask
+            open_ = (regions["open_top"].contains(pts) | regions["open_bottom"].contains(pts)) & mask
+            line += f"; narrow tunnel {v[tunnel].mean():.3f} vs open {v[open_].mean():.3f} nats"
+        print(line)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,173 @@
+"""Experience collection: random-policy trajectories from random resets, stored compactly.
+
+``collect(scene, n_trajectories, steps_per_trajectory, seed=0)`` runs a uniform random policy (actions uniform in
+the declared bounds) from ``scene.sample_reset`` starts, all trajectories stepped together through
+``scene.rollout`` (multi-threaded C). Each trajectory step is stored once: the raw state, and (with
+``pixels=True``) the rendered observation as uint8, exactly as :class:`~empbench.envs.PixelRenderer` renders it.
+Optional Gaussian *process noise* (``process_noise``, a standard deviation in the normalised state space) is added
+to the state after every control step, so that the data carry real stochasticity.
+
+Training tuples (S_t, a_t .. a_{t+k-1}, S_{t+k}) are never materialised: :meth:`Dataset.windows` returns a
+:class:`Windows` whose arrays are strided *views* into the trajectory buffers, and :meth:`Windows.sample`
+gathers one batch of tuples as torch tensors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+from empbench.scene import Scene
+
+__all__ = ["Dataset", "Windows", "collect"]
+
+
+@dataclasses.dataclass
+class Dataset:
+    """Trajectories of one scene. ``states`` (n, T+1, d) raw; ``actions`` (n, T, nu); ``frames`` (n, T+1, H, W, C)
+    uint8 or None when collected without pixels. ``transitions`` = n * T env steps."""
+
+    scene_name: str
+    states: np.ndarray
+    actions: np.ndarray
+    frames: np.ndarray | None
+    seed: int
+    process_noise: float = 0.0
+
+    @property
+    def n_trajectories(self) -> int:
+        return int(self.states.shape[0])
+
+    @property
+    def steps_per_trajectory(self) -> int:
+        return int(self.actions.shape[1])
+
+    @property
+    def transitions(self) -> int:
+        return self.n_trajectories * self.steps_per_trajectory
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.states.nbytes + self.actions.nbytes + (0 if self.frames is None else self.frames.nbytes))
+
+    def windows(self, k: int, trajectories: np.ndarray | slice | None = None) -> "Windows":
+        """All k-step windows (as views) of the given trajectories (default all; a slice keeps them views)."""
+        k = int(k)
+        if not 1 <= k <= self.steps_per_trajectory:
+            raise ValueError(f"k must be in [1, {self.steps_per_trajectory}] (the trajectory length); got {k}")
+        sel = slice(None) if trajectories is None else trajectories
+        if not isinstance(sel, slice):
+            raise TypeError("trajectories must be a slice (fancy indexing would copy the frames)")
+        n_t = self.steps_per_trajectory + 1 - k  # window starts per trajectory
+        states, actions = self.states[sel], self.actions[sel]
+        # (n, T-k+1, k, nu) view: sliding_window_view puts the window axis last, move it next to time
+        act = np.moveaxis(sliding_window_view(actions, k, axis=1), -1, 2)[:, :n_t]
+        frames = self.frames[sel] if self.frames is not None else None
+        return Windows(
+            k=k,
+            states_t=states[:, :n_t],
+            states_tk=states[:, k:],
+            actions=act,
+            frames_t=None if frames is None else frames[:, :n_t],
+            frames_tk=None if frames is None else frames[:, k:],
+        )
+
+
+@dataclasses.dataclass
+class Windows:
+    """k-step training tuples as views: index (trajectory i, start t) gives S_t = frames_t[i, t],
+    a = actions[i, t] (k, nu), S_{t+k} = frames_tk[i, t] (and the raw states_t / states_tk)."""
+
+    k: int
+    states_t: np.ndarray
+    states_tk: np.ndarray
+    actions: np.ndarray
+    frames_t: np.ndarray | None
+    frames_tk: np.ndarray | None
+
+    def __len__(self) -> int:
+        return int(self.states_t.shape[0] * self.states_t.shape[1])
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return tuple(self.states_t.shape[:2])  # type: ignore[return-value]
+
+    def index(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flat window indices -> (trajectory, start) index arrays."""
+        return np.divmod(np.asarray(flat, dtype=np.int64), self.states_t.shape[1])
+
+    def gather(self, flat: np.ndarray, *, device: Any = "cpu", pixels: bool = True) -> dict[str, Any]:
+        """One batch of tuples (copies only the batch) as torch tensors: ``actions`` (B, k*nu) float32,
+        ``states_t``/``states_tk`` (B, d) float64 raw, and with pixels ``frames_t``/``frames_tk`` (B, H, W, C) uint8."""
+        import torch
+
+        i, t = self.index(flat)
+        out: dict[str, Any] = {
+            "actions": torch.from_numpy(np.ascontiguousarray(self.actions[i, t]).reshape(len(i), -1)
+                                        .astype(np.float32)).to(device),
+            "states_t": torch.from_numpy(np.ascontiguousarray(self.states_t[i, t])).to(device),
+            "states_tk": torch.from_numpy(np.ascontiguousarray(self.states_tk[i, t])).to(device),
+        }
+        if pixels and self.frames_t is not None:
+            out["frames_t"] = torch.from_numpy(self.frames_t[i, t]).to(device)
+            out["frames_tk"] = torch.from_numpy(self.frames_tk[i, t]).to(device)
+        return out
+
+    def sample(self, rng: np.random.Generator, batch_size: int, **kwargs: Any) -> dict[str, Any]:
+        """A uniformly random batch of tuples (with replacement), drawn from ``rng``."""
+        return self.gather(rng.integers(0, len(self), size=batch_size), **kwargs)
+
+
+def collect(scene: Scene, n_trajectories: int, steps_per_trajectory: int, *, seed: int = 0, pixels: bool = True,
+            progress: bool = True, process_noise: float = 0.0, render_size: int | None = None) -> Dataset:
+    """Collect ``n_trajectories`` random-policy trajectories of ``steps_per_trajectory`` control steps each.
+
+    Seeded: the same (scene, sizes, seed, process_noise) gives identical states, actions and frames.
+    ``process_noise`` is a standard deviation in the normalised state space (raw noise = it * state_scale),
+    added after every control step. Renderers are closed before returning.
+    """
+    from tqdm.auto import tqdm
+
+    n, T = int(n_trajectories), int(steps_per_trajectory)
+    if n < 1 or T < 1:
+        raise ValueError(f"need at least one trajectory of at least one step; got {n} x {T}")
+    if process_noise < 0 or not np.isfinite(process_noise):
+        raise ValueError(f"process_noise must be a finite standard deviation >= 0; got {process_noise}")
+    rng = np.random.default_rng(seed)
+    spec = scene.spec
+    d, nu = scene.state_dim, scene.nu
+    states = np.empty((n, T + 1, d))
+    states[:, 0] = scene.sample_reset(rng, n)
+    actions = rng.uniform(spec.action_low, spec.action_high, size=(n, T, nu))
+    noise = rng.standard_normal((n, T, d)) * (process_noise * spec.state_scale) if process_noise > 0 else None
+
+    renderer = None
+    frames = None
+    try:
+        if pixels:
+            from empbench.envs import IMAGE_SIZE, PixelRenderer
+
+            renderer = PixelRenderer(scene, size=render_size or IMAGE_SIZE)
+            frames = np.empty((n, T + 1) + renderer.shape, dtype=np.uint8)
+        bar = tqdm(total=n * T, desc=f"collect {scene.name}", unit="step", disable=not progress, leave=False)
+        with bar:
+            for t in range(T):  # all trajectories advance together, one control step at a time
+                nxt = scene.rollout(states[:, t], actions[:, t:t + 1])
+                if noise is not None:
+                    nxt = nxt + noise[:, t]
+                states[:, t + 1] = nxt
+                bar.update(n)
+            if renderer is not None:
+                bar.reset(total=n)
+                bar.set_description(f"render {scene.name}")
+                for i in range(n):
+                    frames[i] = renderer.render(states[i])
+                    bar.update(1)
+    finally:
+        if renderer is not None:
+            renderer.close()
+    return Dataset(scene_name=scene.name, states=states, actions=actions, frames=frames, seed=int(seed),
+                   process_noise=float(process_noise))

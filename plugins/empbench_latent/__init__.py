@@ -1,0 +1,47 @@
+"""empbench plugin ``latent``: latent water-filling empowerment (Zhao, Tiomkin & Abbeel 2019).
+
+Registers two estimators through the public ``register_estimators`` hook, as any third-party plugin would:
+
+* ``latent`` (observation="pixels"): CNN encoder of the stacked frames -> z, MLP encoder of the k-step action
+  sequence -> b, MLP z -> A(z) (d_z x d_b), image and action decoders, trained with the seed's loss; E(s) is the
+  Gaussian water-filling capacity of A(z(s)), in nats.
+* ``latent-state`` (observation="state"): the same model with MLP encoder/decoder of the raw state.
+
+Presets: see :mod:`empbench_latent.presets` (``paper``, ``cpu`` (default), ``seed-cpu``, ``cpu-whiten``, ``tiny``).
+"""
+
+from __future__ import annotations
+
+import empbench
+from empbench_latent.presets import DEFAULT_PRESET, PRESETS
+
+__all__ = ["register_estimators", "LatentEstimator"]
+
+
+def __getattr__(name: str):  # lazy: importing the plugin for listing does not import torch
+    if name == "LatentEstimator":
+        from empbench_latent.estimator import LatentEstimator
+
+        return LatentEstimator
+    raise AttributeError(name)
+
+
+def _factory(observation: str):
+    def factory(scene, *, preset: str = DEFAULT_PRESET, seed: int = 0, device: str = "cpu"):
+        from empbench_latent.estimator import LatentEstimator
+
+        return LatentEstimator(scene, preset=preset, seed=seed, device=device, observation=observation)
+
+    factory.__name__ = f"latent_{observation}_factory"
+    return factory
+
+
+@empbench.hookimpl
+def register_estimators(register) -> None:
+    register("latent", _factory("pixels"), observation="pixels", needs_simulator=False, presets=tuple(PRESETS),
+             default_preset=DEFAULT_PRESET,
+             description="latent water-filling from pixels (Zhao, Tiomkin & Abbeel 2019): CNN z, linear-in-action "
+                         "latent dynamics A(z) b, Gaussian channel capacity of A(z), nats")
+    register("latent-state", _factory("state"), observation="state", needs_simulator=False, presets=tuple(PRESETS),
+             default_preset=DEFAULT_PRESET,
+             description="latent water-filling from the raw state (MLP encoder), same model and loss as 'latent'")

@@ -1,0 +1,371 @@
+"""The latent water-filling estimator (Zhao, Tiomkin & Abbeel 2019): fit, evaluate, checkpoints, diagnostics."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from empbench.channel import gaussian_capacity
+from empbench.estimator import FitContext, NullRecorder, StateBatch
+from empbench.scene import Scene
+from empbench_latent.model import LatentModel, StateFeatures
+from empbench_latent.presets import Preset, get_preset
+
+CHECKPOINT = "latent_checkpoint.safetensors"
+FIGURE = "latent_predictions.png"
+FORMAT_VERSION = "1"
+
+torch.set_flush_denormal(True)  # denormals slowed CPU training 3x (GUIDE section 4)
+
+
+class LatentEstimator:
+    """Latent empowerment: E(s) = Gaussian water-filling capacity of the learned A(z(s)) (nats).
+
+    ``observation`` "pixels" (default, the seed) or "state". After :meth:`fit`, :attr:`report` holds held-out
+    prediction errors and training statistics (for metrics.json).
+    """
+
+    def __init__(self, scene: Scene, *, preset: str | Preset = "cpu", seed: int = 0, device: str = "cpu",
+                 observation: str = "pixels", **overrides: Any) -> None:
+        self.scene = scene
+        self.preset = get_preset(preset, **overrides) if isinstance(preset, str) else preset
+        self.seed = int(seed)
+        self.device = torch.device(device)
+        self.observation = observation
+        self.report: dict[str, float] = {}
+        self.loss_history: list[float] = []
+        self.on_step: Any = None  # optional callable(step) run after every step (development hooks)
+        torch.manual_seed(self.seed)
+        spec = scene.spec
+        obs_shape = None
+        if observation == "pixels":
+            from empbench.envs import IMAGE_SIZE
+
+            obs_shape = (IMAGE_SIZE, IMAGE_SIZE, 3 * spec.frames)
+        self.model = LatentModel(self.preset, observation=observation, action_dim=scene.action_dim,
+                                 action_low=spec.action_low, action_high=spec.action_high, obs_shape=obs_shape,
+                                 state_features=StateFeatures(spec.state_scale, spec.state_wrap)).to(self.device)
+        if observation == "state":
+            self.model.features.scale = self.model.features.scale.to(self.device)
+            self.model.features.wrap = self.model.features.wrap.to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.preset.lr)
+
+    # -------------------------------------------------------------------------------------------- info
+    @property
+    def n_parameters(self) -> int:
+        return sum(p.numel() for p in self.model.parameters())
+
+    def power(self) -> float:
+        P = self.preset.power
+        if P == "scene":
+            return float(self.scene.spec.power)
+        if P == "mean_b2":
+            return float(self.model.b2_mean)
+        return float(P)
+
+    # --------------------------------------------------------------------------------------- training
+    def _batch(self, windows: Any, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        b = windows.sample(rng, self.preset.batch_size, device=self.device, pixels=self.observation == "pixels")
+        if self.observation == "pixels":
+            return b["frames_t"], b["actions"], b["frames_tk"]
+        return b["states_t"], b["actions"], b["states_tk"]
+
+    def fit(self, context: FitContext) -> None:
+        from tqdm.auto import tqdm
+
+        from empbench.collect import collect
+
+        p = self.preset
+        torch.manual_seed(self.seed)
+        rng = np.random.default_rng(self.seed)
+        t0 = time.perf_counter()
+        data = collect(self.scene, p.n_trajectories, p.steps_per_trajectory, seed=self.seed,
+                       pixels=self.observation == "pixels", progress=context.progress,
+                       process_noise=p.process_noise)
+        context.count_transitions(data.transitions)
+        collect_seconds = time.perf_counter() - t0
+        n_hold = max(1, int(round(p.heldout_fraction * data.n_trajectories)))
+        n_train = data.n_trajectories - n_hold
+        if n_train < 1:
+            raise ValueError(f"preset {p.name!r} collects too few trajectories to hold some out")
+        k = self.scene.horizon
+        train = data.windows(k, slice(0, n_train))
+        held = data.windows(k, slice(n_train, None))
+        self._heldout = held
+
+        ckpt = Path(context.work_dir) / CHECKPOINT if context.work_dir is not None else None
+        train_seconds = 0.0
+        if ckpt is not None and ckpt.is_file():
+            meta = self.load_checkpoint(ckpt, optimizer=True)
+            rng.bit_generator.state = json.loads(meta["numpy_rng"])
+            train_seconds = float(meta.get("train_seconds", 0.0))
+            self.loss_history = json.loads(meta.get("loss_history", "[]"))
+        step = int(self.model.steps_done)
+        recorder = context.recorder or NullRecorder()
+        self.model.train()
+        start = time.perf_counter() - train_seconds
+        bar = tqdm(total=p.steps, initial=step, desc=f"latent[{p.name}] {self.scene.name}", unit="step",
+                   disable=not context.progress, leave=False)
+        last_ckpt = step
+        with bar:
+            while step < p.steps and (p.seconds is None or time.perf_counter() - start < p.seconds):
+                obs_t, actions, obs_tk = self._batch(train, rng)
+                terms = self.model.losses(obs_t, actions, obs_tk)
+                self.optimizer.zero_grad(set_to_none=True)
+                terms["loss"].backward()
+                self.optimizer.step()
+                with torch.no_grad():
+                    m = min(step, 999) / (min(step, 999) + 1)
+                    self.model.b2_mean.mul_(m).add_((1 - m) * terms["b2"])
+                step += 1
+                self.model.steps_done.fill_(step)
+                loss = float(terms["loss"].detach())
+                if not math.isfinite(loss):
+                    raise FloatingPointError(f"latent[{p.name}]: the training loss became {loss} at step {step}")
+                self.loss_history.append(loss)
+                bar.update(1)
+                if self.on_step is not None:
+                    self.on_step(step)
+                if step % p.log_every == 0 or step == p.steps:
+                    vals = {name: float(v.detach()) for name, v in terms.items()}
+                    recorder.log_scalars(step, {f"latent/{n}": v for n, v in vals.items()}, prefix="train")
+                    bar.set_postfix({n: f"{vals[n]:.3g}" for n in ("loss", "obs", "act", "lat", "org")})
+                if ckpt is not None and step - last_ckpt >= p.checkpoint_every:
+                    self._save_training(ckpt, rng, time.perf_counter() - start)
+                    last_ckpt = step
+        train_seconds = time.perf_counter() - start
+        if ckpt is not None:
+            self._save_training(ckpt, rng, train_seconds)
+        self.model.eval()
+        self.report = {
+            "train_steps": float(step),
+            "train_seconds": float(train_seconds),
+            "collect_seconds": float(collect_seconds),
+            "transitions": float(data.transitions),
+            "n_parameters": float(self.n_parameters),
+            "final_loss": float(np.mean(self.loss_history[-20:])) if self.loss_history else float("nan"),
+            "power": self.power(),
+            **self.heldout_errors(held),
+        }
+        try:
+            img = self.prediction_figure(path=Path(context.work_dir) / FIGURE if context.work_dir else None)
+            recorder.log_image("latent/predictions", img)
+        except Exception as exc:  # a diagnostic must never sink a fit (e.g. no GL backend)
+            self.report["figure_error"] = float("nan")
+            context.extras.setdefault("latent_figure_error", repr(exc))
+
+    # ------------------------------------------------------------------------------------- evaluation
+    @torch.no_grad()
+    def heldout_errors(self, held: Any, *, n_max: int = 2048) -> dict[str, float]:
+        """Prediction errors on held-out tuples: latent MSE (per component, and relative to the latent's variance)
+        and image MSE (per pixel, [0, 1] units) of the decoded prediction dec(A(z_t) b (+ c)) against S_{t+k}."""
+        self.model.eval()
+        n = min(len(held), n_max)
+        idx = np.linspace(0, len(held) - 1, n).astype(np.int64)
+        lat, img, rec, zs = [], [], [], []
+        for chunk in np.array_split(idx, max(1, n // 512)):
+            b = held.gather(chunk, device=self.device, pixels=self.observation == "pixels")
+            o_t, o_tk = (b["frames_t"], b["frames_tk"]) if self.observation == "pixels" else (b["states_t"],
+                                                                                              b["states_tk"])
+            x_t, x_tk = self.model.prep(o_t), self.model.prep(o_tk)
+            z_t, z_tk = self.model.encode(x_t), self.model.encode(x_tk)
+            A, c, _ = self.model.transition(z_t)
+            pred = self.model.predict(A, self.model.encode_actions(b["actions"]), c)
+            lat.append((z_tk - pred).pow(2).mean(1))
+            img.append((self.model.decode(pred) - x_tk).pow(2).flatten(1).mean(1))
+            rec.append((self.model.decode(z_t) - x_t).pow(2).flatten(1).mean(1))
+            zs.append(z_tk)
+        z = torch.cat(zs)
+        lat_mse = float(torch.cat(lat).mean())
+        key = "image" if self.observation == "pixels" else "state"
+        return {
+            "heldout_latent_mse": lat_mse,
+            "heldout_latent_rel_mse": lat_mse / max(float(z.var(0).mean()), 1e-12),
+            f"heldout_{key}_mse": float(torch.cat(img).mean()),
+            f"heldout_{key}_recon_mse": float(torch.cat(rec).mean()),
+        }
+
+    @torch.no_grad()
+    def evaluate(self, batch: StateBatch, *, space: str | None = None) -> np.ndarray:
+        """(n,) empowerment in nats: water-filling on A(z(s)) with the preset's power and noise."""
+        self.model.eval()
+        obs = batch.pixels if self.observation == "pixels" else batch.states
+        n = len(obs)
+        out = np.empty(n)
+        space = space or self.preset.space
+        P = self.power()
+        N = self.preset.output_noise if space == "output" else self.preset.noise
+        for s in range(0, n, self.preset.eval_chunk):
+            chunk = torch.from_numpy(np.ascontiguousarray(obs[s:s + self.preset.eval_chunk])).to(self.device)
+            A = self.model.channel(self.model.prep(chunk), space=space).double()
+            if A.shape[-2] > A.shape[-1]:  # water-filling needs only the Gram matrix: (n, d_b, d_b)
+                A = torch.diag_embed(torch.linalg.eigvalsh(A.transpose(-1, -2) @ A).clamp_min(0).sqrt())
+            out[s:s + len(A)] = gaussian_capacity(A.cpu().numpy(), P, N)
+        return np.maximum(np.nan_to_num(out, nan=0.0, posinf=0.0), 0.0)
+
+    def landscape(self, raw_states: np.ndarray, **kwargs: Any) -> np.ndarray:
+        """Convenience for development: render (if pixels) and evaluate raw states."""
+        if self.observation == "pixels":
+            from empbench.envs import PixelRenderer
+
+            r = PixelRenderer(self.scene)
+            try:
+                px = r.render(raw_states)
+            finally:
+                r.close()
+            return self.evaluate(StateBatch(scene=self.scene, observation="pixels", _pixels=px), **kwargs)
+        return self.evaluate(StateBatch(scene=self.scene, observation="state", _states=np.asarray(raw_states)),
+                             **kwargs)
+
+    # -------------------------------------------------------------------------------------- diagnostics
+    @torch.no_grad()
+    def prediction_figure(self, start: np.ndarray | None = None, action_sequences: np.ndarray | None = None, *,
+                          path: str | Path | None = None) -> np.ndarray:
+        """Seed Fig. 3: from one start, three action sequences; decoded latent predictions beside the true frames
+        at t+k. Returns an RGB uint8 image (and writes a PNG to ``path`` if given)."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from empbench.envs import PixelRenderer
+
+        scene, k, nu = self.scene, self.scene.horizon, self.scene.nu
+        spec = scene.spec
+        if start is None:
+            start = np.array(spec.start, dtype=np.float64)
+            if scene.name == "pendulum" or "pendulum" in scene.name:
+                start = np.array([0.5, 0.0])  # slightly off upright: gravity, torque and drift all show
+        if action_sequences is None:
+            lo, hi = spec.action_low, spec.action_high
+            action_sequences = np.stack([np.broadcast_to(v, (k, nu)) for v in (lo, (lo + hi) / 2, hi)])
+        action_sequences = np.asarray(action_sequences, dtype=np.float64).reshape(-1, k, nu)
+        m = len(action_sequences)
+        finals = scene.rollout(np.repeat(start[None], m, 0), action_sequences)
+        r = PixelRenderer(scene)
+        try:
+            px_start = r.render(start[None])
+            px_true = r.render(finals)
+        finally:
+            r.close()
+        self.model.eval()
+        if self.observation == "pixels":
+            x0 = self.model.prep(torch.from_numpy(px_start).to(self.device))
+            x_true = self.model.prep(torch.from_numpy(px_true).to(self.device))
+        else:
+            x0 = self.model.prep(torch.from_numpy(start[None]).to(self.device))
+        z0 = self.model.encode(x0).repeat(m, 1)
+        A, c, _ = self.model.transition(z0)
+        acts = torch.from_numpy(action_sequences.reshape(m, -1).astype(np.float32)).to(self.device)
+        pred = self.model.decode(self.model.predict(A, self.model.encode_actions(acts), c))
+        if self.observation == "pixels":
+            pred_img = pred[:, -3:].permute(0, 2, 3, 1).cpu().numpy()
+            true_img = x_true[:, -3:].permute(0, 2, 3, 1).cpu().numpy()
+        else:  # decode to a state and render it
+            r = PixelRenderer(scene)
+            try:
+                pred_img = r.render(self.model.features.inverse(pred).double().cpu().numpy())[..., -3:] / 255.0
+            finally:
+                r.close()
+            true_img = px_true[..., -3:] / 255.0
+        fig, axes = plt.subplots(2, m + 1, figsize=(2.2 * (m + 1), 4.6), dpi=80)
+        axes[0, 0].imshow(px_start[0, ..., -3:])
+        axes[0, 0].set_title("S_t")
+        axes[1, 0].axis("off")
+        for j in range(m):
+            label = np.array2string(action_sequences[j, :, 0] if nu == 1 else action_sequences[j, 0], precision=1)
+            axes[0, j + 1].imshow(np.clip(true_img[j], 0, 1))
+            axes[0, j + 1].set_title(f"true S_t+k\na={label}", fontsize=8)
+            axes[1, j + 1].imshow(np.clip(pred_img[j], 0, 1))
+            axes[1, j + 1].set_title("dec(A(z)b)", fontsize=8)
+        for ax in axes.ravel():
+            ax.set_xticks([])
+            ax.set_yticks([])
+        fig.suptitle(f"latent predictions, {scene.name}, k={k}", fontsize=9)
+        fig.tight_layout()
+        fig.canvas.draw()
+        img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+        if path is not None:
+            import io
+
+            from empbench.atomic import write_bytes
+
+            buf = io.BytesIO()
+            fig.savefig(buf, format="png")
+            write_bytes(path, buf.getvalue())
+        plt.close(fig)
+        return img
+
+    # -------------------------------------------------------------------------------------- checkpoints
+    def _tensors(self, optimizer: bool) -> dict[str, torch.Tensor]:
+        t = {f"model/{k}": v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
+        if optimizer:
+            st = self.optimizer.state_dict()
+            for i, s in st["state"].items():
+                for name, v in s.items():
+                    t[f"opt/{i}/{name}"] = torch.as_tensor(v).detach().cpu().contiguous()
+        t["torch_rng"] = torch.get_rng_state()
+        return t
+
+    def _metadata(self) -> dict[str, str]:
+        return {"format": FORMAT_VERSION, "estimator": "latent", "observation": self.observation,
+                "preset": json.dumps(dataclasses.asdict(self.preset)), "scene": self.scene.name,
+                "scene_hash": self.scene.content_hash, "seed": str(self.seed)}
+
+    def save_checkpoint(self, path: str | Path, *, optimizer: bool = True, extra: dict[str, str] | None = None
+                        ) -> Path:
+        """Write model (and optimizer) state atomically as safetensors (no pickle)."""
+        from safetensors.torch import save
+
+        from empbench.atomic import write_bytes
+
+        meta = self._metadata()
+        meta.update(extra or {})
+        return write_bytes(path, save(self._tensors(optimizer), metadata=meta))
+
+    def _save_training(self, path: Path, rng: np.random.Generator, seconds: float) -> None:
+        self.save_checkpoint(path, extra={"numpy_rng": json.dumps(rng.bit_generator.state),
+                                          "train_seconds": repr(seconds),
+                                          "loss_history": json.dumps(self.loss_history)})
+
+    def load_checkpoint(self, path: str | Path, *, optimizer: bool = False) -> dict[str, str]:
+        """Load a checkpoint written by :meth:`save_checkpoint` (safetensors only). Returns its metadata."""
+        from safetensors import safe_open
+
+        with safe_open(str(path), framework="pt", device="cpu") as f:
+            meta = dict(f.metadata() or {})
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
+        if meta.get("estimator") != "latent" or meta.get("observation") != self.observation:
+            raise ValueError(f"{path}: not a latent[{self.observation}] checkpoint (metadata {meta.get('estimator')!r}"
+                             f"/{meta.get('observation')!r})")
+        saved = json.loads(meta["preset"])
+        mine = json.loads(json.dumps(dataclasses.asdict(self.preset)))
+        arch = ("pool", "conv", "seed_conv", "d_z", "d_b", "act_enc", "act_dec", "a_net", "state_hidden", "offset",
+                "cov")
+        bad = [a for a in arch if saved.get(a) != mine.get(a)]
+        if bad:
+            raise ValueError(f"{path}: checkpoint was written by preset {saved.get('name')!r}, whose {bad} differ "
+                             f"from preset {self.preset.name!r}; load it with the same preset")
+        sd = {k.removeprefix("model/"): v for k, v in tensors.items() if k.startswith("model/")}
+        self.model.load_state_dict(sd)
+        if optimizer and any(k.startswith("opt/") for k in tensors):
+            st = self.optimizer.state_dict()
+            state: dict[int, dict[str, torch.Tensor]] = {}
+            for key, v in tensors.items():
+                if key.startswith("opt/"):
+                    _, i, name = key.split("/", 2)
+                    state.setdefault(int(i), {})[name] = v.to(self.device) if name != "step" else v
+            st["state"] = state
+            self.optimizer.load_state_dict(st)
+        if "torch_rng" in tensors:
+            torch.set_rng_state(tensors["torch_rng"])
+        self.model.eval()
+        return meta
+

@@ -1,0 +1,280 @@
+"""The networks of the latent water-filling estimator (seed: Zhao, Tiomkin & Abbeel 2019, appendix).
+
+enc(S) -> z;  enc_b(a_t..a_{t+k-1}) -> b;  z -> (A(z) in R^{d_z x d_b}, optional offset c(z), optional residual
+covariance factor L(z));  dec(z) -> S;  dec_b(b) -> a.  The predicted future latent is A(z_t) b (+ c(z_t)) and the
+predicted future observation dec(A(z_t) b (+ c(z_t))).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch import nn
+
+from empbench_latent.presets import Preset
+
+
+def mlp(sizes: list[int], *, last_act: bool = False) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2 or last_act:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class PixelEncoder(nn.Module):
+    """uint8 (B, H, W, C) frames -> z (B, d_z). Seed layout: 4x4 stride-2 convs, no padding, z = flattened output."""
+
+    def __init__(self, p: Preset, channels: int, size: int) -> None:
+        super().__init__()
+        self.pool = p.pool
+        layers: list[nn.Module] = []
+        c, s = channels, size // p.pool
+        for w in p.conv:
+            layers += [nn.Conv2d(c, w, 4, 2, 0 if p.seed_conv else 1), nn.ReLU()]
+            s = (s - 4) // 2 + 1 if p.seed_conv else s // 2
+            c = w
+        self.convs = nn.Sequential(*layers)
+        flat = c * s * s
+        if p.seed_conv and flat == p.d_z:
+            self.head: nn.Module = nn.Identity()
+        else:
+            self.head = nn.Linear(flat, p.d_z)
+
+    def prep(self, frames: torch.Tensor) -> torch.Tensor:
+        """uint8 (B, H, W, C) -> float (B, C, H/pool, W/pool) in [0, 1]; also the reconstruction target."""
+        p = self.pool
+        if p == 1:
+            return frames.permute(0, 3, 1, 2).float().div_(255.0)
+        B, H, W, C = frames.shape
+        # pool in int16 before converting to float: ~2x faster than float avg_pool2d on full-size frames
+        x = frames.reshape(B, H // p, p, W // p, p * C).to(torch.int16)
+        x = x[:, :, 0] + x[:, :, 1] if p == 2 else x.sum(2, dtype=torch.int16)
+        x = x.view(B, H // p, W // p, p, C)
+        x = x[:, :, :, 0] + x[:, :, :, 1] if p == 2 else x.sum(3, dtype=torch.int16)
+        return x.permute(0, 3, 1, 2).float().mul_(1.0 / (255.0 * p * p))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.convs(x).flatten(1))
+
+
+class PixelDecoder(nn.Module):
+    """z -> image (B, C, H/pool, W/pool) in [0, 1] (sigmoid)."""
+
+    def __init__(self, p: Preset, channels: int, size: int) -> None:
+        super().__init__()
+        s = size // p.pool
+        if p.seed_conv:  # the seed's deconv stack: 1024 -> 1x1 -> 5 -> 13 -> 30 -> 64
+            self.base = (1024, 1, 1)
+            self.fc = nn.Sequential(nn.Linear(p.d_z, 1024), nn.ReLU())
+            ws, ks = [128, 64, 32], [5, 5, 6, 6]
+            layers: list[nn.Module] = []
+            c = 1024
+            for w, k in zip(ws, ks):
+                layers += [nn.ConvTranspose2d(c, w, k, 2), nn.ReLU()]
+                c = w
+            layers.append(nn.ConvTranspose2d(c, channels, ks[-1], 2))
+            self.deconvs = nn.Sequential(*layers)
+            if s != 64:
+                raise ValueError("the seed's decoder produces 64x64 images; use pool=1")
+        else:
+            n = len(p.conv)
+            s0 = s // 2 ** n
+            self.base = (p.conv[-1], s0, s0)
+            self.fc = nn.Sequential(nn.Linear(p.d_z, int(np.prod(self.base))), nn.ReLU())
+            layers = []
+            widths = list(reversed(p.conv))
+            for i in range(n):
+                out = widths[i + 1] if i + 1 < n else channels
+                layers.append(nn.ConvTranspose2d(widths[i], out, 4, 2, 1))
+                if i + 1 < n:
+                    layers.append(nn.ReLU())
+            self.deconvs = nn.Sequential(*layers)
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.deconvs(self.fc(z).view(-1, *self.base)))
+
+
+class StateFeatures:
+    """Raw states <-> network features: (cos, sin) for wrapped angles, raw/scale otherwise."""
+
+    def __init__(self, scale: np.ndarray, wrap: np.ndarray) -> None:
+        self.scale = torch.as_tensor(np.asarray(scale, dtype=np.float32))
+        self.wrap = torch.as_tensor(np.asarray(wrap).astype(bool))
+        self.dim = int(len(scale) + self.wrap.sum())
+
+    def __call__(self, raw: torch.Tensor) -> torch.Tensor:
+        raw = raw.float()
+        parts = []
+        for i in range(raw.shape[-1]):
+            if self.wrap[i]:
+                parts += [torch.cos(raw[..., i]), torch.sin(raw[..., i])]
+            else:
+                parts.append(raw[..., i] / self.scale[i])
+        return torch.stack(parts, dim=-1)
+
+    def inverse(self, feat: torch.Tensor) -> torch.Tensor:
+        out, j = [], 0
+        for i in range(len(self.scale)):
+            if self.wrap[i]:
+                out.append(torch.atan2(feat[..., j + 1], feat[..., j]))
+                j += 2
+            else:
+                out.append(feat[..., j] * self.scale[i])
+                j += 1
+        return torch.stack(out, dim=-1)
+
+
+class LatentModel(nn.Module):
+    """All networks of the estimator. ``observation`` is "pixels" (frames (B, H, W, C) uint8) or "state"."""
+
+    def __init__(self, p: Preset, *, observation: str, action_dim: int, action_low: np.ndarray,
+                 action_high: np.ndarray, obs_shape: tuple[int, ...] | None = None,
+                 state_features: StateFeatures | None = None) -> None:
+        super().__init__()
+        self.p = p
+        self.observation = observation
+        self.d_z, self.d_b = p.d_z, p.d_b
+        if observation == "pixels":
+            h, w, c = obs_shape  # type: ignore[misc]
+            if h != w:
+                raise ValueError(f"square frames expected, got {obs_shape}")
+            self.encoder: nn.Module = PixelEncoder(p, c, h)
+            self.decoder: nn.Module = PixelDecoder(p, c, h)
+        else:
+            assert state_features is not None
+            self.features = state_features
+            self.encoder = mlp([state_features.dim, *p.state_hidden, p.d_z])
+            self.decoder = mlp([p.d_z, *reversed(p.state_hidden), state_features.dim])
+        self.act_encoder = mlp([action_dim, *p.act_enc, p.d_b])
+        self.act_decoder = mlp([p.d_b, *p.act_dec, action_dim])
+        n_out = p.d_z * p.d_b + (p.d_z if p.offset else 0)
+        if p.cov == "diag":
+            n_out += p.d_z
+        elif p.cov == "full":
+            n_out += p.d_z * (p.d_z + 1) // 2
+        elif p.cov != "none":
+            raise ValueError(f"cov must be 'none', 'diag' or 'full'; got {p.cov!r}")
+        self.a_net = mlp([p.d_z, *p.a_net, n_out])
+        lo = torch.as_tensor(np.asarray(action_low, dtype=np.float32))
+        hi = torch.as_tensor(np.asarray(action_high, dtype=np.float32))
+        k = action_dim // len(lo)
+        self.register_buffer("act_mid", ((hi + lo) / 2).repeat(k))
+        self.register_buffer("act_half", ((hi - lo) / 2).repeat(k))
+        # running mean of ||b||^2 over the training data (the "mean_b2" power)
+        self.register_buffer("b2_mean", torch.tensor(float(p.d_b)))
+        self.register_buffer("steps_done", torch.tensor(0, dtype=torch.int64))
+        if p.cov == "full":
+            self.register_buffer("tril_idx", torch.tril_indices(p.d_z, p.d_z))
+
+    # ------------------------------------------------------------------------------------------ parts
+    def prep(self, obs: torch.Tensor) -> torch.Tensor:
+        """Raw observation batch -> the network input, which is also the reconstruction target."""
+        if self.observation == "pixels":
+            return self.encoder.prep(obs)
+        return self.features(obs)
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        return self.encoder(x)
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        return self.decoder(z)
+
+    def encode_actions(self, a: torch.Tensor) -> torch.Tensor:
+        return self.act_encoder((a - self.act_mid) / self.act_half)
+
+    def decode_actions(self, b: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.act_decoder(b)) * self.act_half + self.act_mid
+
+    def transition(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """z (B, d_z) -> A (B, d_z, d_b), offset c (B, d_z) or None, covariance factor L (B, d_z, d_z) or None."""
+        out = self.a_net(z)
+        dz, db = self.d_z, self.d_b
+        A = out[:, :dz * db].view(-1, dz, db)
+        i = dz * db
+        c = L = None
+        if self.p.offset:
+            c = out[:, i:i + dz]
+            i += dz
+        if self.p.cov == "diag":
+            L = torch.diag_embed(torch.exp(0.5 * out[:, i:i + dz].clamp(-12, 8)))
+        elif self.p.cov == "full":
+            m = dz * (dz + 1) // 2
+            v = out[:, i:i + m]
+            L = torch.zeros(len(z), dz, dz, dtype=z.dtype, device=z.device)
+            L[:, self.tril_idx[0], self.tril_idx[1]] = v
+            d = torch.diagonal(L, dim1=-2, dim2=-1)
+            L = L - torch.diag_embed(d) + torch.diag_embed(torch.exp(d.clamp(-6, 4)))
+        return A, c, L
+
+    @staticmethod
+    def predict(A: torch.Tensor, b: torch.Tensor, c: torch.Tensor | None) -> torch.Tensor:
+        pred = torch.bmm(A, b.unsqueeze(-1)).squeeze(-1)
+        return pred + c if c is not None else pred
+
+    # ------------------------------------------------------------------------------------------- loss
+    def losses(self, obs_t: torch.Tensor, actions: torch.Tensor, obs_tk: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The seed's loss terms (squared L2 norms summed over pixels / components, averaged over the batch)."""
+        p = self.p
+        x_t, x_tk = self.prep(obs_t), self.prep(obs_tk)
+        B = x_t.shape[0]
+        z_both = self.encode(torch.cat([x_t, x_tk]))
+        z_t, z_tk = z_both[:B], z_both[B:]
+        b = self.encode_actions(actions)
+        A, c, L = self.transition(z_t)
+        pred = self.predict(A, b, c)
+        target = z_tk.detach() if p.stop_grad_target else z_tk
+        dec = self.decode(torch.cat([z_t, pred]))
+        rec_t, rec_tk = dec[:B], dec[B:]
+        sq = lambda u: u.pow(2).flatten(1).sum(1).mean()  # noqa: E731
+        out = {
+            "obs": sq(x_t - rec_t),
+            "act": sq(actions - self.decode_actions(b)),
+            "org": sq(x_tk - rec_tk),
+            "reg_z": (1 - z_t.pow(2).sum(1) / p.d_z).abs().mean(),
+            "reg_b": (1 - b.pow(2).sum(1) / p.d_b).abs().mean(),
+        }
+        r = target - pred
+        out["lat_sq"] = r.pow(2).sum(1).mean()
+        if L is None:
+            out["lat"] = out["lat_sq"]
+        else:  # Gaussian negative log-likelihood, Sigma = L L^T
+            w = torch.linalg.solve_triangular(L, r.unsqueeze(-1), upper=False).squeeze(-1)
+            logdet = 2 * torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum(1)
+            out["lat"] = (0.5 * (w.pow(2).sum(1) + logdet) + 0.5 * p.d_z * math.log(2 * math.pi)).mean()
+        out["loss"] = (p.alpha_obs * out["obs"] + p.alpha_act * out["act"] + p.alpha_lat * out["lat"]
+                       + p.alpha_org * out["org"] + p.alpha_reg * (out["reg_z"] + out["reg_b"]))
+        with torch.no_grad():
+            out["b2"] = b.pow(2).sum(1).mean()
+        return out
+
+    # --------------------------------------------------------------------------------------- channel
+    @torch.no_grad()
+    def channel(self, x: torch.Tensor, *, space: str = "latent") -> torch.Tensor:
+        """Network input (B, ...) -> the channel matrix (B, m, d_b) to water-fill.
+
+        ``space="latent"``: A(z) (whitened by Sigma(z) when the preset learns one), the seed's channel.
+        ``space="output"``: the channel seen in the decoder's output space, J_dec(z0) A(z), linearised at the
+        predicted latent of the zero-action sequence z0 = A(z) b(0) (+ c(z)); invariant to the encoder's local
+        scale (any local reparametrisation of z is undone by the decoder Jacobian)."""
+        z = self.encode(x)
+        A, c, L = self.transition(z)
+        if space == "output":
+            from torch.func import jvp
+
+            b0 = self.encode_actions(self.act_mid.expand(len(z), -1))
+            z0 = self.predict(A, b0, c)
+            cols = [jvp(self.decoder, (z0,), (A[:, :, j],))[1].flatten(1) for j in range(self.d_b)]
+            return torch.stack(cols, dim=-1)
+        if L is None:
+            return A
+        if self.p.whiten_rank is None or self.p.whiten_rank >= self.d_z:
+            return torch.linalg.solve_triangular(L, A, upper=False)
+        S = L @ L.transpose(-1, -2)
+        lam, U = torch.linalg.eigh(S)  # ascending
+        r = self.p.whiten_rank
+        lam, U = lam[:, -r:], U[:, :, -r:]
+        return (U.transpose(-1, -2) @ A) / lam.clamp_min(1e-12).sqrt().unsqueeze(-1)

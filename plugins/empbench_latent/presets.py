@@ -1,0 +1,95 @@
+"""Presets of the latent water-filling estimator: model sizes, loss form, data and training budget.
+
+* ``paper``: the seed's layers (Zhao, Tiomkin & Abbeel 2019, appendix): convs 32-64-128-256 (4x4, stride 2) on
+  64x64 frames flattened to d_z = 1024, the World-Models style deconv decoder, 512-wide action MLPs, d_b = 32 and
+  the A-network 1024-4096-8192-(1024*32) (~300M parameters). Seed loss form (no offset, no stop-gradient, unit
+  noise). Meant for a GPU; on a CPU it builds and steps, slowly.
+* ``cpu`` (default): trains in minutes on 2 CPU cores. Frames 2x2-averaged to 32x32, convs 16-32-64, d_z = 32,
+  d_b = 8, a state-dependent offset c(z) (z' = A(z) b + c(z); a shift leaves the capacity unchanged), a
+  stop-gradient on the target encoding and the power P = mean ||b||^2 (GUIDE section 4).
+* ``seed-cpu``: the cpu sizes with the seed's exact form (no offset, no stop-gradient, P from the scene).
+* ``cpu-whiten``: the cpu sizes, data with Gaussian process noise, a learned residual covariance Sigma(z)
+  (Gaussian likelihood) and water-filling on Sigma(z)^{-1/2} A(z) restricted to its top ``whiten_rank``
+  directions; latent sized near the noise dimension.
+* ``tiny``: for tests, a few seconds.
+
+Any preset field can be overridden for experiments: ``LatentEstimator(scene, preset="cpu", space="output")``.
+``space="output"`` water-fills the channel seen through the decoder, J_dec(z0) A(z) (a pixel-space channel for
+``latent``, a normalised-feature channel for ``latent-state``), which is invariant to the encoder's local scale;
+the default ``"latent"`` is the seed's A(z) with unit noise.
+
+The loss weights are the seed's (alpha_obs, alpha_act, alpha_lat, alpha_org, alpha_reg) = (100, 10, 1, 100, 1)
+with squared L2 *norms* (sums over pixels), as in the seed's appendix.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    name: str
+    # --- model
+    pool: int = 2                                   # average-pool factor applied to the 64x64 frames
+    conv: tuple[int, ...] = (16, 32, 64)            # encoder conv widths (4x4, stride 2)
+    seed_conv: bool = False                         # seed layout: no padding, z = flattened conv output
+    d_z: int = 32
+    d_b: int = 8
+    act_enc: tuple[int, ...] = (64, 64)             # action-sequence encoder hidden widths
+    act_dec: tuple[int, ...] = (64, 64)
+    a_net: tuple[int, ...] = (128, 128)             # z -> A(z) hidden widths
+    state_hidden: tuple[int, ...] = (128, 128)      # state-observation encoder/decoder widths (obs=state)
+    offset: bool = True                             # z' = A(z) b + c(z) (False: the seed's z' = A(z) b)
+    stop_grad_target: bool = True                   # detach enc(S_{t+k}) in the latent loss
+    cov: str = "none"                               # residual covariance: "none" | "diag" | "full"
+    whiten_rank: int | None = None                  # whiten only the top-r noise directions (None: all)
+    # --- loss weights (seed appendix)
+    alpha_obs: float = 100.0
+    alpha_act: float = 10.0
+    alpha_lat: float = 1.0
+    alpha_org: float = 100.0
+    alpha_reg: float = 1.0
+    # --- channel used for the capacity
+    power: str | float = "mean_b2"                  # "scene" (declared P), "mean_b2" (E||b||^2 over data) or a number
+    noise: float = 1.0                              # latent noise variance (unit noise, the seed's choice)
+    space: str = "latent"                           # water-fill A(z) ("latent") or J_dec A(z) ("output")
+    output_noise: float = 1.0                       # noise variance per output element when space="output"
+    # --- data
+    n_trajectories: int = 400
+    steps_per_trajectory: int = 25
+    process_noise: float = 0.0                      # std in the normalised state space, added every step
+    heldout_fraction: float = 0.1
+    # --- training
+    batch_size: int = 32
+    lr: float = 1e-3
+    steps: int = 20_000
+    seconds: float | None = 540.0                   # wall-clock training cap (None: steps only, deterministic)
+    log_every: int = 10
+    checkpoint_every: int = 500
+    eval_chunk: int = 8192
+
+
+PRESETS: dict[str, Preset] = {
+    "paper": Preset(
+        name="paper", pool=1, conv=(32, 64, 128, 256), seed_conv=True, d_z=1024, d_b=32,
+        act_enc=(512, 512, 512), act_dec=(512, 512), a_net=(1024, 4096, 8192), state_hidden=(512, 512),
+        offset=False, stop_grad_target=False, power="scene", n_trajectories=2000, steps_per_trajectory=50,
+        batch_size=64, lr=1e-4, steps=100_000, seconds=None, checkpoint_every=2000),
+    "cpu": Preset(name="cpu"),
+    "seed-cpu": Preset(name="seed-cpu", offset=False, stop_grad_target=False, power="scene"),
+    "cpu-whiten": Preset(name="cpu-whiten", d_z=4, cov="full", whiten_rank=2, process_noise=0.05),
+    "tiny": Preset(
+        name="tiny", pool=4, conv=(4, 8), d_z=4, d_b=3, act_enc=(16,), act_dec=(16,), a_net=(16,),
+        state_hidden=(16,), n_trajectories=12, steps_per_trajectory=8, batch_size=16, lr=3e-3, steps=20,
+        seconds=None, log_every=5, checkpoint_every=10, eval_chunk=512),
+}
+DEFAULT_PRESET = "cpu"
+
+
+def get_preset(name: str, **overrides: object) -> Preset:
+    from empbench.errors import UnknownNameError
+
+    if name not in PRESETS:
+        raise UnknownNameError("preset of estimator 'latent'", name, PRESETS)
+    return dataclasses.replace(PRESETS[name], **overrides) if overrides else PRESETS[name]
