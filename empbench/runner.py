@@ -278,7 +278,7 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
     grid = scene.grid()
 
     t0 = time.perf_counter()
-    if info.name == "reference":
+    if hasattr(estimator, "landscape"):  # the reference scores itself from its own (cached) landscape
         land = estimator.landscape(grid, progress=config.progress)
         estimate = land.value
         timing = {"eval_seconds": land.seconds, "render_seconds": 0.0,

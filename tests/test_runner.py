@@ -138,3 +138,9 @@ def test_bad_config_values_are_rejected(tmp_path):
             run(RunConfig("analytic", "pendulum", out=locked))
     finally:
         (tmp_path / "locked").chmod(0o700)
+
+
+def test_the_reference_scores_perfectly_against_itself(tmp_path, data_dir):
+    result = run(RunConfig("reference", str(data_dir / "pendulum_9x9.xml"), out=tmp_path, progress=False))
+    assert result.metrics["metrics"]["spearman"] == pytest.approx(1.0)
+    assert result.metrics["metrics"]["mean_signed_error"] == 0.0

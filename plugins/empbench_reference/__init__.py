@@ -3,9 +3,10 @@
 For each state: enumerate every k-step sequence over ``levels`` evenly spaced values per action dimension,
 roll each out exactly in MuJoCo (``mujoco.rollout``, threaded C), take the normalised final states as the means
 of a Gaussian mixture with the scene's declared noise std, and optimise the input distribution with a
-Blahut–Arimoto-style iteration on the Kolchinsky–Tracey pairwise-distance bounds. The landscape value is a
-Monte Carlo estimate of I(q) at the optimised q (common random numbers, seeded), with the certified lower and
-upper bounds on the capacity reported beside it. Deterministic; grid landscapes are cached on disk.
+Blahut–Arimoto-style iteration on the Kolchinsky–Tracey pairwise-distance bounds. The landscape value is the
+mutual information I(q) at the optimised q, integrated over the Gaussian noise by Gauss–Hermite quadrature
+(a lower bound on the capacity up to quadrature error), with the certified lower and upper bounds on the
+capacity reported beside it. Deterministic (no seed); grid landscapes are cached on disk.
 
 Angles are not wrapped when distances between end points are measured (all end points of one start lie within
 far less than 2*pi of each other), so a hanging pendulum's futures that straddle +-pi are not torn apart.

@@ -16,9 +16,10 @@ from empbench.estimator import FitContext, StateBatch
 from empbench.scene import Grid, Scene
 
 MAX_SEQUENCES = 1024  # default alphabet size cap per state
-ALGORITHM = "kt-ba-mc/1"  # bump when the computation changes: it is part of the cache key
-MC_SAMPLES = 16
+ALGORITHM = "kt-ba-gh/2"  # bump when the computation changes: it is part of the cache key
 TOL = 1e-4
+QUADRATURE_NODES = 256  # Gauss-Hermite nodes per input for I(q): n per output dimension, n**d <= this
+SUPPORT_MASS = 1e-9  # inputs with less optimised probability than this are left out of the I(q) sum
 # End points on one lattice cell of this fraction of sigma are merged into one output. Moving a mean by
 # delta changes each output law by KL <= delta^2 / (2 sigma^2) (here <= 1.25e-3 nats), so bounds and values move
 # by about that much; in exchange Blahut-Arimoto sees tens instead of hundreds of near-identical inputs.
@@ -72,7 +73,37 @@ def _distinct_means(finals: np.ndarray, sigma: float) -> tuple[np.ndarray, int]:
     return out, width
 
 
-def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None = None, seed: int = 0,
+def mixture_information(means: np.ndarray, sigma: float, q: np.ndarray, *,
+                        nodes: int = QUADRATURE_NODES) -> np.ndarray:
+    """I(q) in nats of the channel a -> mu_a + sigma * eps, eps ~ N(0, I), for means (b, M, d) and input
+    distributions q (b, M), by tensor-product Gauss-Hermite quadrature over eps (deterministic, and the value of
+    one state never depends on the other states in the batch).
+
+    I(q) = sum_a q_a E_eps[-ln sum_j q_j exp(-(2 sigma eps.(mu_a - mu_j) + |mu_a - mu_j|^2) / (2 sigma^2))].
+    """
+    b, m, d = means.shape
+    per_dim = max(2, int(np.floor(nodes ** (1.0 / d) + 1e-9)))
+    x, w = np.polynomial.hermite_e.hermegauss(per_dim)  # weight exp(-x^2 / 2)
+    w = w / np.sqrt(2 * np.pi)
+    grids = np.meshgrid(*([x] * d), indexing="ij")
+    eps = np.stack([g.ravel() for g in grids], axis=-1)  # (N, d)
+    weights = np.prod(np.meshgrid(*([w] * d), indexing="ij"), axis=0).ravel()  # (N,), sums to 1
+    out = np.zeros(b)
+    with np.errstate(divide="ignore"):
+        logq = np.log(q)
+    for i in range(b):
+        support = np.flatnonzero(q[i] > SUPPORT_MASS)
+        delta = means[i, support, None, :] - means[i, None, :, :]  # (K, M, d)
+        sq = np.sum(delta**2, axis=-1)  # (K, M)
+        cross = np.einsum("nd,kmd->knm", eps, delta)  # (K, N, M)
+        expo = logq[i][None, None, :] - (2 * sigma * cross + sq[:, None, :]) / (2 * sigma**2)
+        top = np.max(expo, axis=-1, keepdims=True)
+        lse = top[..., 0] + np.log(np.sum(np.exp(expo - top), axis=-1))  # (K, N)
+        out[i] = float(np.sum(q[i, support] * (-(lse @ weights))))
+    return out
+
+
+def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None = None,
                         chunk: int = 16, progress: bool = True) -> ReferenceLandscape:
     """Compute the reference at raw states (n, d) (no cache; see :func:`grid_reference` for the cached grid)."""
     levels = levels or default_levels(scene)
@@ -91,22 +122,23 @@ def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None 
         actions = np.tile(alphabet, (len(block), 1, 1))
         finals = scene.scaled(scene.rollout(init, actions)).reshape(len(block), m, -1)
         means, _ = _distinct_means(finals, sigma)
-        res = gaussian_mixture_capacity(means, sigma, tol=TOL, mc_samples=MC_SAMPLES, seed=seed)
-        value[lo: lo + chunk], lower[lo: lo + chunk], upper[lo: lo + chunk] = res.value, res.lower, res.upper
+        res = gaussian_mixture_capacity(means, sigma, tol=TOL)
+        info = np.clip(mixture_information(means, sigma, res.q), res.lower, res.upper)
+        value[lo: lo + chunk], lower[lo: lo + chunk], upper[lo: lo + chunk] = info, res.lower, res.upper
         bar.update(len(block))
     bar.close()
     return ReferenceLandscape(value, lower, upper, levels, m, n * m * scene.horizon,
                               time.perf_counter() - start)
 
 
-def grid_reference(scene: Scene, grid: Grid | None = None, *, levels: int | None = None, seed: int = 0,
+def grid_reference(scene: Scene, grid: Grid | None = None, *, levels: int | None = None,
                    progress: bool = True, use_cache: bool = True) -> ReferenceLandscape:
     """The reference over a grid (NaN outside the grid's mask), cached on disk by
     scene content, channel, grid, alphabet, algorithm and empbench version."""
     grid = grid or scene.grid()
     levels = levels or default_levels(scene)
     key = make_key("reference", ALGORITHM, empbench.__version__, scene.content_hash,
-                   [a.tolist() for a in grid.axes], levels, seed, MC_SAMPLES, TOL)
+                   [a.tolist() for a in grid.axes], levels, TOL, QUADRATURE_NODES, MERGE_FRACTION)
     cache = ArrayCache("reference")
     if use_cache:
         hit = cache.get(key)
@@ -114,7 +146,7 @@ def grid_reference(scene: Scene, grid: Grid | None = None, *, levels: int | None
             return ReferenceLandscape(hit["value"], hit["lower"], hit["upper"], levels,
                                       int(hit["sequences"]), 0, float(hit["seconds"]), cached=True)
     mask = grid.mask.ravel()
-    part = reference_landscape(scene, grid.points[mask], levels=levels, seed=seed, progress=progress)
+    part = reference_landscape(scene, grid.points[mask], levels=levels, progress=progress)
     full = {name: np.full(mask.size, np.nan) for name in ("value", "lower", "upper")}
     for name, arr in full.items():
         arr[mask] = getattr(part, name)
@@ -156,20 +188,19 @@ class ReferenceEstimator:
     """
 
     def __init__(self, scene: Scene, *, preset: str = "default", seed: int = 0) -> None:
+        # the reference is deterministic: ``seed`` is accepted for the common factory signature and unused
         self.scene = scene
         base = default_levels(scene)
         self.levels = {"default": base, "coarse": 2, "fine": base + 1}[preset]
-        self.seed = seed
         self.report: dict[str, float] = {"levels": self.levels}
 
     def fit(self, context: FitContext) -> None:
         """Nothing to learn: the reference reads the simulator."""
 
     def landscape(self, grid: Grid, *, progress: bool = True) -> ReferenceLandscape:
-        land = grid_reference(self.scene, grid, levels=self.levels, seed=self.seed, progress=progress)
+        land = grid_reference(self.scene, grid, levels=self.levels, progress=progress)
         self.report.update(sequences=land.sequences, reference_seconds=land.seconds, cached=float(land.cached))
         return land
 
     def evaluate(self, batch: StateBatch) -> np.ndarray:
-        return reference_landscape(self.scene, batch.states, levels=self.levels, seed=self.seed,
-                                   progress=False).value
+        return reference_landscape(self.scene, batch.states, levels=self.levels, progress=False).value

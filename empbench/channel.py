@@ -1,0 +1,730 @@
+"""Channel-capacity mathematics for empbench (everything in nats).
+
+Three families of channels, all batched over leading dimensions with no Python loop over batch
+elements:
+
+* the Gaussian linear channel ``y = A x + n``, ``n ~ N(0, N I)``, ``E||x||^2 <= P``, solved in closed
+  form by water-filling on the squared singular values of ``A`` (:func:`waterfill`,
+  :func:`gaussian_capacity`);
+* discrete memoryless channels, solved by Blahut-Arimoto with certified bounds at every iteration
+  (:func:`blahut_arimoto`);
+* the finite-alphabet Gaussian channel ``a -> mu_a + sigma * eps``, bracketed by the pairwise-distance
+  bounds of Kolchinsky & Tracey (2017) and estimated by Monte Carlo with common random numbers
+  (:func:`gaussian_mixture_capacity`).
+
+All logarithms are natural; every capacity, bound and divergence returned here is in nats. Divide by
+``ln 2`` for bits (display only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "BlahutArimotoResult",
+    "GaussianMixtureCapacity",
+    "blahut_arimoto",
+    "gaussian_capacity",
+    "gaussian_mixture_capacity",
+    "waterfill",
+]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.intp]
+
+#: Tolerance on ``sum_y p(y|x) = 1`` for transition matrices.
+_ROW_SUM_TOL = 1e-6
+#: Bytes allowed for the per-chunk ``M x M`` working set of :func:`gaussian_mixture_capacity`.
+_MIXTURE_CHUNK_BYTES = 96 * 2**20
+#: Bytes allowed for one ``(chunk, K, S, M)`` Monte Carlo array (a few such temporaries coexist).
+_MC_CHUNK_BYTES = 24 * 2**20
+#: Inputs whose (sorted) tail mass is below this are left out of the Monte Carlo outer sum.
+_MC_TAIL_MASS = 1e-9
+#: Support truncation of the mixture iterate: tail mass below this times ``tol`` is dropped.
+_SUPPORT_TAIL = 1e-3
+#: Iterations between support refreshes in :func:`gaussian_mixture_capacity`.
+_SUPPORT_EVERY = 8
+#: Largest step multiplier of the accelerated mixture update.
+_MAX_STEP = 16.0
+#: Mass threshold (relative to the largest) that seeds the active-set working set.
+_ACTIVE_SET_TAU = 0.1
+#: Rows whose active-set working set is larger than this are left to the plain update.
+_ACTIVE_SET_MAX_WORK = 192
+#: Passes (one input added or dropped per row each) of the active-set step.
+_ACTIVE_SET_PASSES = 32
+#: Ridge added to the active-set system (the kernel's diagonal is 1), for coincident means.
+_ACTIVE_SET_RIDGE = 1e-8
+#: Below this, a matrix-vector mixture sum is recomputed with an exact log-sum-exp.
+_UNDERFLOW_GUARD = 1e-250
+
+
+# ----------------------------------------------------------------------------------------------
+# validation helpers
+# ----------------------------------------------------------------------------------------------
+
+
+def _finite_array(value: ArrayLike, name: str) -> FloatArray:
+    """Convert ``value`` to a float64 array, raising ValueError naming ``name`` if not finite."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a real numeric array ({exc})") from exc
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(
+            f"{name} contains NaN or inf; pass only finite values "
+            f"(check for a diverged model or an uninitialised rollout)"
+        )
+    return arr
+
+
+def _nonnegative(arr: FloatArray, name: str) -> None:
+    if np.any(arr < 0):
+        raise ValueError(f"{name} must be non-negative; got a minimum of {arr.min()!r}")
+
+
+def _positive(arr: FloatArray, name: str) -> None:
+    if np.any(arr <= 0):
+        raise ValueError(f"{name} must be strictly positive; got a minimum of {arr.min()!r}")
+
+
+def _logsumexp(x: FloatArray, axis: int) -> FloatArray:
+    """``ln sum exp(x)`` along ``axis`` (drops the axis); ``x`` must have a finite maximum."""
+    m = np.max(x, axis=axis, keepdims=True)
+    out = np.log(np.sum(np.exp(x - m), axis=axis)) + np.squeeze(m, axis=axis)
+    return np.asarray(out, dtype=np.float64)
+
+
+# ----------------------------------------------------------------------------------------------
+# Gaussian linear channel
+# ----------------------------------------------------------------------------------------------
+
+
+def waterfill(gains: ArrayLike, power: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Water-fill ``power`` over parallel Gaussian channels with gains ``g_i = sigma_i^2 / N``.
+
+    Solves ``max sum_i 1/2 ln(1 + g_i p_i)`` subject to ``p_i >= 0`` and ``sum_i p_i = P`` in closed
+    form: with the gains sorted in descending order, ``nu_m = (P + sum_{i<=m} 1/g_i) / m`` and the
+    active set is the largest ``m`` with ``nu_m > 1/g_m`` (zero gains are never active); then
+    ``p_i = max(0, nu - 1/g_i)``. ``gains`` has shape ``(..., n)`` (non-negative), ``power`` is
+    broadcastable to ``(...)`` (non-negative). Returns ``(p, capacity)``: the allocation ``p`` of shape
+    ``(..., n)`` in the original (unsorted) order, and ``capacity = 1/2 sum_i ln(1 + g_i p_i)`` of
+    shape ``(...)`` in nats. ``P = 0`` or all gains zero give ``p = 0`` and capacity 0.
+    """
+    g = _finite_array(gains, "gains")
+    if g.ndim == 0:
+        raise ValueError("gains must have at least one dimension (..., n); got a scalar")
+    _nonnegative(g, "gains")
+    pw = _finite_array(power, "power")
+    _nonnegative(pw, "power")
+    batch = np.broadcast_shapes(g.shape[:-1], pw.shape)
+    n = g.shape[-1]
+    g = np.broadcast_to(g, (*batch, n))
+    pw = np.broadcast_to(pw, batch)
+    if n == 0:
+        return np.zeros((*batch, 0)), np.zeros(batch)
+
+    order = np.argsort(-g, axis=-1, kind="stable")
+    gs = np.take_along_axis(g, order, axis=-1)
+    pos = gs > 0
+    inv = np.where(pos, 1.0 / np.where(pos, gs, 1.0), 0.0)
+    m = np.arange(1, n + 1, dtype=np.float64)
+    nu_m = (pw[..., None] + np.cumsum(inv, axis=-1)) / m
+    valid = pos & (nu_m > inv)
+    any_valid = np.any(valid, axis=-1)
+    # index of the last valid m (the largest active set); 0 where none is valid
+    last = n - 1 - np.argmax(valid[..., ::-1], axis=-1)
+    nu = np.take_along_axis(nu_m, last[..., None], axis=-1)
+    active = (np.arange(n) <= last[..., None]) & any_valid[..., None] & pos
+    ps = np.where(active, np.maximum(nu - inv, 0.0), 0.0)
+
+    p = np.empty_like(ps)
+    np.put_along_axis(p, order, ps, axis=-1)
+    capacity = 0.5 * np.sum(np.log1p(gs * ps), axis=-1)
+    return p, np.asarray(capacity, dtype=np.float64)
+
+
+def gaussian_capacity(
+    A: ArrayLike,
+    power: ArrayLike,
+    noise: ArrayLike = 1.0,
+    *,
+    noise_cov: ArrayLike | None = None,
+) -> FloatArray:
+    """Capacity in nats of ``y = A x + n``, ``n ~ N(0, N I)``, ``E||x||^2 <= P``, for ``A`` (..., m, n).
+
+    ``C = 1/2 sum_i ln(1 + sigma_i^2 p_i / N)`` with ``sigma_i^2`` the SQUARED singular values of
+    ``A`` and ``p`` the water-filling allocation of ``P`` (:func:`waterfill` on gains
+    ``sigma_i^2 / N``). ``noise`` is the noise VARIANCE ``N`` (> 0), not a standard deviation. The
+    squared singular values are the eigenvalues (``np.linalg.eigvalsh``, clipped at 0) of the smaller
+    Gram matrix, ``A^T A`` if ``m >= n`` else ``A A^T``. ``noise_cov`` (..., m, m), symmetric positive
+    definite, gives coloured noise: ``A`` is whitened to ``L^{-1} A`` with ``S = L L^T`` (Cholesky)
+    and unit noise; it cannot be combined with ``noise != 1``. ``power`` (>= 0), ``noise`` and
+    ``noise_cov`` broadcast over the batch dimensions; the result has the broadcast batch shape.
+    """
+    a = _finite_array(A, "A")
+    if a.ndim < 2:
+        raise ValueError(f"A must have shape (..., m, n); got shape {a.shape}")
+    pw = _finite_array(power, "power")
+    _nonnegative(pw, "power")
+    nz = _finite_array(noise, "noise")
+    _positive(nz, "noise")
+
+    if noise_cov is not None:
+        if np.any(nz != 1.0):
+            raise ValueError(
+                "give either noise (an isotropic variance) or noise_cov (a full covariance), not both;"
+                " fold a scalar variance into noise_cov"
+            )
+        s = _finite_array(noise_cov, "noise_cov")
+        m_out = a.shape[-2]
+        if s.ndim < 2 or s.shape[-2:] != (m_out, m_out):
+            raise ValueError(
+                f"noise_cov must have shape (..., {m_out}, {m_out}) to match A of shape {a.shape};"
+                f" got {s.shape}"
+            )
+        st = np.swapaxes(s, -1, -2)
+        scale = max(float(np.max(np.abs(s))), np.finfo(np.float64).tiny) if s.size else 1.0
+        if np.any(np.abs(s - st) > 1e-8 * scale):
+            raise ValueError("noise_cov must be symmetric; symmetrise it as (S + S^T) / 2")
+        try:
+            chol = np.linalg.cholesky(0.5 * (s + st))
+        except np.linalg.LinAlgError as exc:
+            raise ValueError(
+                "noise_cov must be positive definite (Cholesky failed); add a small ridge to it"
+            ) from exc
+        batch_a = np.broadcast_shapes(a.shape[:-2], chol.shape[:-2])
+        chol = np.broadcast_to(chol, (*batch_a, m_out, m_out))
+        a = np.broadcast_to(a, (*batch_a, *a.shape[-2:]))
+        a = np.linalg.solve(chol, a)
+
+    rows, cols = a.shape[-2:]
+    at = np.swapaxes(a, -1, -2)
+    gram = at @ a if rows >= cols else a @ at
+    if gram.shape[-1] == 0:
+        sq = np.zeros(gram.shape[:-1])
+    else:
+        sq = np.clip(np.linalg.eigvalsh(gram), 0.0, None)
+    gains = sq / nz[..., None]
+    _, capacity = waterfill(gains, pw)
+    return capacity
+
+
+# ----------------------------------------------------------------------------------------------
+# Blahut-Arimoto for discrete memoryless channels
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class BlahutArimotoResult:
+    """Result of :func:`blahut_arimoto`, all in nats.
+
+    ``capacity`` (...,) is the midpoint ``(lower + upper) / 2`` of the final certified bounds
+    ``lower = sum_a q(a) D_a <= C <= upper = max_a D_a`` with ``D_a = KL(p(.|a) || sum q p)``;
+    ``q`` (..., X) is the final input distribution; ``iterations`` is the number of iterations run
+    (bound evaluations, at least 1); ``converged`` (...,) says where ``upper - lower < tol``.
+    """
+
+    capacity: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    q: FloatArray
+    iterations: int
+    converged: BoolArray
+
+
+def _validate_transition(transition: ArrayLike) -> FloatArray:
+    p = _finite_array(transition, "transition")
+    if p.ndim < 2:
+        raise ValueError(f"transition must have shape (..., X, Y); got shape {p.shape}")
+    if p.shape[-2] == 0 or p.shape[-1] == 0:
+        raise ValueError(f"transition needs at least one input and one output; got shape {p.shape}")
+    if np.any(p < 0):
+        raise ValueError(
+            f"transition probabilities must be non-negative; got a minimum of {p.min()!r}"
+        )
+    sums = p.sum(axis=-1)
+    if np.any(np.abs(sums - 1.0) > _ROW_SUM_TOL):
+        worst = float(np.max(np.abs(sums - 1.0)))
+        raise ValueError(
+            "every row of transition (p(y|x) over the last axis) must sum to 1 within "
+            f"{_ROW_SUM_TOL:g}; the worst row is off by {worst:.3g} — normalise the rows"
+        )
+    return p
+
+
+def blahut_arimoto(
+    transition: ArrayLike, *, tol: float = 1e-9, max_iter: int = 10_000
+) -> BlahutArimotoResult:
+    """Capacity in nats of discrete memoryless channels ``transition[..., x, y] = p(y|x)``.
+
+    Blahut-Arimoto from the uniform input: ``q <- q exp(D) / Z`` with
+    ``D_a = KL(p(.|a) || sum_a' q(a') p(.|a')) = sum_y p(y|a) ln(p(y|a) / r(y))`` (natural log,
+    ``0 ln 0 = 0``). At every iteration ``sum_a q(a) D_a <= C <= max_a D_a``; a batch element stops
+    (its ``q`` is frozen) once ``upper - lower < tol``, and the loop ends when all have stopped or
+    after ``max_iter`` iterations. Rows must be non-negative and sum to 1 within 1e-6. Vectorised
+    over the batch ``(...)``; see :class:`BlahutArimotoResult` for the outputs.
+    """
+    p = _validate_transition(transition)
+    if not np.isfinite(tol) or tol <= 0:
+        raise ValueError(f"tol must be a finite positive number; got {tol!r}")
+    if max_iter < 1:
+        raise ValueError(f"max_iter must be at least 1; got {max_iter!r}")
+    batch = p.shape[:-2]
+    nx, ny = p.shape[-2:]
+    flat = np.ascontiguousarray(p.reshape(-1, nx, ny))
+    nb = flat.shape[0]
+
+    safe = np.where(flat > 0, flat, 1.0)
+    neg_entropy = np.sum(flat * np.log(safe), axis=-1)  # sum_y p ln p, (B, X)
+
+    q_all = np.full((nb, nx), 1.0 / nx)
+    lower_all = np.zeros(nb)
+    upper_all = np.zeros(nb)
+    conv_all = np.zeros(nb, dtype=bool)
+
+    idx = np.arange(nb)
+    work_p, work_h, q = flat, neg_entropy, q_all.copy()
+    iterations = 0
+    while idx.size and iterations < max_iter:
+        iterations += 1
+        r = (q[:, None, :] @ work_p)[:, 0, :]  # (b, Y)
+        log_r = np.log(np.where(r > 0, r, 1.0))
+        d = work_h - (work_p @ log_r[:, :, None])[:, :, 0]  # (b, X)
+        d = np.maximum(d, 0.0)  # KL >= 0; removes rounding below zero
+        lo = np.sum(q * d, axis=-1)
+        up = np.max(d, axis=-1)
+        done = (up - lo) < tol
+        q_all[idx] = q
+        lower_all[idx] = lo
+        upper_all[idx] = up
+        conv_all[idx] = done
+        keep = ~done
+        if not np.all(keep):
+            idx, work_p, work_h = idx[keep], work_p[keep], work_h[keep]
+            q, d = q[keep], d[keep]
+        if idx.size == 0 or iterations >= max_iter:
+            break
+        q = q * np.exp(d - np.max(d, axis=-1, keepdims=True))
+        q /= np.sum(q, axis=-1, keepdims=True)
+
+    lower = np.minimum(lower_all, upper_all)
+    return BlahutArimotoResult(
+        capacity=(0.5 * (lower + upper_all)).reshape(batch),
+        lower=lower.reshape(batch),
+        upper=upper_all.reshape(batch),
+        q=q_all.reshape(*batch, nx),
+        iterations=iterations,
+        converged=conv_all.reshape(batch),
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# finite-alphabet Gaussian channel (Gaussian mixture outputs)
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class GaussianMixtureCapacity:
+    """Result of :func:`gaussian_mixture_capacity`, all in nats.
+
+    ``lower`` (...,) is the best certified lower bound ``max_t I_lo(q_t)`` and ``upper`` (...,) the
+    best certified upper bound ``min_t max_a U_a(q_t)`` on the capacity over the iterations;
+    ``value`` (...,) is a Monte Carlo estimate of ``I(q)`` at the final ``q`` (..., M), clipped into
+    ``[lower, upper]``; ``iterations`` is the number of iterations run (the most over the batch) and
+    ``converged`` (...,) says where ``max_a U_a - sum_a q_a U_a < tol``.
+    """
+
+    value: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    q: FloatArray
+    iterations: int
+    converged: BoolArray
+
+
+def _squared_distances(mu: FloatArray) -> FloatArray:
+    """``D_ij = ||mu_i - mu_j||^2`` for ``mu`` (b, M, d) -> (b, M, M); exact zeros on coincidences."""
+    b, m, d = mu.shape
+    if d <= 16:
+        out = np.zeros((b, m, m))
+        for k in range(d):  # loop over coordinates, not batch elements
+            col = mu[:, :, k]
+            diff = col[:, :, None] - col[:, None, :]
+            out += diff * diff
+        return out
+    sq = np.sum(mu * mu, axis=-1)
+    out = sq[:, :, None] + sq[:, None, :] - 2.0 * (mu @ np.swapaxes(mu, -1, -2))
+    np.maximum(out, 0.0, out=out)
+    i = np.arange(m)
+    out[:, i, i] = 0.0
+    return out
+
+
+def _support(logq: FloatArray, tail_mass: float) -> tuple[IntArray, BoolArray]:
+    """Top inputs of each row of ``logq`` (b, M) whose left-out tail mass is below ``tail_mass``.
+
+    Returns ``(sel, mask)``: ``sel`` (b, S) indices sorted by decreasing mass, padded to the largest
+    support in the chunk, and ``mask`` (b, S) true on each row's own support.
+    """
+    m = logq.shape[-1]
+    order = np.argsort(-logq, axis=-1, kind="stable")
+    q_sorted = np.exp(np.take_along_axis(logq, order, axis=-1) - np.max(logq, -1, keepdims=True))
+    q_sorted /= np.sum(q_sorted, axis=-1, keepdims=True)
+    tail = 1.0 - np.cumsum(q_sorted, axis=-1)
+    n_keep = 1 + np.sum(tail[:, :-1] > tail_mass, axis=-1)
+    size = int(n_keep.max()) if n_keep.size else 1
+    return order[:, :size], np.arange(size) < n_keep[:, None]
+
+
+def _mixture_eval(
+    qs: FloatArray,
+    sel: IntArray,
+    k2_rows: FloatArray,
+    k8_sub: FloatArray,
+    dist: FloatArray,
+    inv2s2: float,
+    which: IntArray | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Bounds at a distribution supported on ``sel`` (b, S) with masses ``qs`` (b, S).
+
+    ``k2_rows`` (b, S, M) holds ``exp(-D_ja / (2 s^2))`` for ``j`` in ``sel`` and ``k8_sub`` (b, S, S)
+    ``exp(-D_ij / (8 s^2))`` on ``sel x sel``; row ``i`` belongs to ``dist[which[i]]`` (``which``
+    defaults to all rows in order). Returns ``(U, max_a U_a - sum q U, I_lo)``.
+    """
+    tiny = np.finfo(np.float64).tiny
+    s2 = (qs[:, None, :] @ k2_rows)[:, 0, :]  # (b, M): sum_j q_j exp(-D_aj / (2 s^2))
+    u = -np.log(np.maximum(s2, tiny))
+    low = s2 < _UNDERFLOW_GUARD
+    if np.any(low):  # exact log-sum-exp for the mixture sums that underflowed
+        rows, cols = np.nonzero(low)
+        with np.errstate(divide="ignore"):
+            log_qs = np.log(qs[rows])
+        d_rows = rows if which is None else which[rows]
+        d_rc = np.take_along_axis(dist[d_rows, cols], sel[rows], axis=-1)
+        u[rows, cols] = -_logsumexp(log_qs - d_rc * inv2s2, axis=-1)
+    s8 = (qs[:, None, :] @ k8_sub)[:, 0, :]  # (b, S)
+    i_lo = -np.sum(qs * np.log(np.maximum(s8, tiny)), axis=-1)
+    gap = np.max(u, axis=-1) - np.sum(qs * np.take_along_axis(u, sel, axis=-1), axis=-1)
+    return u, gap, i_lo
+
+
+def _active_set_seed(logq: FloatArray, tau: float) -> tuple[BoolArray, FloatArray]:
+    """Active-set seed: the working set ``q_a >= tau max q`` and its start ``p = q / max q`` (b, M)."""
+    work = logq >= np.max(logq, axis=-1, keepdims=True) + np.log(tau)
+    p = np.where(work, np.exp(logq - np.max(logq, axis=-1, keepdims=True)), 0.0)
+    return work, p
+
+
+def _active_set_step(
+    k2: FloatArray, which: IntArray, work: BoolArray, p: FloatArray, tol: float
+) -> tuple[BoolArray, FloatArray, BoolArray]:
+    """Up to ``_ACTIVE_SET_PASSES`` passes of a primal active-set method for the mixture fixed point.
+
+    At a fixed point of the update, ``U_a(q) = c`` on the support and ``U_a(q) <= c`` elsewhere; with
+    ``K = exp(-D / (2 s^2))`` (positive semi-definite) and ``p = e^c q`` this is the convex problem
+    ``min_p 1/2 p^T K p - 1^T p`` subject to ``p >= 0``, whose solution on a working set ``W`` solves
+    ``K_WW p = 1`` (a ridge of ``_ACTIVE_SET_RIDGE`` handles coincident means). Each pass either steps
+    from ``p`` towards the working-set solution and drops the blocking inputs, or adds the outside
+    input with the largest ``U_a - c > tol / 10``. ``k2[which]`` are the kernels of the rows of the state
+    ``work`` and ``p`` (b, M), updated and
+    returned with ``optimal`` (b,) (no step or addition left); ``p`` stays non-negative throughout, so
+    ``p / sum p`` is a genuine distribution whatever happens.
+    """
+    nb, m = p.shape
+    tiny = np.finfo(np.float64).tiny
+    work, p = work.copy(), p.copy()
+    optimal = np.zeros(nb, dtype=bool)
+    rows = np.arange(nb)  # rows still changing
+    for _ in range(_ACTIVE_SET_PASSES):
+        if rows.size == 0:
+            break
+        # compact each row's working set (plus one free slot) into the first columns
+        r_work = work[rows]
+        width = min(m, int(r_work.sum(axis=-1).max()) + 1)
+        sel = np.argsort(~r_work, axis=-1, kind="stable")[:, :width]
+        r_mask = np.take_along_axis(r_work, sel, axis=-1)
+        r_p = np.take_along_axis(p[rows], sel, axis=-1)
+        r_k2 = k2[which[rows][:, None], sel]  # (r, L, M)
+        kss = np.take_along_axis(r_k2, sel[:, None, :], axis=2)
+        system = np.where(r_mask[:, :, None] & r_mask[:, None, :], kss, 0.0)
+        diag = np.arange(width)
+        system[:, diag, diag] = np.where(r_mask, 1.0 + _ACTIVE_SET_RIDGE, 1.0)
+        try:
+            p_star = np.linalg.solve(system, r_mask.astype(np.float64)[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:
+            break
+        neg = r_mask & ~(p_star > 0)
+        has_neg = np.any(neg, axis=-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(neg, r_p / (r_p - p_star), np.inf)
+        alpha = np.clip(np.min(ratio, axis=-1), 0.0, 1.0)
+        stepped = np.maximum(r_p + alpha[:, None] * (p_star - r_p), 0.0)
+        block = neg & (ratio <= alpha[:, None] * (1 + 1e-12))
+        new_p = np.where(r_mask, np.where(has_neg[:, None], np.where(block, 0.0, stepped), p_star), 0.0)
+        new_mask = r_mask & (new_p > 0)
+        empty = ~np.any(new_mask, axis=-1)  # never empty: keep the first input at unit mass
+        new_mask[empty, 0] = True
+        new_p[empty, 0] = 1.0
+        # rows at their working-set optimum: add the worst violator, if any
+        total = np.sum(new_p, axis=-1, keepdims=True)
+        u = -np.log(np.maximum(((new_p / total)[:, None, :] @ r_k2)[:, 0, :], tiny))
+        c = np.sum(new_p / total * np.take_along_axis(u, sel, axis=-1), axis=-1)
+        inside = np.zeros((rows.size, m), dtype=bool)
+        np.put_along_axis(inside, sel, new_mask, axis=-1)
+        viol = np.where(inside, -np.inf, u - c[:, None])
+        best = np.argmax(viol, axis=-1)
+        add = ~has_neg & (np.take_along_axis(viol, best[:, None], axis=-1)[:, 0] > 0.1 * tol)
+        p_rows = np.zeros((rows.size, m))
+        np.put_along_axis(p_rows, sel, new_p, axis=-1)
+        inside[add, best[add]] = True
+        work[rows], p[rows] = inside, p_rows
+        changing = has_neg | add
+        optimal[rows[~changing]] = True
+        rows = rows[changing]
+    return work, p, optimal
+
+
+def _mixture_bounds(
+    dist: FloatArray, inv2s2: float, tol: float, max_iter: int
+) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray, int]:
+    """Optimise q on one chunk of squared-distance matrices ``dist`` (b, M, M).
+
+    Three things keep this fast while every reported bound stays exact for a genuine distribution:
+    the iterate ``q~`` used for the bounds drops a sorted tail of mass below ``_SUPPORT_TAIL * tol``
+    and is renormalised (sums cost ``O(M |supp q~|)``); the step is
+    ``ln q <- ln q + lam U(q~) - ln Z`` with a per-element ``lam`` in ``[1, _MAX_STEP]``, grown by 1.2
+    while the gap falls and halved when it rises (``lam = 1`` is the plain update, same fixed points);
+    and every ``_SUPPORT_EVERY`` iterations a few passes of :func:`_active_set_step` (seeded from the
+    current ``q``, its state kept between attempts) propose the exact fixed point, accepted as the
+    answer if its gap is below ``tol`` (its bounds count towards ``lower``/``upper`` either way). Returns ``(q, lower, upper, converged, iterations)``.
+    """
+    nb, m, _ = dist.shape
+    k2 = np.exp(dist * -inv2s2)  # exp(-D / (2 s^2)), for U
+    k8 = np.sqrt(np.sqrt(k2))  # exp(-D / (8 s^2)), for I_lo
+    tail_mass = _SUPPORT_TAIL * tol
+
+    q_all = np.full((nb, m), 1.0 / m)
+    lower_all = np.full(nb, -np.inf)
+    upper_all = np.full(nb, np.inf)
+    conv_all = np.zeros(nb, dtype=bool)
+
+    idx = np.arange(nb)  # batch element of each working row
+    live = np.ones(nb, dtype=bool)  # working rows still iterating
+    w_k2, w_k8, w_dist = k2, k8, dist
+    logq = np.full((nb, m), -np.log(m))
+    lam = np.ones(nb)
+    prev_gap = np.full(nb, np.inf)
+    w_lower, w_upper = lower_all.copy(), upper_all.copy()
+    sel = np.broadcast_to(np.arange(m), (nb, m))
+    mask = np.ones((nb, m), dtype=bool)
+    k2_s, k8_s = w_k2, w_k8
+    as_work = np.zeros((nb, m), dtype=bool)  # active-set state, kept between attempts
+    as_p = np.zeros((nb, m))
+    as_seeded = np.zeros(nb, dtype=bool)
+    iterations = 0
+
+    def finish(rows: IntArray, sel_: IntArray, q_: FloatArray) -> None:
+        """Record the working ``rows`` that stop now with the distributions ``q_`` on ``sel_``."""
+        q_full = np.zeros((rows.size, m))
+        np.put_along_axis(q_full, sel_, q_, axis=-1)
+        q_all[idx[rows]] = q_full
+
+    while True:
+        refresh = iterations % _SUPPORT_EVERY == 0
+        if refresh:
+            sel, mask = _support(logq, tail_mass)
+            if sel.shape[1] == m:  # dense: use the kernels in place, in natural order
+                sel = np.broadcast_to(np.arange(m), logq.shape)
+                mask = np.ones(logq.shape, dtype=bool)
+                k2_s, k8_s = w_k2, w_k8
+            else:  # the kernels are symmetric: gather contiguous rows, not columns
+                rows_b = np.arange(sel.shape[0])[:, None]
+                k2_s = w_k2[rows_b, sel]  # (b, S, M)
+                k8_s = np.take_along_axis(w_k8[rows_b, sel], sel[:, None, :], axis=2)  # (b, S, S)
+        iterations += 1
+        lq_s = np.where(mask, np.take_along_axis(logq, sel, axis=-1), -np.inf)
+        qs = np.exp(lq_s - np.max(lq_s, axis=-1, keepdims=True))
+        qs /= np.sum(qs, axis=-1, keepdims=True)
+        u, gap, i_lo = _mixture_eval(qs, sel, k2_s, k8_s, w_dist, inv2s2)
+        w_lower = np.where(live, np.maximum(w_lower, i_lo), w_lower)
+        w_upper = np.where(live, np.minimum(w_upper, np.max(u, axis=-1)), w_upper)
+        done = live & (gap < tol)
+        if np.any(done):
+            rows = np.nonzero(done)[0]
+            finish(rows, sel[rows], qs[rows])
+        todo = np.nonzero(live & ~done)[0]
+        if refresh and iterations > 1 and todo.size:
+            seed = todo[~as_seeded[todo]]
+            if seed.size:
+                as_work[seed], as_p[seed] = _active_set_seed(logq[seed], _ACTIVE_SET_TAU)
+                as_seeded[seed] = True
+            # broad supports are left to the update itself (the solves cost O(|W|^3)); a broad
+            # seed is retried at the next attempt
+            broad = as_work[todo].sum(axis=-1) > _ACTIVE_SET_MAX_WORK
+            as_seeded[todo[broad]] = False
+            todo = todo[~broad]
+        if refresh and iterations > 1 and todo.size:
+            work_t, p_t, opt_t = _active_set_step(w_k2, todo, as_work[todo], as_p[todo], tol)
+            as_work[todo], as_p[todo] = work_t, p_t
+            pos = p_t > 0
+            c_sel = np.argsort(~pos, axis=-1, kind="stable")[:, : int(pos.sum(axis=-1).max())]
+            c_q = np.take_along_axis(p_t, c_sel, axis=-1)
+            c_q /= np.sum(c_q, axis=-1, keepdims=True)
+            c_k2 = w_k2[todo[:, None], c_sel]
+            c_k8 = np.sqrt(np.sqrt(np.take_along_axis(c_k2, c_sel[:, None, :], axis=2)))
+            c_u, c_gap, c_lo = _mixture_eval(c_q, c_sel, c_k2, c_k8, w_dist, inv2s2, todo)
+            w_lower[todo] = np.maximum(w_lower[todo], c_lo)
+            w_upper[todo] = np.minimum(w_upper[todo], np.max(c_u, axis=-1))
+            ok = c_gap < tol
+            if np.any(ok):
+                finish(todo[ok], c_sel[ok], c_q[ok])
+                done[todo[ok]] = True
+            as_seeded[todo[opt_t & ~ok]] = False  # stuck at a wrong optimum: re-seed next time
+        stop = live if iterations >= max_iter else done
+        late = np.nonzero(stop & ~done)[0]
+        if late.size:
+            finish(late, sel[late], qs[late])
+        lower_all[idx[stop]] = w_lower[stop]
+        upper_all[idx[stop]] = w_upper[stop]
+        conv_all[idx[done]] = True
+        live &= ~stop
+        n_live = int(np.count_nonzero(live))
+        if n_live == 0:
+            break
+        lam = np.where(gap < prev_gap, np.minimum(lam * 1.2, _MAX_STEP), np.maximum(lam * 0.5, 1.0))
+        prev_gap = gap
+        step = logq + lam[:, None] * u
+        step -= _logsumexp(step, axis=-1)[:, None]
+        logq = np.where(live[:, None], step, logq)
+        if n_live <= 0.75 * live.size:  # compact the working set
+            keep = live
+            idx, w_k2, w_k8, w_dist = idx[keep], w_k2[keep], w_k8[keep], w_dist[keep]
+            logq, lam, prev_gap = logq[keep], lam[keep], prev_gap[keep]
+            w_lower, w_upper = w_lower[keep], w_upper[keep]
+            sel, mask, k2_s, k8_s = sel[keep], mask[keep], k2_s[keep], k8_s[keep]
+            as_work, as_p, as_seeded = as_work[keep], as_p[keep], as_seeded[keep]
+            live = np.ones(n_live, dtype=bool)
+    return q_all, lower_all, upper_all, conv_all, iterations
+
+
+def _mixture_mc(
+    mu: FloatArray, dist: FloatArray, q: FloatArray, sigma: float, eps: FloatArray
+) -> FloatArray:
+    """Monte Carlo ``I(q)`` for one chunk: ``mu`` (b, M, d), ``dist`` (b, M, M), ``eps`` (M, S, d)."""
+    nb, m, d = mu.shape
+    s = eps.shape[1]
+    inv2s2 = 0.5 / sigma**2
+    with np.errstate(divide="ignore"):
+        logq = np.log(q)  # -inf off the support; the log-sum-exp maximum stays finite
+    order = np.argsort(-q, axis=-1, kind="stable")
+    q_sorted = np.take_along_axis(q, order, axis=-1)
+    # keep the fewest top inputs whose left-out tail mass is below _MC_TAIL_MASS
+    tail = np.sum(q_sorted, axis=-1, keepdims=True) - np.cumsum(q_sorted, axis=-1)
+    n_keep = 1 + np.sum(tail[:, :-1] > _MC_TAIL_MASS, axis=-1)
+    out = np.zeros(nb)
+    per_elem = max(1, int(n_keep.max())) * s * m * 4  # float32 exponent
+    step = max(1, _MC_CHUNK_BYTES // per_elem)
+    for start in range(0, nb, step):  # memory chunks, each vectorised over its batch elements
+        sl = slice(start, start + step)
+        kk = int(n_keep[sl].max())
+        sel = order[sl, :kk]  # (c, K) input indices
+        c = sel.shape[0]
+        w = np.where(np.arange(kk) < n_keep[sl, None], np.take_along_axis(q[sl], sel, -1), 0.0)
+        mu_c = mu[sl]
+        mu_a = np.take_along_axis(mu_c, sel[:, :, None], axis=1)  # (c, K, d)
+        eps_a = eps[sel]  # (c, K, S, d)
+        d_a = np.take_along_axis(dist[sl], sel[:, :, None], axis=1)  # (c, K, M)
+        # ln p(y|a) - ln sum_j q_j p(y|j) = -lse_j[ln q_j - D_aj/(2 s^2) + mu_j.eps/s] + mu_a.eps/s;
+        # the (c, K, S, M) exponent is held in float32 (ample for a Monte Carlo estimate)
+        dot_a = np.einsum("ckd,cksd->cks", mu_a, eps_a) / sigma  # (c, K, S)
+        expo = (eps_a.reshape(c, kk * s, d) / sigma).astype(np.float32) @ np.swapaxes(
+            mu_c, -1, -2
+        ).astype(np.float32)
+        expo = expo.reshape(c, kk, s, m)
+        expo += (logq[sl, None, :] - d_a * inv2s2).astype(np.float32)[:, :, None, :]
+        top = np.max(expo, axis=-1, keepdims=True)
+        expo -= top
+        np.exp(expo, out=expo)
+        lse = np.log(np.sum(expo, axis=-1, dtype=np.float64)) + top[..., 0]
+        terms = dot_a - lse  # (c, K, S)
+        out[sl] = np.sum(w * np.mean(terms, axis=-1), axis=-1)
+    return out
+
+
+def gaussian_mixture_capacity(
+    means: ArrayLike,
+    sigma: float,
+    *,
+    tol: float = 1e-4,
+    max_iter: int = 2_000,
+    mc_samples: int = 16,
+    seed: int = 0,
+) -> GaussianMixtureCapacity:
+    """Capacity in nats of ``a -> y = mu_a + sigma eps``, ``eps ~ N(0, I_d)``, ``means`` (..., M, d).
+
+    With ``D_ij = ||mu_i - mu_j||^2`` and ``sigma`` a STANDARD DEVIATION (> 0), the pairwise-distance
+    bounds of Kolchinsky & Tracey (2017) hold for every input distribution ``q``:
+    ``I(q) >= I_lo(q) = -sum_i q_i ln sum_j q_j exp(-D_ij / (8 sigma^2))`` and
+    ``D_a <= U_a(q) = -ln sum_j q_j exp(-D_aj / (2 sigma^2))``, so ``C <= max_a U_a(q)``. ``q`` starts
+    uniform and follows ``q <- q exp(U(q)) / Z`` (log space) until ``max_a U_a - sum_a q_a U_a < tol``
+    or ``max_iter``; ``lower``/``upper`` are the best bounds seen over the iterations. ``value`` is a
+    Monte Carlo estimate of ``I(q)`` at the final ``q`` with common random numbers
+    (``default_rng(seed)`` draws ``eps`` of shape (M, mc_samples, d), shared by all batch elements;
+    inputs in a sorted tail of mass < 1e-9 are skipped), clipped into ``[lower, upper]`` so it never
+    leaves the certified bracket. Coincident means are allowed; ``M = 1`` gives 0. The batch is
+    processed in chunks so the working set stays below ~200 MB.
+    """
+    mu = _finite_array(means, "means")
+    if mu.ndim < 2:
+        raise ValueError(f"means must have shape (..., M, d); got shape {mu.shape}")
+    if mu.shape[-2] == 0:
+        raise ValueError("means needs at least one input (M >= 1)")
+    sig = _finite_array(sigma, "sigma")
+    if sig.ndim != 0:
+        raise ValueError(f"sigma must be a scalar standard deviation; got shape {sig.shape}")
+    _positive(sig, "sigma")
+    if not np.isfinite(tol) or tol <= 0:
+        raise ValueError(f"tol must be a finite positive number; got {tol!r}")
+    if max_iter < 1:
+        raise ValueError(f"max_iter must be at least 1; got {max_iter!r}")
+    if mc_samples < 1:
+        raise ValueError(f"mc_samples must be at least 1; got {mc_samples!r}")
+    s_val = float(sig)
+    batch = mu.shape[:-2]
+    m, d = mu.shape[-2:]
+    flat = np.ascontiguousarray(mu.reshape(-1, m, d))
+    nb = flat.shape[0]
+    eps = np.random.default_rng(seed).standard_normal((m, mc_samples, d))
+
+    value = np.zeros(nb)
+    lower = np.zeros(nb)
+    upper = np.zeros(nb)
+    q_out = np.zeros((nb, m))
+    conv = np.zeros(nb, dtype=bool)
+    iterations = 0
+    # D, the stacked kernels (2 M^2) and a temporary: about 4 M^2 doubles per batch element
+    step = max(1, _MIXTURE_CHUNK_BYTES // (4 * m * m * 8))
+    for start in range(0, nb, step):  # memory chunks, each vectorised over its batch elements
+        sl = slice(start, start + step)
+        dist = _squared_distances(flat[sl])
+        qq, lo, up, cv, it = _mixture_bounds(dist, 0.5 / s_val**2, tol, max_iter)
+        iterations = max(iterations, it)
+        est = _mixture_mc(flat[sl], dist, qq, s_val, eps)
+        lo = np.maximum(lo, 0.0)  # I >= 0 always
+        up = np.maximum(up, lo)
+        value[sl] = np.clip(est, lo, up)
+        lower[sl], upper[sl], q_out[sl], conv[sl] = lo, up, qq, cv
+    if nb == 0:
+        iterations = 0
+    return GaussianMixtureCapacity(
+        value=value.reshape(batch),
+        lower=lower.reshape(batch),
+        upper=upper.reshape(batch),
+        q=q_out.reshape(*batch, m),
+        iterations=iterations,
+        converged=conv.reshape(batch),
+    )
