@@ -115,7 +115,9 @@ def render_env_table(env_slug: str, results: list[dict[str, Any]]) -> str:
             hw = p["hardware"]
             hardware = f"{hw.get('cpu')} ×{hw.get('cpu_count')}" + (f", {hw['gpu']}" if hw.get("gpu") else "")
             command = " ".join(p["command"]).replace("|", "\\|")
-            lines.append(f"| {est} | {preset} | {r['seed']} | `{command}` | {str(p.get('git_commit'))[:12]} | "
+            commit = str(p.get("git_commit"))
+            commit = commit[:12] + ("-dirty" if commit.endswith("-dirty") else "")
+            lines.append(f"| {est} | {preset} | {r['seed']} | `{command}` | {commit} | "
                          f"{versions} | {hardware} |")
     return "\n".join(lines) + "\n"
 

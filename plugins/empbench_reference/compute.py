@@ -199,7 +199,10 @@ class ReferenceEstimator:
 
     def landscape(self, grid: Grid, *, progress: bool = True) -> ReferenceLandscape:
         land = grid_reference(self.scene, grid, levels=self.levels, progress=progress)
-        self.report.update(sequences=land.sequences, reference_seconds=land.seconds, cached=float(land.cached))
+        # the cost of the landscape is its rollouts, whether computed now or read back from the cache
+        states = int(grid.mask.sum())
+        self.report.update(sequences=land.sequences, reference_seconds=land.seconds, cached=float(land.cached),
+                           eval_transitions=states * land.sequences * self.scene.horizon)
         return land
 
     def evaluate(self, batch: StateBatch) -> np.ndarray:
