@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import sys
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,9 @@ INSTALL_HINT = (
     "`apt-get install -y libegl1 libgl1-mesa-dri libopengl0` (EGL) or `apt-get install -y libosmesa6` (OSMesa), "
     "or set MUJOCO_GL to a backend that works on this machine."
 )
+
+
+MUJOCO_IMPORTED_FIRST = False  # mujoco was imported before empbench could set MUJOCO_GL
 
 
 class RenderingUnavailable(RuntimeError):
@@ -43,9 +47,11 @@ def choose_gl_backend() -> str | None:
     Returns the backend in force, or None when none is available (rendering will then raise
     :class:`RenderingUnavailable`; state-only work still runs).
     """
+    global MUJOCO_IMPORTED_FIRST
     current = os.environ.get("MUJOCO_GL")
     if current:
         return current
+    MUJOCO_IMPORTED_FIRST = "mujoco" in sys.modules
     for backend, (libs, _) in _BACKENDS.items():
         if _loadable(libs):
             os.environ["MUJOCO_GL"] = backend
@@ -77,6 +83,12 @@ class FrameRenderer:
         try:
             self._renderer = mujoco.Renderer(model, height=size, width=size)
         except Exception as exc:  # mujoco raises several types depending on the backend
+            if MUJOCO_IMPORTED_FIRST:
+                raise RenderingUnavailable(
+                    f"could not start offscreen rendering: {exc}\nmujoco was imported before empbench, so it chose "
+                    "its GL backend before MUJOCO_GL was set. Import empbench before mujoco, or set MUJOCO_GL=egl "
+                    "(or osmesa) in the environment."
+                ) from exc
             raise RenderingUnavailable(
                 f"could not start offscreen rendering with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}: {exc}\n"
                 f"{missing_packages_message()}\n{INSTALL_HINT}"

@@ -103,3 +103,43 @@ def test_tunnel_goal_gives_reward_and_ends_episode():
 
 def test_gl_backend_selected():
     assert empbench.GL_BACKEND in ("egl", "osmesa", "glfw", "glx") or empbench.GL_BACKEND is not None
+
+
+def test_importing_mujoco_first_gives_a_clear_rendering_error():
+    import os
+    import subprocess
+    import sys
+
+    code = ("import mujoco, empbench\n"
+            "from empbench.rendering import FrameRenderer, RenderingUnavailable\n"
+            "from empbench.scenes import load_scene\n"
+            "try:\n    FrameRenderer(load_scene('pendulum').model)\nexcept RenderingUnavailable as e:\n"
+            "    print('CLEAR', e)\nelse:\n    print('RENDERED')\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert "CLEAR" in out.stdout and "Import empbench before mujoco" in out.stdout, out.stdout + out.stderr
+
+
+def test_missing_gl_libraries_are_named_with_their_debian_packages():
+    from empbench.rendering import INSTALL_HINT, missing_packages_message
+
+    text = missing_packages_message()
+    assert "egl:" in text and "osmesa:" in text
+    assert "libegl1 libgl1-mesa-dri libopengl0" in INSTALL_HINT and "libosmesa6" in INSTALL_HINT
+
+
+@pytest.mark.parametrize("backend", ["egl", "osmesa"])
+def test_both_headless_backends_render_real_frames(backend):
+    import os
+    import subprocess
+    import sys
+
+    code = ("import empbench, numpy as np\nfrom empbench.envs import PixelRenderer\n"
+            "from empbench.scenes import load_scene\nfrom empbench.rendering import is_blank\n"
+            "v = PixelRenderer(load_scene('pendulum'))\nf = v.render(np.array([[0.5, 0.0]]))[0]\nv.close()\n"
+            "print('GL', empbench.GL_BACKEND, 'BLANK' if is_blank(f) else 'OK')\n")
+    env = {**os.environ, "MUJOCO_GL": backend}
+    if backend == "osmesa":
+        env["PYOPENGL_PLATFORM"] = "osmesa"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert f"GL {backend} OK" in out.stdout, out.stdout + out.stderr
