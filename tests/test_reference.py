@@ -74,3 +74,33 @@ def test_cache_never_trusts_a_file_it_did_not_write(tmp_path):
     (tmp_path / "x" / "k.npz").write_bytes(b"PK\x03\x04 not ours")
     with pytest.warns(UserWarning, match="ignoring cache entry"):
         assert cache.get("k") is None
+
+
+def test_reference_cli_reports_bounds_and_alphabet_refinement(data_dir):
+    import os
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "empbench.cli", "reference", str(data_dir / "pendulum_9x9.xml"),
+                          "--no-progress"], capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    assert out.returncode == 0, out.stderr
+    assert "243 action sequences per state (3 levels)" in out.stdout and "certified" in out.stdout
+    assert "refinement 3 -> 4 levels on a 5x5 grid" in out.stdout and "Spearman" in out.stdout
+    again = subprocess.run([sys.executable, "-m", "empbench.cli", "reference", str(data_dir / "pendulum_9x9.xml"),
+                            "--no-progress", "--no-refine"], capture_output=True, text=True, timeout=300,
+                           env=dict(os.environ))
+    assert "from cache" in again.stdout
+    bad = subprocess.run([sys.executable, "-m", "empbench.cli", "reference", "pendulum", "--levels", "1"],
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "--levels must be >= 2" in bad.stderr
+
+
+def test_a_states_reference_does_not_depend_on_its_batch_neighbours(pendulum):
+    # regression: a Monte Carlo I(q) once drew its noise with a chunk-dependent shape (0.25 nats of drift)
+    states = np.array([[-3 * np.pi / 4, 0.0], [0.0, 0.0], [np.pi, 0.0], [1.0, 4.0]])
+    together = reference_landscape(pendulum, states, progress=False).value
+    alone = [reference_landscape(pendulum, s[None], progress=False).value[0] for s in states]
+    assert np.allclose(together, alone, atol=1e-9)
+    # and the landscape is symmetric under (theta, theta_dot) -> (-theta, -theta_dot), as the physics is
+    mirrored = reference_landscape(pendulum, -states, progress=False).value
+    assert np.allclose(together, mirrored, atol=1e-6)
