@@ -5,10 +5,13 @@
 The network weights do not change the cost, so an unfitted estimator is timed. Target: >= 10,000 states/s for the
 cpu preset on 2 cores.
 
-With ``--fit-seconds S`` it instead fits the preset for S seconds of training and scores the landscape on the
-scene's grid against the local stand-in (exact linearised water-filling in normalised state coordinates,
-:mod:`empbench_latent.standin`): Spearman for both channel spaces, and for the tunnel the mean estimate inside
-the narrow tunnel against open space.
+With ``--fit`` it instead fits the preset (its fixed step budget, or ``--steps N``; ``--fit-seconds S`` adds an
+optional wall-clock cap) and scores the landscape on the scene's grid against the Blahut-Arimoto reference
+(``--against reference``, the default; cached on disk after the first call) or the local stand-in (exact
+linearised water-filling in normalised state coordinates, :mod:`empbench_latent.standin`): Spearman for both
+channel spaces, and for the tunnel the mean estimate inside the narrow tunnel against open space.
+``--threads N`` sets torch's thread count first (use 1 when another process shares the cores: oversubscribed
+CPUs slowed a training step ~30x).
 """
 
 from __future__ import annotations
@@ -33,11 +36,17 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=10_000)
     ap.add_argument("--observation", default="pixels", choices=["pixels", "state"])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--fit-seconds", type=float, default=None, help="fit, then score against the stand-in")
+    ap.add_argument("--fit", action="store_true", help="fit, then score against the reference")
+    ap.add_argument("--steps", type=int, default=None, help="override the preset's step budget (with --fit)")
+    ap.add_argument("--fit-seconds", type=float, default=None, help="optional wall-clock cap (implies --fit)")
+    ap.add_argument("--against", default="reference", choices=["reference", "standin"])
+    ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads first")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     scene = load_scene(args.scene)
-    if args.fit_seconds is not None:
+    if args.fit or args.fit_seconds is not None:
         score(scene, args)
         return
     side = int(np.ceil(np.sqrt(args.n)))
@@ -72,19 +81,28 @@ def score(scene, args) -> None:
     from scipy.stats import spearmanr
 
     from empbench.estimator import FitContext
-    from empbench_latent.standin import linearised_landscape
 
     grid = scene.grid()
-    pts, mask = grid.points, grid.mask.ravel()
-    ref = linearised_landscape(scene, pts)
-    est = LatentEstimator(scene, preset=args.preset, seed=args.seed, observation=args.observation,
-                          seconds=args.fit_seconds)
+    pts = grid.points
+    if args.against == "reference":
+        from empbench_reference.compute import grid_reference
+
+        ref = np.asarray(grid_reference(scene, grid, progress=False).value).ravel()
+    else:
+        from empbench_latent.standin import linearised_landscape
+
+        ref = linearised_landscape(scene, pts)
+    mask = grid.mask.ravel() & np.isfinite(ref)
+    overrides = {"seconds": args.fit_seconds} if args.fit_seconds is not None else {}
+    if args.steps is not None:
+        overrides["steps"] = args.steps
+    est = LatentEstimator(scene, preset=args.preset, seed=args.seed, observation=args.observation, **overrides)
     est.fit(FitContext(scene=scene, seed=args.seed, progress=True))
     print({k: round(v, 4) for k, v in est.report.items()})
     for space in ("latent", "output"):
-        v = est.landscape(pts, space=space)
+        v = est.evaluate_states(pts, space=space)
         rho = spearmanr(v[mask], ref[mask])[0]
-        line = f"space={space}: spearman vs stand-in {rho:+.3f}, mean {v[mask].mean():.3f} nats"
+        line = f"space={space}: spearman vs {args.against} {rho:+.3f}, mean {v[mask].mean():.3f} nats"
         regions = scene.spec.regions
         if "narrow_tunnel" in regions:
             tunnel = regions["narrow_tunnel"].contains(pts) & mask

@@ -29,6 +29,15 @@ class ListRecorder:
         self.images.append((path, image))
 
 
+@pytest.fixture(scope="module", autouse=True)
+def one_torch_thread():
+    # the tiny fits are latency-bound: on a shared 2-core machine 2 torch threads only oversubscribe the CPU
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="module")
 def pendulum():
     return load_scene("pendulum")
@@ -76,6 +85,8 @@ def test_plugin_is_registered():
 def test_factory_builds_through_plugin_system(pendulum):
     est = get_plugins().estimator("latent").build(pendulum, preset="tiny", seed=1)
     assert isinstance(est, LatentEstimator) and est.observation == "pixels"
+    # the runner treats an estimator with a ``landscape`` attribute as self-scoring (the reference's path)
+    assert not hasattr(est, "landscape")
 
 
 def test_fit_shapes_report_and_logging(fitted, pendulum, grid_pixels):
@@ -100,6 +111,13 @@ def test_pixel_estimator_reads_only_pixels(fitted, pendulum, grid_pixels):
     with pytest.raises(ObservationNotGranted):
         batch.states
     assert len(est.evaluate(batch)) == len(grid_pixels)
+
+
+def test_auto_space_is_output_for_pixels(fitted, pendulum, grid_pixels):
+    est = fitted[0]
+    batch = pixel_batch(pendulum, grid_pixels)
+    assert PRESETS["cpu"].space == "auto"
+    assert np.array_equal(est.evaluate(batch, space="auto"), est.evaluate(batch, space="output"))
 
 
 def test_same_seed_bit_identical_landscape(fitted, pendulum, grid_pixels):
@@ -139,6 +157,25 @@ def test_fit_resumes_from_work_dir(pendulum, grid_pixels, tmp_path):
     assert resumed.report["train_steps"] == 12
     batch = pixel_batch(pendulum, grid_pixels)
     assert np.array_equal(resumed.evaluate(batch), straight.evaluate(batch))
+
+
+def test_presets_are_step_budgeted():
+    # a wall-clock cap would make results depend on machine load; every preset stops on a fixed step count
+    for name, p in PRESETS.items():
+        assert p.seconds is None, name
+        assert p.steps > 0 and p.threads in (None, 1, 2), name
+
+
+def test_threads_only_when_the_preset_asks(pendulum):
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        fit(pendulum, steps=2)
+        assert torch.get_num_threads() == 2  # threads=None: torch's setting untouched
+        fit(pendulum, steps=2, threads=1)
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_state_variant(pendulum):

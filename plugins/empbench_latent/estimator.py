@@ -83,6 +83,8 @@ class LatentEstimator:
         from empbench.collect import collect
 
         p = self.preset
+        if p.threads is not None:  # only when the preset asks: never change global thread counts otherwise
+            torch.set_num_threads(int(p.threads))
         torch.manual_seed(self.seed)
         rng = np.random.default_rng(self.seed)
         t0 = time.perf_counter()
@@ -200,6 +202,8 @@ class LatentEstimator:
         n = len(obs)
         out = np.empty(n)
         space = space or self.preset.space
+        if space == "auto":  # the cpu preset: the decoder's output space for pixels, A(z) for the state variant
+            space = "output" if self.observation == "pixels" else "latent"
         P = self.power()
         N = self.preset.output_noise if space == "output" else self.preset.noise
         for s in range(0, n, self.preset.eval_chunk):
@@ -210,8 +214,11 @@ class LatentEstimator:
             out[s:s + len(A)] = gaussian_capacity(A.cpu().numpy(), P, N)
         return np.maximum(np.nan_to_num(out, nan=0.0, posinf=0.0), 0.0)
 
-    def landscape(self, raw_states: np.ndarray, **kwargs: Any) -> np.ndarray:
-        """Convenience for development: render (if pixels) and evaluate raw states."""
+    def evaluate_states(self, raw_states: np.ndarray, **kwargs: Any) -> np.ndarray:
+        """Convenience for development: render (if pixels) and evaluate raw states.
+
+        (Not called ``landscape``: the runner treats an estimator with a ``landscape`` attribute as one that scores
+        itself from its own grid landscape, as the reference does.)"""
         if self.observation == "pixels":
             from empbench.envs import PixelRenderer
 

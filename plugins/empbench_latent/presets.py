@@ -4,14 +4,30 @@
   64x64 frames flattened to d_z = 1024, the World-Models style deconv decoder, 512-wide action MLPs, d_b = 32 and
   the A-network 1024-4096-8192-(1024*32) (~300M parameters). Seed loss form (no offset, no stop-gradient, unit
   noise). Meant for a GPU; on a CPU it builds and steps, slowly.
-* ``cpu`` (default): trains in minutes on 2 CPU cores. Frames 2x2-averaged to 32x32, convs 16-32-64, d_z = 32,
-  d_b = 8, a state-dependent offset c(z) (z' = A(z) b + c(z); a shift leaves the capacity unchanged), a
-  stop-gradient on the target encoding and the power P = mean ||b||^2 (GUIDE section 4).
-* ``seed-cpu``: the cpu sizes with the seed's exact form (no offset, no stop-gradient, P from the scene).
-* ``cpu-whiten``: the cpu sizes, data with Gaussian process noise, a learned residual covariance Sigma(z)
-  (Gaussian likelihood) and water-filling on Sigma(z)^{-1/2} A(z) restricted to its top ``whiten_rank``
+* ``cpu`` (default): frames 2x2-averaged to 32x32, convs 16-32-64, d_z = 32, d_b = 8, a state-dependent offset
+  c(z) (z' = A(z) b + c(z); a shift leaves the capacity unchanged), a stop-gradient on the target encoding and
+  the power P = mean ||b||^2 (GUIDE section 4). Budget: a fixed 9,000 steps on one torch thread (``threads=1``),
+  ~250-270 s of training for pixels on one core here (~33 steps/s free, ~24 under load), ~30-40 s for
+  ``latent-state``. Measured with ``empbench run ... --preset cpu --seed 0`` against the Blahut-Arimoto reference
+  (kt-ba-gh/2), pendulum: ``latent-state`` Spearman +0.78 (latent space; its output space: +0.29); ``latent``
+  (pixels) -0.08 in output space (-0.31 in latent space); double_tunnel, pixels: +0.39 output (-0.06 latent),
+  and only the output space puts the narrow tunnel below open space. Hence ``space="auto"``: output space for
+  pixels, latent space for the state variant. Pixels do not work yet on the pendulum.
+  For scale, against the same reference: the *exact* linearised channel in true normalised state coordinates
+  scores +0.998, the exact pixel-space channel (finite-difference Jacobian of the rendered frames, unit pixel
+  noise, i.e. what ``space="output"`` approximates) only +0.32..0.39, so an output-space pixel channel is capped
+  well below 0.8 and a latent whose metric matches the state's noise metric is needed.
+* ``seed-cpu``: the cpu sizes and budget with the seed's exact form (no offset, no stop-gradient, P from the scene).
+* ``cpu-whiten``: the cpu sizes and budget, data with Gaussian process noise, a learned residual covariance
+  Sigma(z) (Gaussian likelihood) and water-filling on Sigma(z)^{-1/2} A(z) restricted to its top ``whiten_rank``
   directions; latent sized near the noise dimension.
 * ``tiny``: for tests, a few seconds.
+
+Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
+``seconds`` is an optional wall-clock cap for experiments (machine-load dependent, off in every preset).
+``threads``: when set, :meth:`LatentEstimator.fit` calls ``torch.set_num_threads(threads)`` (process-wide, and
+left so for the evaluation that follows); ``None`` leaves torch's setting alone. The cpu presets use 1: on the
+2-core development machine, with another process on the other core, 2 torch threads made a step ~30x slower.
 
 Any preset field can be overridden for experiments: ``LatentEstimator(scene, preset="cpu", space="output")``.
 ``space="output"`` water-fills the channel seen through the decoder, J_dec(z0) A(z) (a pixel-space channel for
@@ -53,7 +69,8 @@ class Preset:
     # --- channel used for the capacity
     power: str | float = "mean_b2"                  # "scene" (declared P), "mean_b2" (E||b||^2 over data) or a number
     noise: float = 1.0                              # latent noise variance (unit noise, the seed's choice)
-    space: str = "latent"                           # water-fill A(z) ("latent") or J_dec A(z) ("output")
+    space: str = "latent"                           # water-fill A(z) ("latent"), J_dec A(z) ("output"), or "auto":
+                                                    # "output" for pixels, "latent" for the state variant
     output_noise: float = 1.0                       # noise variance per output element when space="output"
     # --- data
     n_trajectories: int = 400
@@ -63,8 +80,9 @@ class Preset:
     # --- training
     batch_size: int = 32
     lr: float = 1e-3
-    steps: int = 20_000
-    seconds: float | None = 540.0                   # wall-clock training cap (None: steps only, deterministic)
+    steps: int = 9_000                              # the training budget: a fixed number of steps (deterministic)
+    seconds: float | None = None                    # optional wall-clock cap (machine-dependent; None: steps only)
+    threads: int | None = None                      # torch.set_num_threads during fit (None: leave torch's default)
     log_every: int = 10
     checkpoint_every: int = 500
     eval_chunk: int = 8192
@@ -76,9 +94,10 @@ PRESETS: dict[str, Preset] = {
         act_enc=(512, 512, 512), act_dec=(512, 512), a_net=(1024, 4096, 8192), state_hidden=(512, 512),
         offset=False, stop_grad_target=False, power="scene", n_trajectories=2000, steps_per_trajectory=50,
         batch_size=64, lr=1e-4, steps=100_000, seconds=None, checkpoint_every=2000),
-    "cpu": Preset(name="cpu"),
-    "seed-cpu": Preset(name="seed-cpu", offset=False, stop_grad_target=False, power="scene"),
-    "cpu-whiten": Preset(name="cpu-whiten", d_z=4, cov="full", whiten_rank=2, process_noise=0.05),
+    "cpu": Preset(name="cpu", steps=9_000, threads=1, space="auto"),
+    "seed-cpu": Preset(name="seed-cpu", offset=False, stop_grad_target=False, power="scene", steps=9_000, threads=1),
+    "cpu-whiten": Preset(name="cpu-whiten", d_z=4, cov="full", whiten_rank=2, process_noise=0.05, steps=9_000,
+                         threads=1),
     "tiny": Preset(
         name="tiny", pool=4, conv=(4, 8), d_z=4, d_b=3, act_enc=(16,), act_dec=(16,), a_net=(16,),
         state_hidden=(16,), n_trajectories=12, steps_per_trajectory=8, batch_size=16, lr=3e-3, steps=20,
