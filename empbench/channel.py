@@ -52,12 +52,22 @@ _SUPPORT_EVERY = 8
 _MAX_STEP = 16.0
 #: Mass threshold (relative to the largest) that seeds the active-set working set.
 _ACTIVE_SET_TAU = 0.1
-#: Rows whose active-set working set is larger than this are left to the plain update.
-_ACTIVE_SET_MAX_WORK = 192
+#: Most inputs an active-set seed keeps (the heaviest ones).
+_ACTIVE_SET_MAX_START = 80
+#: Rows with more seed candidates than this are left to the plain update for now.
+_ACTIVE_SET_BROAD = 192
+#: Rows whose active-set working set grows beyond this are left to the plain update. It also keeps
+#: every stacked solve below 100 x 100: from there OpenBLAS threads each small LU, which on a busy
+#: 2-core machine made a solve 100-1000x slower (measured: 2.5 ms at n = 99, 0.8-3.7 s at n = 100).
+_ACTIVE_SET_MAX_WORK = 96
 #: Passes (one input added or dropped per row each) of the active-set step.
 _ACTIVE_SET_PASSES = 32
 #: Ridge added to the active-set system (the kernel's diagonal is 1), for coincident means.
 _ACTIVE_SET_RIDGE = 1e-8
+#: Exponentials below this are flushed to zero (no subnormal floats; see :func:`_exp_normal`).
+_FLUSH = 1e-300
+#: Kernel entries below this are dropped from the active-set linear systems.
+_SOLVE_FLUSH = 1e-100
 #: Below this, a matrix-vector mixture sum is recomputed with an exact log-sum-exp.
 _UNDERFLOW_GUARD = 1e-250
 
@@ -91,10 +101,21 @@ def _positive(arr: FloatArray, name: str) -> None:
         raise ValueError(f"{name} must be strictly positive; got a minimum of {arr.min()!r}")
 
 
+def _exp_normal(x: FloatArray) -> FloatArray:
+    """``exp(x)`` with results below ``_FLUSH`` set to 0, so no subnormal floats are produced.
+
+    Subnormal arithmetic is ~100x slower on x86 (it made stacked solves and matrix products crawl);
+    dropping values below 1e-300 changes no sum here by a representable amount.
+    """
+    out = np.exp(x)
+    out[out < _FLUSH] = 0.0
+    return out
+
+
 def _logsumexp(x: FloatArray, axis: int) -> FloatArray:
     """``ln sum exp(x)`` along ``axis`` (drops the axis); ``x`` must have a finite maximum."""
     m = np.max(x, axis=axis, keepdims=True)
-    out = np.log(np.sum(np.exp(x - m), axis=axis)) + np.squeeze(m, axis=axis)
+    out = np.log(np.sum(_exp_normal(x - m), axis=axis)) + np.squeeze(m, axis=axis)
     return np.asarray(out, dtype=np.float64)
 
 
@@ -308,7 +329,8 @@ def blahut_arimoto(
             q, d = q[keep], d[keep]
         if idx.size == 0 or iterations >= max_iter:
             break
-        q = q * np.exp(d - np.max(d, axis=-1, keepdims=True))
+        q = q * _exp_normal(d - np.max(d, axis=-1, keepdims=True))
+        q[q < _FLUSH] = 0.0  # an input this unlikely is out of the support for good
         q /= np.sum(q, axis=-1, keepdims=True)
 
     lower = np.minimum(lower_all, upper_all)
@@ -332,10 +354,11 @@ class GaussianMixtureCapacity:
     """Result of :func:`gaussian_mixture_capacity`, all in nats.
 
     ``lower`` (...,) is the best certified lower bound ``max_t I_lo(q_t)`` and ``upper`` (...,) the
-    best certified upper bound ``min_t max_a U_a(q_t)`` on the capacity over the iterations;
-    ``value`` (...,) is a Monte Carlo estimate of ``I(q)`` at the final ``q`` (..., M), clipped into
-    ``[lower, upper]``; ``iterations`` is the number of iterations run (the most over the batch) and
-    ``converged`` (...,) says where ``max_a U_a - sum_a q_a U_a < tol``.
+    best certified upper bound ``min_t max_a U_a(q_t)`` on the capacity, over every distribution
+    ``q_t`` the optimisation evaluated; ``value`` (...,) is a Monte Carlo estimate of ``I(q)`` at the
+    final ``q`` (..., M), clipped into ``[lower, upper]``; ``iterations`` is the number of iterations
+    run (the most over the batch) and ``converged`` (...,) says where the final ``q`` has
+    ``max_a U_a - sum_a q_a U_a < tol``.
     """
 
     value: FloatArray
@@ -357,11 +380,12 @@ def _squared_distances(mu: FloatArray) -> FloatArray:
             out += diff * diff
         return out
     sq = np.sum(mu * mu, axis=-1)
-    out = sq[:, :, None] + sq[:, None, :] - 2.0 * (mu @ np.swapaxes(mu, -1, -2))
-    np.maximum(out, 0.0, out=out)
+    gram: FloatArray = mu @ np.swapaxes(mu, -1, -2)
+    big: FloatArray = sq[:, :, None] + sq[:, None, :] - 2.0 * gram
+    np.maximum(big, 0.0, out=big)
     i = np.arange(m)
-    out[:, i, i] = 0.0
-    return out
+    big[:, i, i] = 0.0
+    return big
 
 
 def _support(logq: FloatArray, tail_mass: float) -> tuple[IntArray, BoolArray]:
@@ -372,7 +396,7 @@ def _support(logq: FloatArray, tail_mass: float) -> tuple[IntArray, BoolArray]:
     """
     m = logq.shape[-1]
     order = np.argsort(-logq, axis=-1, kind="stable")
-    q_sorted = np.exp(np.take_along_axis(logq, order, axis=-1) - np.max(logq, -1, keepdims=True))
+    q_sorted = _exp_normal(np.take_along_axis(logq, order, axis=-1) - np.max(logq, -1, keepdims=True))
     q_sorted /= np.sum(q_sorted, axis=-1, keepdims=True)
     tail = 1.0 - np.cumsum(q_sorted, axis=-1)
     n_keep = 1 + np.sum(tail[:, :-1] > tail_mass, axis=-1)
@@ -412,16 +436,26 @@ def _mixture_eval(
     return u, gap, i_lo
 
 
-def _active_set_seed(logq: FloatArray, tau: float) -> tuple[BoolArray, FloatArray]:
-    """Active-set seed: the working set ``q_a >= tau max q`` and its start ``p = q / max q`` (b, M)."""
-    work = logq >= np.max(logq, axis=-1, keepdims=True) + np.log(tau)
-    p = np.where(work, np.exp(logq - np.max(logq, axis=-1, keepdims=True)), 0.0)
-    return work, p
+def _active_set_seed(logq: FloatArray, tau: float) -> tuple[BoolArray, FloatArray, BoolArray]:
+    """Active-set seed: working set ``q_a >= tau max q`` and its start ``p = q / max q`` (b, M).
+
+    The working set keeps at most the ``_ACTIVE_SET_MAX_START`` heaviest inputs; the third output
+    flags rows with more than ``_ACTIVE_SET_BROAD`` candidates (a broad support, left to the update).
+    """
+    top = np.max(logq, axis=-1, keepdims=True)
+    work = logq >= top + np.log(tau)
+    count = work.sum(axis=-1)
+    order = np.argsort(-logq, axis=-1, kind="stable")
+    cut = np.zeros(logq.shape, dtype=bool)  # keep only the _ACTIVE_SET_MAX_START heaviest
+    np.put_along_axis(cut, order[:, :_ACTIVE_SET_MAX_START], True, axis=-1)
+    work &= cut
+    p = np.where(work, _exp_normal(logq - top), 0.0)
+    return work, p, count > _ACTIVE_SET_BROAD
 
 
 def _active_set_step(
     k2: FloatArray, which: IntArray, work: BoolArray, p: FloatArray, tol: float
-) -> tuple[BoolArray, FloatArray, BoolArray]:
+) -> tuple[BoolArray, FloatArray, BoolArray, BoolArray]:
     """Up to ``_ACTIVE_SET_PASSES`` passes of a primal active-set method for the mixture fixed point.
 
     At a fixed point of the update, ``U_a(q) = c`` on the support and ``U_a(q) <= c`` elsewhere; with
@@ -429,15 +463,16 @@ def _active_set_step(
     ``min_p 1/2 p^T K p - 1^T p`` subject to ``p >= 0``, whose solution on a working set ``W`` solves
     ``K_WW p = 1`` (a ridge of ``_ACTIVE_SET_RIDGE`` handles coincident means). Each pass either steps
     from ``p`` towards the working-set solution and drops the blocking inputs, or adds the outside
-    input with the largest ``U_a - c > tol / 10``. ``k2[which]`` are the kernels of the rows of the state
-    ``work`` and ``p`` (b, M), updated and
-    returned with ``optimal`` (b,) (no step or addition left); ``p`` stays non-negative throughout, so
-    ``p / sum p`` is a genuine distribution whatever happens.
+    input with the largest ``U_a - c > tol / 10``. The state ``work`` and ``p`` (b, M) belongs to the
+    kernels ``k2[which]``; it is returned updated, with ``optimal`` (b,) (no step or addition left)
+    and ``overflow`` (b,) (the working set outgrew ``_ACTIVE_SET_MAX_WORK``; such rows stop). ``p``
+    stays non-negative throughout, so ``p / sum p`` is a genuine distribution whatever happens.
     """
     nb, m = p.shape
     tiny = np.finfo(np.float64).tiny
     work, p = work.copy(), p.copy()
     optimal = np.zeros(nb, dtype=bool)
+    overflow = np.zeros(nb, dtype=bool)
     rows = np.arange(nb)  # rows still changing
     for _ in range(_ACTIVE_SET_PASSES):
         if rows.size == 0:
@@ -450,7 +485,9 @@ def _active_set_step(
         r_p = np.take_along_axis(p[rows], sel, axis=-1)
         r_k2 = k2[which[rows][:, None], sel]  # (r, L, M)
         kss = np.take_along_axis(r_k2, sel[:, None, :], axis=2)
-        system = np.where(r_mask[:, :, None] & r_mask[:, None, :], kss, 0.0)
+        # entries below _SOLVE_FLUSH are dropped: they change p by ~cond * 1e-100, and their products
+        # would otherwise create subnormals inside the LU factorisation
+        system = np.where(r_mask[:, :, None] & r_mask[:, None, :] & (kss > _SOLVE_FLUSH), kss, 0.0)
         diag = np.arange(width)
         system[:, diag, diag] = np.where(r_mask, 1.0 + _ACTIVE_SET_RIDGE, 1.0)
         try:
@@ -484,51 +521,61 @@ def _active_set_step(
         work[rows], p[rows] = inside, p_rows
         changing = has_neg | add
         optimal[rows[~changing]] = True
-        rows = rows[changing]
-    return work, p, optimal
+        too_big = inside.sum(axis=-1) > _ACTIVE_SET_MAX_WORK
+        overflow[rows[too_big]] = True
+        rows = rows[changing & ~too_big]
+    return work, p, optimal, overflow
 
 
 def _mixture_bounds(
     dist: FloatArray, inv2s2: float, tol: float, max_iter: int
 ) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray, int]:
-    """Optimise q on one chunk of squared-distance matrices ``dist`` (b, M, M).
+    """Optimise ``q`` on one chunk of squared-distance matrices ``dist`` (b, M, M).
 
-    Three things keep this fast while every reported bound stays exact for a genuine distribution:
-    the iterate ``q~`` used for the bounds drops a sorted tail of mass below ``_SUPPORT_TAIL * tol``
-    and is renormalised (sums cost ``O(M |supp q~|)``); the step is
-    ``ln q <- ln q + lam U(q~) - ln Z`` with a per-element ``lam`` in ``[1, _MAX_STEP]``, grown by 1.2
-    while the gap falls and halved when it rises (``lam = 1`` is the plain update, same fixed points);
-    and every ``_SUPPORT_EVERY`` iterations a few passes of :func:`_active_set_step` (seeded from the
-    current ``q``, its state kept between attempts) propose the exact fixed point, accepted as the
-    answer if its gap is below ``tol`` (its bounds count towards ``lower``/``upper`` either way). Returns ``(q, lower, upper, converged, iterations)``.
+    The update is ``ln q <- ln q + lam U(q~) - ln Z`` from the uniform ``q``. Three things keep it fast
+    while every reported bound stays exact for a genuine distribution:
+
+    * ``q~``, the iterate all bounds are computed at, drops a sorted tail of mass below
+      ``_SUPPORT_TAIL * tol`` (re-chosen every ``_SUPPORT_EVERY`` iterations) and is renormalised,
+      so the mixture sums cost ``O(M |supp q~|)``;
+    * ``lam`` (per element, in ``[1, _MAX_STEP]``) grows by 1.2 while the gap falls and halves when it
+      rises; ``lam = 1`` is the plain update and the fixed points are the same;
+    * every ``_SUPPORT_EVERY`` iterations a few passes of :func:`_active_set_step` (seeded from the
+      current ``q``, its state kept between attempts) propose the exact fixed point, which becomes
+      the answer if its gap is below ``tol``; its bounds count towards ``lower``/``upper`` anyway.
+
+    Returns ``(q, lower, upper, converged, iterations)``.
     """
     nb, m, _ = dist.shape
-    k2 = np.exp(dist * -inv2s2)  # exp(-D / (2 s^2)), for U
-    k8 = np.sqrt(np.sqrt(k2))  # exp(-D / (8 s^2)), for I_lo
     tail_mass = _SUPPORT_TAIL * tol
-
     q_all = np.full((nb, m), 1.0 / m)
     lower_all = np.full(nb, -np.inf)
     upper_all = np.full(nb, np.inf)
     conv_all = np.zeros(nb, dtype=bool)
 
+    # working rows: compacted (copied down to the rows still iterating) when a quarter has stopped.
+    # Kernels below 1e-300 are flushed to 0 (no subnormals): U only grows (still an upper bound)
+    # and I_lo moves by less than M * 1e-300.
     idx = np.arange(nb)  # batch element of each working row
-    live = np.ones(nb, dtype=bool)  # working rows still iterating
-    w_k2, w_k8, w_dist = k2, k8, dist
+    live = np.ones(nb, dtype=bool)
+    w_dist = dist
+    w_k2 = _exp_normal(dist * -inv2s2)  # exp(-D / (2 s^2)), for U
+    w_k8 = _exp_normal(dist * (-0.25 * inv2s2))  # exp(-D / (8 s^2)), for I_lo
     logq = np.full((nb, m), -np.log(m))
     lam = np.ones(nb)
     prev_gap = np.full(nb, np.inf)
     w_lower, w_upper = lower_all.copy(), upper_all.copy()
-    sel = np.broadcast_to(np.arange(m), (nb, m))
+    sel: IntArray = np.broadcast_to(np.arange(m), (nb, m))
     mask = np.ones((nb, m), dtype=bool)
     k2_s, k8_s = w_k2, w_k8
     as_work = np.zeros((nb, m), dtype=bool)  # active-set state, kept between attempts
     as_p = np.zeros((nb, m))
     as_seeded = np.zeros(nb, dtype=bool)
+    as_off = np.zeros(nb, dtype=bool)  # support outgrew the active-set limit: update only
     iterations = 0
 
     def finish(rows: IntArray, sel_: IntArray, q_: FloatArray) -> None:
-        """Record the working ``rows`` that stop now with the distributions ``q_`` on ``sel_``."""
+        """Record the final distributions ``q_`` (on ``sel_``) of the working ``rows``."""
         q_full = np.zeros((rows.size, m))
         np.put_along_axis(q_full, sel_, q_, axis=-1)
         q_all[idx[rows]] = q_full
@@ -547,7 +594,7 @@ def _mixture_bounds(
                 k8_s = np.take_along_axis(w_k8[rows_b, sel], sel[:, None, :], axis=2)  # (b, S, S)
         iterations += 1
         lq_s = np.where(mask, np.take_along_axis(logq, sel, axis=-1), -np.inf)
-        qs = np.exp(lq_s - np.max(lq_s, axis=-1, keepdims=True))
+        qs = _exp_normal(lq_s - np.max(lq_s, axis=-1, keepdims=True))
         qs /= np.sum(qs, axis=-1, keepdims=True)
         u, gap, i_lo = _mixture_eval(qs, sel, k2_s, k8_s, w_dist, inv2s2)
         w_lower = np.where(live, np.maximum(w_lower, i_lo), w_lower)
@@ -556,26 +603,24 @@ def _mixture_bounds(
         if np.any(done):
             rows = np.nonzero(done)[0]
             finish(rows, sel[rows], qs[rows])
-        todo = np.nonzero(live & ~done)[0]
-        if refresh and iterations > 1 and todo.size:
+
+        todo = np.nonzero(live & ~done & ~as_off)[0]
+        if refresh and iterations > 1 and todo.size:  # an active-set attempt
             seed = todo[~as_seeded[todo]]
             if seed.size:
-                as_work[seed], as_p[seed] = _active_set_seed(logq[seed], _ACTIVE_SET_TAU)
-                as_seeded[seed] = True
-            # broad supports are left to the update itself (the solves cost O(|W|^3)); a broad
-            # seed is retried at the next attempt
-            broad = as_work[todo].sum(axis=-1) > _ACTIVE_SET_MAX_WORK
-            as_seeded[todo[broad]] = False
-            todo = todo[~broad]
+                as_work[seed], as_p[seed], broad = _active_set_seed(logq[seed], _ACTIVE_SET_TAU)
+                as_seeded[seed] = ~broad  # a broad seed is left to the update, re-seeded next time
+                todo = todo[as_seeded[todo]]
         if refresh and iterations > 1 and todo.size:
-            work_t, p_t, opt_t = _active_set_step(w_k2, todo, as_work[todo], as_p[todo], tol)
+            work_t, p_t, opt_t, over_t = _active_set_step(w_k2, todo, as_work[todo], as_p[todo], tol)
             as_work[todo], as_p[todo] = work_t, p_t
+            as_off[todo[over_t]] = True
             pos = p_t > 0
             c_sel = np.argsort(~pos, axis=-1, kind="stable")[:, : int(pos.sum(axis=-1).max())]
             c_q = np.take_along_axis(p_t, c_sel, axis=-1)
             c_q /= np.sum(c_q, axis=-1, keepdims=True)
             c_k2 = w_k2[todo[:, None], c_sel]
-            c_k8 = np.sqrt(np.sqrt(np.take_along_axis(c_k2, c_sel[:, None, :], axis=2)))
+            c_k8 = np.take_along_axis(w_k8[todo[:, None], c_sel], c_sel[:, None, :], axis=2)
             c_u, c_gap, c_lo = _mixture_eval(c_q, c_sel, c_k2, c_k8, w_dist, inv2s2, todo)
             w_lower[todo] = np.maximum(w_lower[todo], c_lo)
             w_upper[todo] = np.minimum(w_upper[todo], np.max(c_u, axis=-1))
@@ -584,6 +629,7 @@ def _mixture_bounds(
                 finish(todo[ok], c_sel[ok], c_q[ok])
                 done[todo[ok]] = True
             as_seeded[todo[opt_t & ~ok]] = False  # stuck at a wrong optimum: re-seed next time
+
         stop = live if iterations >= max_iter else done
         late = np.nonzero(stop & ~done)[0]
         if late.size:
@@ -600,13 +646,14 @@ def _mixture_bounds(
         step = logq + lam[:, None] * u
         step -= _logsumexp(step, axis=-1)[:, None]
         logq = np.where(live[:, None], step, logq)
-        if n_live <= 0.75 * live.size:  # compact the working set
+        if n_live <= 0.75 * live.size:  # compact the working rows
             keep = live
             idx, w_k2, w_k8, w_dist = idx[keep], w_k2[keep], w_k8[keep], w_dist[keep]
             logq, lam, prev_gap = logq[keep], lam[keep], prev_gap[keep]
             w_lower, w_upper = w_lower[keep], w_upper[keep]
             sel, mask, k2_s, k8_s = sel[keep], mask[keep], k2_s[keep], k8_s[keep]
-            as_work, as_p, as_seeded = as_work[keep], as_p[keep], as_seeded[keep]
+            as_work, as_p = as_work[keep], as_p[keep]
+            as_seeded, as_off = as_seeded[keep], as_off[keep]
             live = np.ones(n_live, dtype=bool)
     return q_all, lower_all, upper_all, conv_all, iterations
 
@@ -614,44 +661,51 @@ def _mixture_bounds(
 def _mixture_mc(
     mu: FloatArray, dist: FloatArray, q: FloatArray, sigma: float, eps: FloatArray
 ) -> FloatArray:
-    """Monte Carlo ``I(q)`` for one chunk: ``mu`` (b, M, d), ``dist`` (b, M, M), ``eps`` (M, S, d)."""
+    """Monte Carlo ``I(q)`` for one chunk: ``mu`` (b, M, d), ``dist`` (b, M, M), ``eps`` (M, S, d).
+
+    ``I(q) = sum_a q_a mean_s [ln p(y_as|a) - ln sum_j q_j p(y_as|j)]``, ``y_as = mu_a + sigma eps_as``,
+    which equals ``sum_a q_a mean_s [mu_a.eps_as / sigma - lse_j(ln q_j - D_aj / (2 sigma^2) +
+    mu_j.eps_as / sigma)]``. Inputs in a sorted tail of mass below ``_MC_TAIL_MASS`` are skipped; the
+    ``(c, K, S, M)`` exponent is held in float32 and processed in blocks of ``_MC_CHUNK_BYTES``.
+    """
     nb, m, d = mu.shape
     s = eps.shape[1]
     inv2s2 = 0.5 / sigma**2
     with np.errstate(divide="ignore"):
-        logq = np.log(q)  # -inf off the support; the log-sum-exp maximum stays finite
+        logq = np.log(q)  # -inf off the support; each log-sum-exp keeps a finite maximum
     order = np.argsort(-q, axis=-1, kind="stable")
     q_sorted = np.take_along_axis(q, order, axis=-1)
-    # keep the fewest top inputs whose left-out tail mass is below _MC_TAIL_MASS
     tail = np.sum(q_sorted, axis=-1, keepdims=True) - np.cumsum(q_sorted, axis=-1)
     n_keep = 1 + np.sum(tail[:, :-1] > _MC_TAIL_MASS, axis=-1)
     out = np.zeros(nb)
-    per_elem = max(1, int(n_keep.max())) * s * m * 4  # float32 exponent
+    row_bytes = s * m * 4  # one input's (S, M) float32 exponent
+    per_elem = max(1, int(n_keep.max())) * row_bytes
     step = max(1, _MC_CHUNK_BYTES // per_elem)
     for start in range(0, nb, step):  # memory chunks, each vectorised over its batch elements
         sl = slice(start, start + step)
         kk = int(n_keep[sl].max())
-        sel = order[sl, :kk]  # (c, K) input indices
-        c = sel.shape[0]
-        w = np.where(np.arange(kk) < n_keep[sl, None], np.take_along_axis(q[sl], sel, -1), 0.0)
         mu_c = mu[sl]
-        mu_a = np.take_along_axis(mu_c, sel[:, :, None], axis=1)  # (c, K, d)
-        eps_a = eps[sel]  # (c, K, S, d)
-        d_a = np.take_along_axis(dist[sl], sel[:, :, None], axis=1)  # (c, K, M)
-        # ln p(y|a) - ln sum_j q_j p(y|j) = -lse_j[ln q_j - D_aj/(2 s^2) + mu_j.eps/s] + mu_a.eps/s;
-        # the (c, K, S, M) exponent is held in float32 (ample for a Monte Carlo estimate)
-        dot_a = np.einsum("ckd,cksd->cks", mu_a, eps_a) / sigma  # (c, K, S)
-        expo = (eps_a.reshape(c, kk * s, d) / sigma).astype(np.float32) @ np.swapaxes(
-            mu_c, -1, -2
-        ).astype(np.float32)
-        expo = expo.reshape(c, kk, s, m)
-        expo += (logq[sl, None, :] - d_a * inv2s2).astype(np.float32)[:, :, None, :]
-        top = np.max(expo, axis=-1, keepdims=True)
-        expo -= top
-        np.exp(expo, out=expo)
-        lse = np.log(np.sum(expo, axis=-1, dtype=np.float64)) + top[..., 0]
-        terms = dot_a - lse  # (c, K, S)
-        out[sl] = np.sum(w * np.mean(terms, axis=-1), axis=-1)
+        c = mu_c.shape[0]
+        mu_t = np.swapaxes(mu_c, -1, -2).astype(np.float32)  # (c, d, M)
+        k_step = max(1, _MC_CHUNK_BYTES // (c * row_bytes))
+        for k0 in range(0, kk, k_step):  # blocks of inputs, for very large alphabets
+            sel = order[sl, k0 : k0 + k_step]  # (c, K) input indices
+            kb = sel.shape[1]
+            rank = np.arange(k0, k0 + kb)
+            w = np.where(rank < n_keep[sl, None], np.take_along_axis(q[sl], sel, axis=-1), 0.0)
+            mu_a = np.take_along_axis(mu_c, sel[:, :, None], axis=1)  # (c, K, d)
+            eps_a = eps[sel]  # (c, K, S, d)
+            d_a = np.take_along_axis(dist[sl], sel[:, :, None], axis=1)  # (c, K, M)
+            dot_a = np.einsum("ckd,cksd->cks", mu_a, eps_a) / sigma  # (c, K, S)
+            eps_s = (eps_a.reshape(c, kb * s, d) / sigma).astype(np.float32)
+            expo = (eps_s @ mu_t).reshape(c, kb, s, m)  # mu_j . eps / sigma
+            expo += (logq[sl, None, :] - d_a * inv2s2).astype(np.float32)[:, :, None, :]
+            top = np.max(expo, axis=-1, keepdims=True)
+            expo -= top
+            np.maximum(expo, -87.0, out=expo)  # no float32 subnormals (their weight is < M e-38)
+            np.exp(expo, out=expo)
+            lse = np.log(np.sum(expo, axis=-1, dtype=np.float64)) + top[..., 0]
+            out[sl] += np.sum(w * np.mean(dot_a - lse, axis=-1), axis=-1)
     return out
 
 
@@ -666,17 +720,19 @@ def gaussian_mixture_capacity(
 ) -> GaussianMixtureCapacity:
     """Capacity in nats of ``a -> y = mu_a + sigma eps``, ``eps ~ N(0, I_d)``, ``means`` (..., M, d).
 
-    With ``D_ij = ||mu_i - mu_j||^2`` and ``sigma`` a STANDARD DEVIATION (> 0), the pairwise-distance
-    bounds of Kolchinsky & Tracey (2017) hold for every input distribution ``q``:
-    ``I(q) >= I_lo(q) = -sum_i q_i ln sum_j q_j exp(-D_ij / (8 sigma^2))`` and
+    With ``D_ij = ||mu_i - mu_j||^2`` and ``sigma`` a STANDARD DEVIATION (> 0, variance ``sigma^2``),
+    the pairwise-distance bounds of Kolchinsky & Tracey (2017) hold for every input distribution
+    ``q``: ``I(q) >= I_lo(q) = -sum_i q_i ln sum_j q_j exp(-D_ij / (8 sigma^2))`` and
     ``D_a <= U_a(q) = -ln sum_j q_j exp(-D_aj / (2 sigma^2))``, so ``C <= max_a U_a(q)``. ``q`` starts
-    uniform and follows ``q <- q exp(U(q)) / Z`` (log space) until ``max_a U_a - sum_a q_a U_a < tol``
-    or ``max_iter``; ``lower``/``upper`` are the best bounds seen over the iterations. ``value`` is a
-    Monte Carlo estimate of ``I(q)`` at the final ``q`` with common random numbers
-    (``default_rng(seed)`` draws ``eps`` of shape (M, mc_samples, d), shared by all batch elements;
-    inputs in a sorted tail of mass < 1e-9 are skipped), clipped into ``[lower, upper]`` so it never
-    leaves the certified bracket. Coincident means are allowed; ``M = 1`` gives 0. The batch is
-    processed in chunks so the working set stays below ~200 MB.
+    uniform and follows the Blahut-Arimoto-style update ``q <- q exp(U(q)) / Z`` (log space, with an
+    adaptive step and a periodic exact active-set solve of its fixed point, see ``_mixture_bounds``)
+    until ``max_a U_a - sum_a q_a U_a < tol`` or ``max_iter``; ``lower``/``upper`` are the best bounds
+    over all distributions evaluated. ``value`` is a Monte Carlo estimate of ``I(q)`` at the final
+    ``q`` with common random numbers (``default_rng(seed)`` draws ``eps`` of shape
+    (M, mc_samples, d), shared by all batch elements; a sorted tail of inputs of mass < 1e-9 is
+    skipped), CLIPPED into ``[lower, upper]`` so it never leaves the certified bracket; with the
+    default 16 samples it carries Monte Carlo noise of order 0.1 nats. Coincident means are allowed;
+    ``M = 1`` gives 0. The batch is processed in chunks (about 100 MB of ``M x M`` matrices each).
     """
     mu = _finite_array(means, "means")
     if mu.ndim < 2:
@@ -706,7 +762,7 @@ def gaussian_mixture_capacity(
     q_out = np.zeros((nb, m))
     conv = np.zeros(nb, dtype=bool)
     iterations = 0
-    # D, the stacked kernels (2 M^2) and a temporary: about 4 M^2 doubles per batch element
+    # D, the two kernels and a temporary: about 4 M^2 doubles per batch element
     step = max(1, _MIXTURE_CHUNK_BYTES // (4 * m * m * 8))
     for start in range(0, nb, step):  # memory chunks, each vectorised over its batch elements
         sl = slice(start, start + step)
@@ -715,11 +771,9 @@ def gaussian_mixture_capacity(
         iterations = max(iterations, it)
         est = _mixture_mc(flat[sl], dist, qq, s_val, eps)
         lo = np.maximum(lo, 0.0)  # I >= 0 always
-        up = np.maximum(up, lo)
+        up = np.maximum(up, lo)  # only rounding can order them otherwise
         value[sl] = np.clip(est, lo, up)
         lower[sl], upper[sl], q_out[sl], conv[sl] = lo, up, qq, cv
-    if nb == 0:
-        iterations = 0
     return GaussianMixtureCapacity(
         value=value.reshape(batch),
         lower=lower.reshape(batch),

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 import pytest
@@ -197,8 +196,9 @@ def test_variant_presets_take_a_step(pendulum, preset):
     assert np.isfinite(est.evaluate(pixel_batch(pendulum, px))).all()
 
 
-@pytest.mark.skipif(not os.environ.get("EMPBENCH_SLOW"), reason="paper preset (~300M parameters): EMPBENCH_SLOW=1")
-def test_paper_preset_one_step(pendulum):
+def test_paper_preset_builds_and_takes_a_training_step_on_cpu(pendulum):
+    # the seed's full-size networks (~300M parameters, ~4 GB with Adam's state): slow (~30 s) but it is the
+    # only check that the GPU preset still builds
     est = LatentEstimator(pendulum, preset="paper", seed=0)
     assert est.n_parameters > 250_000_000
     px = np.random.default_rng(0).integers(0, 255, size=(2, 64, 64, 6), dtype=np.uint8)

@@ -16,7 +16,7 @@ from empbench.estimator import FitContext, StateBatch
 from empbench.scene import Grid, Scene
 
 MAX_SEQUENCES = 1024  # default alphabet size cap per state
-ALGORITHM = "kt-ba-gh/2"  # bump when the computation changes: it is part of the cache key
+ALGORITHM = "kt-ba-gh/3"  # bump when the computation changes: it is part of the cache key
 TOL = 1e-4
 QUADRATURE_NODES = 256  # Gauss-Hermite nodes per input for I(q): n per output dimension, n**d <= this
 SUPPORT_MASS = 1e-9  # inputs with less optimised probability than this are left out of the I(q) sum
