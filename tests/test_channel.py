@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.optimize import minimize
+from scipy.special import logsumexp
 from scipy.stats import norm
 
 from empbench import channel
@@ -487,6 +488,71 @@ def test_mixture_batch_equals_loop_and_chunking(monkeypatch: pytest.MonkeyPatch)
                 )
     for field in ("value", "lower", "upper", "q"):
         np.testing.assert_allclose(getattr(chunked, field), getattr(whole, field), atol=1e-10)
+
+
+def _kt_bounds(means: np.ndarray, sigma: float, q: np.ndarray) -> tuple[float, np.ndarray]:
+    """Independent Kolchinsky-Tracey bounds at q: (I_lo(q), U(q)) with scipy's logsumexp."""
+    d = np.sum((means[:, None, :] - means[None, :, :]) ** 2, axis=-1)
+    with np.errstate(divide="ignore"):
+        log_q = np.log(q)
+    i_lo = -float(np.sum(q * logsumexp(log_q[None, :] - d / (8 * sigma**2), axis=1)))
+    u = -logsumexp(log_q[None, :] - d / (2 * sigma**2), axis=1)
+    return i_lo, u
+
+
+@pytest.mark.parametrize("sigma", [0.05, 0.15, 0.5])
+def test_mixture_returned_q_certifies_the_bounds(sigma: float) -> None:
+    # 3^4 action sequences through a random smooth map into 2-D (a small pendulum-like alphabet)
+    rng = np.random.default_rng(16)
+    actions = np.stack(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 4, indexing="ij"), -1).reshape(-1, 4)
+    means = np.stack(
+        [np.tanh(actions @ rng.normal(size=(4, 2)) * s) for s in rng.uniform(0.1, 0.6, size=6)]
+    )
+    tol = 1e-4
+    res = gaussian_mixture_capacity(means, sigma, tol=tol)
+    assert np.all(res.converged)
+    for b in range(len(means)):
+        i_lo, u = _kt_bounds(means[b], sigma, res.q[b])
+        assert res.lower[b] >= i_lo - 1e-12  # lower is the best over evaluated q, final q included
+        assert res.upper[b] <= u.max() + 1e-12
+        assert u.max() - float(res.q[b] @ u) < tol  # the returned q is a fixed point to tol
+
+
+def test_mixture_high_dimensional_means_use_the_same_distances() -> None:
+    # d > 16 takes the Gram-matrix route to D_ij; embedding 2-D means in 24-D changes no bound
+    rng = np.random.default_rng(15)
+    means = rng.normal(size=(3, 25, 2))
+    rot = _orthogonal(rng, 24)[:, :2]  # an isometric embedding R^2 -> R^24
+    low = gaussian_mixture_capacity(means, 0.5)
+    high = gaussian_mixture_capacity(means @ rot.T + 3.0, 0.5)
+    np.testing.assert_allclose(high.lower, low.lower, atol=1e-9)
+    np.testing.assert_allclose(high.upper, low.upper, atol=1e-9)
+    assert np.all(high.lower <= high.value) and np.all(high.value <= high.upper)
+
+
+def test_mixture_underflowing_sums_fall_back_to_exact_log_sum_exp() -> None:
+    # an input 100 sigma away from all the mass: its mixture sum underflows to 0 in linear space
+    mu = np.array([[[0.0], [1.0], [100.0]]])
+    dist = channel._squared_distances(mu)
+    inv2s2 = 0.5
+    k2 = channel._exp_normal(-dist * inv2s2)
+    k8 = channel._exp_normal(-dist * inv2s2 / 4)
+    sel = np.array([[0, 1]])
+    qs = np.array([[0.5, 0.5]])
+    u, gap, _ = channel._mixture_eval(
+        qs, sel, k2[:, [0, 1], :], k8[:, [0, 1], :][:, :, [0, 1]], dist, inv2s2
+    )
+    exact = -np.logaddexp(np.log(0.5) - 100.0**2 / 2, np.log(0.5) - 99.0**2 / 2)
+    assert u[0, 2] == pytest.approx(exact, rel=1e-12)
+    assert np.isfinite(gap).all()
+
+
+def test_empty_batches() -> None:
+    assert gaussian_mixture_capacity(np.zeros((0, 5, 2)), 1.0).value.shape == (0,)
+    assert blahut_arimoto(np.full((0, 3, 2), 0.5)).capacity.shape == (0,)
+    assert gaussian_capacity(np.zeros((0, 3, 2)), 1.0).shape == (0,)
+    p, cap = waterfill(np.zeros((0, 3)), 1.0)
+    assert p.shape == (0, 3) and cap.shape == (0,)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
