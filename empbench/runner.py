@@ -353,12 +353,8 @@ def _record(recording: Any, grid: Grid, panels: dict[str, np.ndarray], metrics: 
         labels = (grid.labels[varying[0]], grid.labels[varying[1]])
         shape2 = (len(axes[0]), len(axes[1]))
         mask = grid.mask.reshape(shape2)
-        ref = panels["reference"]
-        finite = ref[np.isfinite(ref)]
         for name, values in panels.items():
-            kwargs: dict[str, Any] = {"signed": name == "error"}
-            if name != "error" and name == "reference" and finite.size:
-                kwargs.update(vmin=float(finite.min()), vmax=float(finite.max()))
-            recording.log_landscape(name, values.reshape(shape2), axes=axes, labels=labels, mask=mask, **kwargs)
+            recording.log_landscape(name, values.reshape(shape2), axes=axes, labels=labels, mask=mask,
+                                    signed=name == "error")
     recording.log_metrics(flat_metrics(metrics))
     recording.log_text(json.dumps({k: metrics[k] for k in ("estimator", "env", "seed", "preset")}))

@@ -15,7 +15,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from empbench.spec import ChannelSpec, ChannelSpecError, spec_from_mapping, spec_from_model
+from empbench.spec import ChannelSpec, spec_from_mapping, spec_from_model
 
 FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -97,11 +97,8 @@ class Scene:
                 model = mujoco.MjModel.from_xml_string(xml, dict(assets or {}))
         except ValueError as exc:
             raise SceneError(f"scene {source!r} is not a valid MuJoCo MJCF file: {exc}") from exc
-        try:
-            spec = spec_from_mapping(model, channel, source=source) if channel is not None else spec_from_model(
-                model, source=source)
-        except ChannelSpecError:
-            raise
+        spec = (spec_from_mapping(model, channel, source=source) if channel is not None
+                else spec_from_model(model, source=source))
         return cls(model, spec, name=name, xml=xml, source=source)
 
     # --------------------------------------------------------------------------------------------- identity
