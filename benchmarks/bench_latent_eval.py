@@ -7,8 +7,8 @@ cpu preset on 2 cores.
 
 With ``--fit`` it instead fits the preset (its fixed step budget, or ``--steps N``; ``--fit-seconds S`` adds an
 optional wall-clock cap) and scores the landscape on the scene's grid against the Blahut-Arimoto reference
-(``--against reference``, the default; cached on disk after the first call) or the local stand-in (exact
-linearised water-filling in normalised state coordinates, :mod:`empbench_latent.standin`): Spearman for both
+(``--against reference``, the default; cached on disk after the first call) or the ``analytic`` estimator
+(exact linearised water-filling in normalised state coordinates, ``--against standin``): Spearman for both
 channel spaces, and for the tunnel the mean estimate inside the narrow tunnel against open space.
 ``--threads N`` sets torch's thread count first (use 1 when another process shares the cores: oversubscribed
 CPUs slowed a training step ~30x).
@@ -89,9 +89,9 @@ def score(scene, args) -> None:
 
         ref = np.asarray(grid_reference(scene, grid, progress=False).value).ravel()
     else:
-        from empbench_latent.standin import linearised_landscape
+        from empbench_analytic import AnalyticEstimator
 
-        ref = linearised_landscape(scene, pts)
+        ref = AnalyticEstimator(scene).evaluate(StateBatch(scene, "state", _states=pts))
     mask = grid.mask.ravel() & np.isfinite(ref)
     overrides = {"seconds": args.fit_seconds} if args.fit_seconds is not None else {}
     if args.steps is not None:

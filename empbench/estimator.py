@@ -123,13 +123,17 @@ class EstimatorInfo:
     description: str
     plugin: str = "?"
 
-    def build(self, scene: Scene, *, preset: str | None = None, seed: int = 0, device: str = "cpu") -> Estimator:
+    def resolve_preset(self, preset: str | None) -> str:
+        """The preset to use (the default when None); an unknown one raises with suggestions."""
         from empbench.errors import UnknownNameError
 
         preset = preset or self.default_preset
         if preset not in self.presets:
             raise UnknownNameError(f"preset of estimator {self.name!r}", preset, self.presets)
-        return self.factory(scene, preset=preset, seed=seed, device=device)
+        return preset
+
+    def build(self, scene: Scene, *, preset: str | None = None, seed: int = 0, device: str = "cpu") -> Estimator:
+        return self.factory(scene, preset=self.resolve_preset(preset), seed=seed, device=device)
 
 
 @contextmanager

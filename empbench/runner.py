@@ -207,11 +207,7 @@ def run(config: RunConfig) -> RunResult:
     config.validate()
     plugins = get_plugins()
     info = plugins.estimator(config.estimator)
-    preset = config.preset or info.default_preset
-    if preset not in info.presets:
-        from empbench.errors import UnknownNameError
-
-        raise UnknownNameError(f"preset of estimator {info.name!r}", preset, info.presets)
+    preset = info.resolve_preset(config.preset)  # before anything is written
     scene = load_scene(config.env)
     slug = env_slug(config.env)
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S")
