@@ -83,6 +83,16 @@ def envs() -> None:
 
 
 @main.command()
+def metrics() -> None:
+    """List the registered scoring metrics."""
+    from empbench.plugins import get_plugins
+
+    for info in sorted(get_plugins().metrics.values(), key=lambda m: m.name):
+        better = {True: "higher is better", False: "lower is better", None: ""}[info.higher_is_better]
+        click.echo(f"{info.name:<20} [{info.plugin}] {info.description} {f'({better})' if better else ''}".rstrip())
+
+
+@main.command()
 def estimators() -> None:
     """List the registered estimators with their observation, presets and plugin."""
     from empbench.plugins import get_plugins
@@ -106,26 +116,45 @@ def estimators() -> None:
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda[:N] for learned estimators.")
 @click.option("--leaderboard", type=click.Path(path_type=Path), default=None,
               help="Also write the result into LEADERBOARD/results/<env>/<estimator>/<preset>-seed<N>.json.")
+@click.option("--horizon", type=int, default=None, help="Override the env's k (agent steps per action sequence).")
+@click.option("--noise-std", type=float, default=None, help="Override the env's channel noise std (normalised "
+              "state units).")
+@click.option("--power", type=float, default=None, help="Override the env's action power P.")
+@click.option("--timeout", type=float, default=None, help="Fail the run (with error.json) if fitting and "
+              "evaluating take longer than this many seconds.")
+@click.option("--metric", "shown", multiple=True, help="Print only this metric (repeatable; metrics.json always "
+              "holds every metric). See `empbench metrics`.")
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 @_user_errors
 def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, device: str,
-        leaderboard: Path | None, no_progress: bool) -> None:
+        leaderboard: Path | None, horizon: int | None, noise_std: float | None, power: float | None,
+        timeout: float | None, shown: tuple[str, ...], no_progress: bool) -> None:
     """Fit ESTIMATOR on ENV, evaluate it on the env's grid and score it against the reference.
 
     Writes OUT/<run-id>/ with metrics.json, landscape.npz, landscape.png and run.rrd.
     """
+    from empbench.plugins import get_plugins
     from empbench.runner import RunConfig, flat_metrics
     from empbench.runner import run as do_run
 
+    for name in shown:  # unknown names fail before any work, with suggestions
+        get_plugins().metric(name)
     result = do_run(RunConfig(estimator=estimator, env=env, seed=seed, preset=preset, out=out, device=device,
-                              progress=not no_progress, leaderboard=leaderboard, command=_command_line()))
+                              progress=not no_progress, leaderboard=leaderboard, command=_command_line(),
+                              horizon=horizon, noise_std=noise_std, power=power, timeout=timeout))
     flat = flat_metrics(result.metrics)
     click.echo(f"run folder: {result.run_dir}")
-    for key in ("spearman", "pearson", "nrmse_affine", "argmax_error", "top10_iou", "mean_signed_error",
-                "fit_seconds", "eval_states_per_s", "env_transitions", "wall_seconds"):
+    keys = [k for k in flat if k in shown or k.startswith(tuple(f"{m}_" for m in shown))] if shown else (
+        "spearman", "pearson", "nrmse_affine", "argmax_error", "top10_iou", "mean_signed_error",
+        "fit_seconds", "eval_states_per_s", "env_transitions", "wall_seconds")
+    for key in keys:
         if key in flat:
             click.echo(f"  {key:<18} {flat[key]:.4g}")
     click.echo("  (empowerment in nats)")
+    sim = result.metrics.get("simulation", {})
+    if sim.get("unstable_rollouts"):
+        click.echo(f"  simulation: {sim['unstable_rollouts']} of {sim['rollouts']} rollouts were unstable (MuJoCo "
+                   f"reset them); {sim['states_dropped']} grid state(s) dropped from scoring", err=True)
 
 
 @main.command()

@@ -36,6 +36,7 @@ class Dataset:
     frames: np.ndarray | None
     seed: int
     process_noise: float = 0.0
+    dropped_unstable: int = 0  # trajectories dropped because the simulator went unstable on them
 
     @property
     def n_trajectories(self) -> int:
@@ -154,20 +155,30 @@ def collect(scene: Scene, n_trajectories: int, steps_per_trajectory: int, *, see
             frames = np.empty((n, T + 1) + renderer.shape, dtype=np.uint8)
         bar = tqdm(total=n * T, desc=f"collect {scene.name}", unit="step", disable=not progress, leave=False)
         with bar:
+            alive = np.ones(n, dtype=bool)  # trajectories on which the simulator stayed stable
             for t in range(T):  # all trajectories advance together, one control step at a time
-                nxt = scene.rollout(states[:, t], actions[:, t:t + 1])
+                nxt = np.full((n, d), np.nan)
+                nxt[alive] = scene.rollout(states[alive, t], actions[alive, t:t + 1])
                 if noise is not None:
                     nxt = nxt + noise[:, t]
                 states[:, t + 1] = nxt
+                alive &= np.all(np.isfinite(nxt), axis=1)
+                if not alive.any():
+                    raise RuntimeError(f"{scene.name}: the simulator went unstable on every trajectory by step "
+                                       f"{t + 1}; check the scene's timestep, gains and contacts")
                 bar.update(n)
+            if not alive.all():  # an unstable rollout is never data: drop those trajectories, and say so
+                states, actions = states[alive], actions[alive]
+            if renderer is not None:
+                frames = frames[: int(alive.sum())]
             if renderer is not None:
                 bar.reset(total=n)
                 bar.set_description(f"render {scene.name}")
-                for i in range(n):
+                for i in range(len(states)):
                     frames[i] = renderer.render(states[i])
                     bar.update(1)
     finally:
         if renderer is not None:
             renderer.close()
     return Dataset(scene_name=scene.name, states=states, actions=actions, frames=frames, seed=int(seed),
-                   process_noise=float(process_noise))
+                   process_noise=float(process_noise), dropped_unstable=int(n - len(states)))

@@ -24,6 +24,7 @@ from empbench.rendering import FrameRenderer, is_blank
 from empbench.scene import Scene
 
 IMAGE_SIZE = 64
+BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 class PixelRenderer:
@@ -103,6 +104,7 @@ class EmpowermentEnv(gymnasium.Env):
             self.observation_space = spaces.Box(-np.inf, np.inf, (scene.state_dim,), dtype=np.float32)
         self._data = mujoco.MjData(scene.model)
         self._steps = 0
+        self.unstable_steps = 0  # steps MuJoCo found unstable (each ends its episode, flagged in info)
         self._render_view: PixelRenderer | None = None
 
     # ------------------------------------------------------------------------------------------- state
@@ -140,13 +142,20 @@ class EmpowermentEnv(gymnasium.Env):
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action must be finite, got {action}")
         self._data.ctrl[:] = self.scene.clip_actions(action)
+        warnings_before = int(self._data.warning[BAD_QACC].number)
         mujoco.mj_step(self.scene.model, self._data, nstep=self.scene.n_substeps)
         self._steps += 1
         state = self.get_state()
+        info: dict[str, Any] = {"state": state}
+        # MuJoCo answers an unstable step by warning and silently resetting the state: that step is not data
+        unstable = int(self._data.warning[BAD_QACC].number) > warnings_before or not np.all(np.isfinite(state))
+        if unstable:
+            self.unstable_steps += 1
+            info["simulation_unstable"] = True
         goal = self.scene.spec.goal
-        reached = bool(goal is not None and goal.contains(state))
-        truncated = self._steps >= self.scene.spec.episode_steps
-        return self._observation(), float(reached), reached, truncated, {"state": state}
+        reached = bool(goal is not None and goal.contains(state)) and not unstable
+        truncated = self._steps >= self.scene.spec.episode_steps or unstable
+        return self._observation(), float(reached), reached, truncated, info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":

@@ -3,6 +3,8 @@
 Every provider of estimators, envs and metrics, built-ins included, is an entry point in the ``empbench`` group.
 Entry points are loaded one at a time: a plugin that fails to import, fails pluggy's signature validation or
 raises inside a hook is recorded in :attr:`PluginSystem.failures` under its name, and the others still load.
+An import or hook that hangs is cut off after ``EMPBENCH_PLUGIN_TIMEOUT`` seconds (default 60; see
+:mod:`empbench.deadline`) and recorded the same way.
 Set ``EMPBENCH_DISABLE_PLUGIN_AUTOLOAD=1`` to load only the plugins shipped in the ``empbench`` distribution.
 """
 
@@ -19,12 +21,29 @@ from typing import Any
 import pluggy
 
 from empbench import hookspecs
-from empbench.errors import UnknownNameError
+from empbench.deadline import deadline
+from empbench.errors import EmpbenchError, UnknownNameError
 from empbench.estimator import OBSERVATIONS, EstimatorInfo
 
 GROUP = "empbench"
 DISABLE_ENV = "EMPBENCH_DISABLE_PLUGIN_AUTOLOAD"
 HOOKS = ("register_estimators", "register_envs", "register_metrics")
+TIMEOUT_ENV = "EMPBENCH_PLUGIN_TIMEOUT"
+DEFAULT_TIMEOUT = 60.0
+
+
+def plugin_timeout() -> float:
+    """Seconds a plugin's import or one of its hooks may take (``$EMPBENCH_PLUGIN_TIMEOUT``, 0 = no limit)."""
+    raw = os.environ.get(TIMEOUT_ENV, "").strip()
+    if not raw:
+        return DEFAULT_TIMEOUT
+    try:
+        value = float(raw)
+    except ValueError:
+        value = float("nan")
+    if not value >= 0:
+        raise EmpbenchError(f"{TIMEOUT_ENV}={raw!r} must be a number of seconds >= 0 (0 for no limit)")
+    return value
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,6 +93,7 @@ class PluginSystem:
     def load_entry_points(self, *, builtins_only: bool | None = None) -> None:
         if builtins_only is None:
             builtins_only = os.environ.get(DISABLE_ENV, "").strip() not in ("", "0", "false", "no")
+        timeout = plugin_timeout()
         for ep in sorted(importlib.metadata.entry_points(group=GROUP), key=lambda e: e.name):
             dist = ep.dist.name if ep.dist is not None else None
             version = ep.dist.version if ep.dist is not None else None
@@ -82,7 +102,8 @@ class PluginSystem:
             if ep.name in self.records:
                 continue
             try:
-                plugin = ep.load()
+                with deadline(timeout, f"importing plugin {ep.name!r} ({ep.value})"):
+                    plugin = ep.load()
             except BaseException as exc:  # noqa: BLE001 - a broken plugin must not break the others
                 if isinstance(exc, KeyboardInterrupt):
                     raise
@@ -112,7 +133,8 @@ class PluginSystem:
                 _added.append(thing)
 
             try:
-                impl.function(register)
+                with deadline(plugin_timeout(), f"hook {hook_name} of plugin {name!r}"):
+                    impl.function(register)
             except Exception as exc:  # noqa: BLE001
                 errors.append(f"{hook_name} raised {type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
                 for added_name in added:  # roll back half-finished registrations of this hook

@@ -35,6 +35,7 @@ import shutil
 import subprocess
 import sys
 import threading
+import time
 import uuid
 import warnings
 from collections.abc import Mapping
@@ -56,6 +57,7 @@ __all__ = [
 
 APPLICATION_ID = "empbench"
 TIMELINE = "step"
+FLUSH_SECONDS = 2.0  # log_scalars flushes (and fsyncs) at most this long after the last flush
 #: The landscapes the default blueprint lays out side by side (``landscape/<name>/image``).
 LANDSCAPE_VIEWS: tuple[str, ...] = ("estimate", "reference", "error")
 #: RGB of masked (or non-finite) landscape cells.
@@ -148,6 +150,7 @@ class Recording:
         self.recording_id = f"{self.run_id}-{uuid.uuid4().hex[:12]}"
         self.skipped_nonfinite = 0
         self._closed = False
+        self._last_flush = time.monotonic()
         self._lock = threading.Lock()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._rec = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=self.recording_id)
@@ -182,6 +185,8 @@ class Recording:
                 self.skipped_nonfinite += 1
                 continue
             rec.log(_entity(prefix, name), rr.Scalars(x))
+        if time.monotonic() - self._last_flush >= FLUSH_SECONDS:  # a killed run loses at most these seconds
+            self.flush()
 
     def log_image(self, path: str, image: np.ndarray) -> None:
         """Log an image (uint8 HxWx3, HxWx4, HxWx1 or HxW; floats in [0, 1] are converted) at ``path``, static."""
@@ -372,6 +377,7 @@ class Recording:
             return
         self._rec.flush()
         self._fsync()
+        self._last_flush = time.monotonic()
 
     def _fsync(self) -> None:
         try:

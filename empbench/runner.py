@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import datetime as _dt
 import json
+import math
 import os
 import platform
 import resource
@@ -24,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from empbench import atomic
+from empbench.deadline import deadline
 from empbench.errors import EmpbenchError
 from empbench.estimator import EstimatorInfo, FitContext, StateBatch
 from empbench.metrics import affine_fit, region_means, score
@@ -55,12 +57,35 @@ class RunConfig:
     leaderboard: Path | None = None  # a leaderboards/ folder to also write results/<env>/<est>/... into
     reference_preset: str = "default"
     command: list[str] | None = None
+    horizon: int | None = None  # channel overrides (None: the env's own declaration)
+    noise_std: float | None = None
+    power: float | None = None
+    timeout: float | None = None  # seconds for fit + evaluation; past it the run fails with error.json
 
     def validate(self) -> None:
+        """Reject out-of-range values before anything is written, naming the flag and the fix."""
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise EmpbenchError(f"--seed must be a whole number >= 0, got {self.seed!r}")
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise EmpbenchError(f"--device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
+        if self.horizon is not None and (isinstance(self.horizon, bool) or not isinstance(self.horizon, int)
+                                         or self.horizon < 1):
+            raise EmpbenchError(f"--horizon must be a whole number of agent steps >= 1, got {self.horizon!r}")
+        for flag, value in (("--noise-std", self.noise_std), ("--power", self.power)):
+            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise EmpbenchError(f"{flag} must be a finite number > 0, got {value!r} (the channel needs "
+                                    "positive noise and power for its capacity to be finite and non-trivial)")
+        if self.timeout is not None and not (math.isfinite(self.timeout) and self.timeout > 0):
+            raise EmpbenchError(f"--timeout must be a number of seconds > 0, got {self.timeout!r}")
+        if self.leaderboard is not None and self.channel_overrides:
+            raise EmpbenchError("leaderboard rows use each env's declared channel; drop --horizon/--noise-std/"
+                                "--power, or run without --leaderboard")
+
+    @property
+    def channel_overrides(self) -> dict[str, float]:
+        """The channel fields this run replaces, as Scene.with_channel takes them."""
+        return {k: v for k, v in (("horizon", self.horizon), ("noise_std", self.noise_std),
+                                  ("power", self.power)) if v is not None}
 
 
 @dataclasses.dataclass
@@ -162,9 +187,12 @@ def evaluate_grid(estimator: Any, info: EstimatorInfo, scene: Scene, grid: Grid,
             else:
                 batch = StateBatch(scene, "state", _states=block.copy())
             t0 = time.perf_counter()
+            unstable_before = scene.faults.unstable
             result = estimator.evaluate(batch)
             eval_seconds += time.perf_counter() - t0
-            out[lo: lo + len(block)] = check_output(result, len(block), info.name)
+            # NaN is legitimate only for states whose rollouts the simulator itself found unstable
+            out[lo: lo + len(block)] = check_output(result, len(block), info.name,
+                                                    allow_nan=scene.faults.unstable > unstable_before)
             bar.update(len(block))
         bar.close()
     finally:
@@ -176,8 +204,11 @@ def evaluate_grid(estimator: Any, info: EstimatorInfo, scene: Scene, grid: Grid,
     return values, timing
 
 
-def check_output(result: Any, n: int, name: str) -> np.ndarray:
-    """Validate an estimator's evaluate() output: (n,) finite, >= 0 (tiny negative round-off is clipped)."""
+def check_output(result: Any, n: int, name: str, *, allow_nan: bool = False) -> np.ndarray:
+    """Validate an estimator's evaluate() output: (n,) finite, >= 0 (tiny negative round-off is clipped).
+
+    ``allow_nan`` admits NaN (never inf) for a batch in which the simulator reported unstable rollouts: those
+    states are dropped from scoring and counted, not scored as numbers."""
     try:
         arr = np.asarray(result, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -186,10 +217,11 @@ def check_output(result: Any, n: int, name: str) -> np.ndarray:
     if arr.shape != (n,):
         raise EstimatorOutputError(f"estimator {name!r} returned shape {arr.shape} for {n} states; evaluate() "
                                    f"must return one value per state, shape ({n},)")
-    if not np.all(np.isfinite(arr)):
+    finite = np.isfinite(arr) | (allow_nan & np.isnan(arr))
+    if not np.all(finite):
         raise EstimatorOutputError(f"estimator {name!r} returned {int(np.sum(~np.isfinite(arr)))} non-finite "
                                    "value(s); empowerment must be finite")
-    if np.any(arr < -1e-9):
+    if np.any(arr < -1e-9):  # NaN compares False
         raise EstimatorOutputError(f"estimator {name!r} returned negative empowerment (min {arr.min():.3g} nats); "
                                    "channel capacity is >= 0")
     return np.maximum(arr, 0.0)
@@ -208,7 +240,7 @@ def run(config: RunConfig) -> RunResult:
     plugins = get_plugins()
     info = plugins.estimator(config.estimator)
     preset = info.resolve_preset(config.preset)  # before anything is written
-    scene = load_scene(config.env)
+    scene = load_scene(config.env).with_channel(**config.channel_overrides)
     slug = env_slug(config.env)
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S")
     run_id = f"{stamp}-{info.name}-{slug}-{preset}-seed{config.seed}"
@@ -221,6 +253,8 @@ def run(config: RunConfig) -> RunResult:
     except OSError as exc:
         raise EmpbenchError(f"output folder {str(out)!r} is not writable ({exc.strerror}); pass --out DIR with a "
                             "folder you can write to") from exc
+    if config.leaderboard is not None:  # checked now, not after minutes of training
+        _check_writable(Path(config.leaderboard) / "results", "--leaderboard")
     staging = out / f".{run_id}.partial"
     final = out / run_id
     staging.mkdir(parents=True)
@@ -229,8 +263,9 @@ def run(config: RunConfig) -> RunResult:
 
     recording = Recording(staging / "run.rrd", run_id=run_id,
                           description=f"{info.name} on {config.env}, preset {preset}, seed {config.seed}")
+    stage = {"name": "setup"}
     try:
-        result = _run_stages(config, info, preset, scene, slug, run_id, staging, recording, started)
+        result = _run_stages(config, info, preset, scene, slug, run_id, staging, recording, started, stage)
         recording.close()
         os.replace(staging, final)
         result.run_dir = final
@@ -244,7 +279,8 @@ def run(config: RunConfig) -> RunResult:
         recording.close()
         atomic.write_json(staging / "error.json", {
             "run_id": run_id, "estimator": info.name, "plugin": info.plugin, "env": config.env, "seed": config.seed,
-            "preset": preset, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
+            "preset": preset, "stage": stage["name"], "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(),
             "command": config.command or sys.argv,
         })
         if final.exists():
@@ -263,31 +299,62 @@ def _seed_everything(seed: int) -> None:
         pass
 
 
+def _check_writable(folder: Path, flag: str) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".probe-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise EmpbenchError(f"{flag} folder {str(folder)!r} is not writable ({exc.strerror}); pass a folder you "
+                            "can write to") from exc
+
+
 def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scene, slug: str, run_id: str,
-                staging: Path, recording: Any, started: float) -> RunResult:
+                staging: Path, recording: Any, started: float, stage: dict[str, str]) -> RunResult:
     _seed_everything(config.seed)
+    stage["name"] = "build"
     estimator = info.build(scene, preset=preset, seed=config.seed, device=config.device)
     context = FitContext(scene=scene, seed=config.seed, device=config.device, work_dir=staging / "work",
                          recorder=recording, progress=config.progress)
     context.work_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    estimator.fit(context)
+    stage["name"] = "fit"
+    with deadline(config.timeout, f"fit of estimator {info.name!r} on {config.env!r}"):
+        estimator.fit(context)
+    recording.flush()  # the training curves survive whatever happens next
     fit_seconds = time.perf_counter() - t0
     grid = scene.grid()
 
     t0 = time.perf_counter()
+    stage["name"] = "evaluate"
+    # the timeout covers the estimator's own work: fit above, and here what is left of it for evaluation
+    left = None if config.timeout is None else max(config.timeout - fit_seconds, 1e-3)
+    what = (f"evaluation of estimator {info.name!r} on {config.env!r} (--timeout {config.timeout:g} s in all)"
+            if config.timeout is not None else "")
     if hasattr(estimator, "landscape"):  # the reference scores itself from its own (cached) landscape
-        land = estimator.landscape(grid, progress=config.progress)
+        with deadline(left, what):
+            land = estimator.landscape(grid, progress=config.progress)
         estimate = land.value
         timing = {"eval_seconds": land.seconds, "render_seconds": 0.0,
                   "eval_states_per_s": float(grid.mask.sum()) / land.seconds if land.seconds > 0 else float("inf")}
     else:
-        estimate, timing = evaluate_grid(estimator, info, scene, grid, progress=config.progress)
+        with deadline(left, what):
+            estimate, timing = evaluate_grid(estimator, info, scene, grid, progress=config.progress)
+        stage["name"] = "reference"
         _, land = reference_for(scene, grid, preset=config.reference_preset, progress=config.progress)
     reference = land.value
     stage_eval = time.perf_counter() - t0
+    stage["name"] = "score"
 
-    scores = score(estimate, reference, grid, scene)
+    # states the simulator could not roll out faithfully (NaN in the estimate or the reference) are dropped
+    valid = grid.mask & np.isfinite(estimate).reshape(grid.shape) & np.isfinite(reference).reshape(grid.shape)
+    dropped = int(grid.mask.sum() - valid.sum())
+    if not valid.any():
+        raise EmpbenchError(f"every grid state of {config.env!r} was dropped as numerically unstable "
+                            f"({scene.faults.unstable} unstable rollouts); check the scene's timestep and contacts")
+    scored_grid = dataclasses.replace(grid, mask=valid)
+    scores = score(estimate, reference, scored_grid, scene)
     report = {k: v for k, v in getattr(estimator, "report", {}).items()}
     transitions = context.transitions + int(report.pop("eval_transitions", 0))
     metrics: dict[str, Any] = {
@@ -295,8 +362,10 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
         "needs_simulator": info.needs_simulator, "env": config.env, "env_slug": slug, "scene_hash": scene.content_hash,
         "seed": config.seed, "preset": preset, "device": config.device, "units": "nats",
         "metrics": scores,
-        "region_means": {"estimate": region_means(estimate, grid, scene),
-                         "reference": region_means(reference, grid, scene)},
+        "region_means": {"estimate": region_means(estimate, scored_grid, scene),
+                         "reference": region_means(reference, scored_grid, scene)},
+        "simulation": {**scene.faults.as_dict(), "states_dropped": dropped,
+                       "states_scored": int(valid.sum())},
         "reference": {"preset": config.reference_preset, "levels": int(land.levels),
                       "sequences_per_state": int(land.sequences), "cached": bool(land.cached),
                       "seconds": float(land.seconds),
@@ -308,6 +377,7 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
         "estimator_report": report,
         "grid": {"shape": list(grid.shape), "labels": list(grid.labels), "states": int(grid.mask.sum())},
         "channel": scene.spec.as_dict(),
+        "channel_overrides": config.channel_overrides,
         "provenance": {"command": config.command or sys.argv, "git_commit": git_commit(),
                        "versions": package_versions(), "hardware": hardware(),
                        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")},
@@ -315,20 +385,21 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
     metrics["cost"]["wall_seconds"] = time.perf_counter() - started
 
     fitted = np.full_like(estimate, np.nan)
-    m = grid.mask.ravel()
+    m = valid.ravel()
     fitted[m] = affine_fit(estimate[m], reference[m])
     error = fitted - reference
     atomic.write_npz(staging / "landscape.npz", axes_names=np.array(grid.labels),
                      **{f"axis_{i}": a for i, a in enumerate(grid.axes)}, mask=grid.mask,
                      estimate=estimate.reshape(grid.shape), reference=reference.reshape(grid.shape),
                      reference_lower=land.lower.reshape(grid.shape), reference_upper=land.upper.reshape(grid.shape),
-                     error_affine=error.reshape(grid.shape))
+                     error_affine=error.reshape(grid.shape), scored=valid)
     from empbench.figures import landscape_figure
 
     panels = {"estimate": estimate, "reference": reference, "error": error}
     atomic.write_bytes(staging / "landscape.png",
-                       landscape_figure(grid, panels, title=f"{info.name} on {config.env} (seed {config.seed})"))
-    _record(recording, grid, panels, metrics)
+                       landscape_figure(scored_grid, panels,
+                                        title=f"{info.name} on {config.env} (seed {config.seed})"))
+    _record(recording, scored_grid, panels, metrics)
     atomic.write_json(staging / "metrics.json", metrics)
     return RunResult(staging, metrics, estimate, reference, grid)
 

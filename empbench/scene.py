@@ -3,8 +3,10 @@ the landscape grid and the reset distributions. Pure physics; gymnasium lives in
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import hashlib
+import logging
 import os
 from collections.abc import Mapping
 from functools import cached_property
@@ -15,13 +17,47 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from empbench.spec import ChannelSpec, spec_from_mapping, spec_from_model
+from empbench.spec import (FIELDS, OPTIONAL_FIELDS, ChannelSpec, ChannelSpecError, raw_fields_from_model,
+                           spec_from_mapping)
 
 FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+log = logging.getLogger("empbench.mujoco")
+MUJOCO_WARNINGS: collections.Counter[str] = collections.Counter()  # MuJoCo warning kind -> times seen
+
+
+def _mujoco_warning(message: str) -> None:
+    """MuJoCo's warnings go to the ``empbench.mujoco`` logger, the first of each kind only, instead of stderr
+    and a MUJOCO_LOG.TXT in the working directory. Instabilities are counted where they matter anyway
+    (:class:`SimulationFaults`)."""
+    kind = message.split(" Time =")[0].split(" at DOF")[0]
+    MUJOCO_WARNINGS[kind] += 1
+    if MUJOCO_WARNINGS[kind] == 1:
+        log.warning("MuJoCo: %s (further warnings of this kind are counted, not printed)", message)
+
+
+if mujoco.get_mju_user_warning() is None:  # never replace a handler the user installed
+    mujoco.set_mju_user_warning(_mujoco_warning)
 
 
 class SceneError(ValueError):
     """A scene file could not be read or compiled; the message names the file and the fix."""
+
+
+@dataclasses.dataclass
+class SimulationFaults:
+    """Counts of rollouts the simulator could not carry out faithfully.
+
+    MuJoCo answers a huge or non-finite acceleration with a warning and a silent ``mj_resetData`` mid-step, so
+    the state it returns looks ordinary but is not where the physics went. :meth:`Scene.rollout` detects that
+    by the simulation clock (a reset sets ``time`` back to 0) and by non-finite values, and returns NaN for the
+    affected rollouts; consumers drop those samples and report these counts.
+    """
+
+    rollouts: int = 0
+    unstable: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {"rollouts": self.rollouts, "unstable_rollouts": self.unstable}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,6 +100,8 @@ class Scene:
         self.source = source
         self.n_substeps = int(round(spec.control_dt / model.opt.timestep))
         self._data = mujoco.MjData(model)
+        self.faults = SimulationFaults()
+        self.channel_fields: dict[str, Any] = {}  # the raw channel block (set by the constructors)
         self._probe_layout()
 
     # ----------------------------------------------------------------------------------------- construction
@@ -97,9 +135,26 @@ class Scene:
                 model = mujoco.MjModel.from_xml_string(xml, dict(assets or {}))
         except ValueError as exc:
             raise SceneError(f"scene {source!r} is not a valid MuJoCo MJCF file: {exc}") from exc
-        spec = (spec_from_mapping(model, channel, source=source) if channel is not None
-                else spec_from_model(model, source=source))
-        return cls(model, spec, name=name, xml=xml, source=source)
+        raw = dict(channel) if channel is not None else raw_fields_from_model(model)
+        spec = spec_from_mapping(model, raw, source=source)
+        scene = cls(model, spec, name=name, xml=xml, source=source)
+        scene.channel_fields = raw
+        return scene
+
+    def with_channel(self, **overrides: Any) -> "Scene":
+        """The same physics with some channel fields replaced (e.g. ``horizon=3, noise_std=0.05``), validated
+        like the scene's own block. The result has its own content hash, so caches never mix the two."""
+        unknown = sorted(set(overrides) - set(FIELDS) - set(OPTIONAL_FIELDS))
+        if unknown:
+            raise ChannelSpecError(f"unknown channel field(s) {unknown}; known: {sorted(FIELDS)}")
+        if not overrides:
+            return self
+        raw = {**self.channel_fields, **overrides}
+        told = ", ".join(f"{k}={v}" for k, v in sorted(overrides.items()))
+        spec = spec_from_mapping(self.model, raw, source=f"{self.source} (overridden: {told})")
+        scene = type(self)(self.model, spec, name=self.name, xml=self.xml, source=self.source)
+        scene.channel_fields = raw
+        return scene
 
     # --------------------------------------------------------------------------------------------- identity
     @cached_property
@@ -139,7 +194,10 @@ class Scene:
         d.qpos[:] = np.arange(m.nq) + 1e6
         d.qvel[:] = np.arange(m.nv) + 2e6
         mujoco.mj_getState(m, d, probe, FULL)
+        d.time = 3e6
+        mujoco.mj_getState(m, d, probe, FULL)
         idx = {float(v): i for i, v in enumerate(probe)}
+        self._time_index = idx[3e6]
         self._qpos_index = np.array([idx[float(i + 1e6)] for i in range(m.nq)], dtype=int)
         self._qvel_index = np.array([idx[float(i + 2e6)] for i in range(m.nv)], dtype=int)
         mujoco.mj_resetData(m, d)
@@ -201,7 +259,9 @@ class Scene:
 
         raw_states (n, d); actions (n, k, nu) held constant over each control step's physics substeps.
         Returns the raw state after the last step (n, d), or after each control step (n, k, d) if
-        ``every_step``. Non-finite results raise (a simulation that blew up is never returned as data).
+        ``every_step``. A rollout that MuJoCo found unstable (it resets the state and warns) or that produced
+        non-finite values comes back as NaN, whole, and is counted in :attr:`faults`: a blown-up simulation is
+        never returned as data.
         """
         raw_states = np.atleast_2d(raw_states)
         actions = np.asarray(actions, dtype=np.float64)
@@ -213,8 +273,16 @@ class Scene:
         state, _ = mujoco.rollout.rollout(self.model, self._rollout_datas, init, control)
         idx = np.arange(self.n_substeps - 1, k * self.n_substeps, self.n_substeps)
         out = self.states_from_physics(state[:, idx] if every_step else state[:, -1])
-        if not np.all(np.isfinite(out)):
-            raise FloatingPointError(f"{self.name}: a rollout produced non-finite states")
+        # every substep advances the clock by one timestep; MuJoCo's reset on a bad acceleration rewinds it
+        expected = init[:, self._time_index, None] + self.model.opt.timestep * np.arange(1, control.shape[1] + 1)
+        clock_ok = np.all(np.abs(state[:, :, self._time_index] - expected) <= 1e-9 * (1.0 + np.abs(expected)),
+                          axis=1)
+        bad = ~clock_ok | ~np.all(np.isfinite(out.reshape(n, -1)), axis=1)
+        self.faults.rollouts += n
+        if bad.any():
+            self.faults.unstable += int(bad.sum())
+            out = np.array(out, dtype=np.float64)
+            out[bad] = np.nan
         return out
 
     # --------------------------------------------------------------------------------------- grid & resets

@@ -132,7 +132,8 @@ class ChannelSpec:
         return out
 
 
-def _raw_fields_from_model(model: mujoco.MjModel) -> dict[str, Any]:
+def raw_fields_from_model(model: mujoco.MjModel) -> dict[str, Any]:
+    """The raw ``empbench:*`` fields of a compiled model (name without the prefix -> numbers or text)."""
     raw: dict[str, Any] = {}
     for i in range(model.nnumeric):
         name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_NUMERIC, i) or ""
@@ -148,7 +149,7 @@ def _raw_fields_from_model(model: mujoco.MjModel) -> dict[str, Any]:
 
 def spec_from_model(model: mujoco.MjModel, *, source: str = "scene") -> ChannelSpec:
     """Read and validate the ``empbench:*`` custom block of a compiled model."""
-    return spec_from_mapping(model, _raw_fields_from_model(model), source=source)
+    return spec_from_mapping(model, raw_fields_from_model(model), source=source)
 
 
 def spec_from_mapping(model: mujoco.MjModel, raw: Mapping[str, Any], *, source: str = "scene") -> ChannelSpec:

@@ -59,7 +59,12 @@ class AnalyticEstimator:
         jac = channel_matrices(self.scene, batch.states)
         rollouts = len(jac) * 2 * self.scene.action_dim
         self.report["eval_transitions"] = self.report.get("eval_transitions", 0) + rollouts * self.scene.horizon
-        return gaussian_capacity(jac, spec.power, noise=spec.noise_variance)
+        # states whose finite-difference rollouts were unstable (NaN, see Scene.rollout) get NaN, never a number
+        ok = np.all(np.isfinite(jac), axis=(1, 2))
+        out = np.full(len(jac), np.nan)
+        if ok.any():
+            out[ok] = gaussian_capacity(jac[ok], spec.power, noise=spec.noise_variance)
+        return out
 
 
 def _factory(scene: Scene, *, preset: str, seed: int, device: str) -> AnalyticEstimator:

@@ -151,6 +151,7 @@ class LatentEstimator:
             "train_seconds": float(train_seconds),
             "collect_seconds": float(collect_seconds),
             "transitions": float(data.transitions),
+            "dropped_unstable_trajectories": float(data.dropped_unstable),
             "n_parameters": float(self.n_parameters),
             "final_loss": float(np.mean(self.loss_history[-20:])) if self.loss_history else float("nan"),
             "power": self.power(),
@@ -329,13 +330,11 @@ class LatentEstimator:
     def save_checkpoint(self, path: str | Path, *, optimizer: bool = True, extra: dict[str, str] | None = None
                         ) -> Path:
         """Write model (and optimizer) state atomically as safetensors (no pickle)."""
-        from safetensors.torch import save
-
-        from empbench.atomic import write_bytes
+        from empbench.checkpoints import write_tensors
 
         meta = self._metadata()
         meta.update(extra or {})
-        return write_bytes(path, save(self._tensors(optimizer), metadata=meta))
+        return write_tensors(path, self._tensors(optimizer), meta)
 
     def _save_training(self, path: Path, rng: np.random.Generator, seconds: float) -> None:
         self.save_checkpoint(path, extra={"numpy_rng": json.dumps(rng.bit_generator.state),
@@ -344,13 +343,11 @@ class LatentEstimator:
 
     def load_checkpoint(self, path: str | Path, *, optimizer: bool = False) -> dict[str, str]:
         """Load a checkpoint written by :meth:`save_checkpoint` (safetensors only). Returns its metadata."""
-        from safetensors import safe_open
+        from empbench.checkpoints import CheckpointError, read_tensors
 
-        with safe_open(str(path), framework="pt", device="cpu") as f:
-            meta = dict(f.metadata() or {})
-            tensors = {k: f.get_tensor(k) for k in f.keys()}
+        tensors, meta = read_tensors(path)
         if meta.get("estimator") != "latent" or meta.get("observation") != self.observation:
-            raise ValueError(f"{path}: not a latent[{self.observation}] checkpoint (metadata {meta.get('estimator')!r}"
+            raise CheckpointError(f"{path}: not a latent[{self.observation}] checkpoint (metadata {meta.get('estimator')!r}"
                              f"/{meta.get('observation')!r})")
         saved = json.loads(meta["preset"])
         mine = json.loads(json.dumps(dataclasses.asdict(self.preset)))
@@ -358,7 +355,7 @@ class LatentEstimator:
                 "cov")
         bad = [a for a in arch if saved.get(a) != mine.get(a)]
         if bad:
-            raise ValueError(f"{path}: checkpoint was written by preset {saved.get('name')!r}, whose {bad} differ "
+            raise CheckpointError(f"{path}: checkpoint was written by preset {saved.get('name')!r}, whose {bad} differ "
                              f"from preset {self.preset.name!r}; load it with the same preset")
         sd = {k.removeprefix("model/"): v for k, v in tensors.items() if k.startswith("model/")}
         self.model.load_state_dict(sd)

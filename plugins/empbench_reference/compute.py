@@ -121,10 +121,16 @@ def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None 
         init = np.repeat(block, m, axis=0)
         actions = np.tile(alphabet, (len(block), 1, 1))
         finals = scene.scaled(scene.rollout(init, actions)).reshape(len(block), m, -1)
-        means, _ = _distinct_means(finals, sigma)
-        res = gaussian_mixture_capacity(means, sigma, tol=TOL)
-        info = np.clip(mixture_information(means, sigma, res.q), res.lower, res.upper)
-        value[lo: lo + chunk], lower[lo: lo + chunk], upper[lo: lo + chunk] = info, res.lower, res.upper
+        # a state with any unstable rollout (NaN, see Scene.rollout) has no trustworthy channel: NaN, dropped later
+        ok = np.all(np.isfinite(finals), axis=(1, 2))
+        sl = slice(lo, lo + len(block))
+        value[sl], lower[sl], upper[sl] = np.nan, np.nan, np.nan
+        if ok.any():
+            means, _ = _distinct_means(finals[ok], sigma)
+            res = gaussian_mixture_capacity(means, sigma, tol=TOL)
+            info = np.clip(mixture_information(means, sigma, res.q), res.lower, res.upper)
+            idx = np.arange(lo, lo + len(block))[ok]
+            value[idx], lower[idx], upper[idx] = info, res.lower, res.upper
         bar.update(len(block))
     bar.close()
     return ReferenceLandscape(value, lower, upper, levels, m, n * m * scene.horizon,
