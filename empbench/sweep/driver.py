@@ -1,0 +1,283 @@
+"""The sweep driver: schedule every cell on an engine, record everything in the manifest, resume, cancel.
+
+Layout of a sweep folder ``OUT``::
+
+    OUT/manifest.jsonl   append-only, fsync'd event log (see empbench.sweep.manifest)
+    OUT/runs/<run-id>/   each cell's run folder, exactly as `empbench run --out OUT/runs` writes it
+    OUT/logs/<cell>.log  each cell's output (local engine)
+    OUT/ray/             the private Ray instance's temp dir (Ray engine, when the path is short enough)
+
+The driver is the only writer of the manifest, of installed run folders and of leaderboard result files
+(``write_result`` after a cell's run folder is complete; then the ``done`` event), so a SIGKILL at any moment
+loses at most the cells in flight, which ``--resume`` redoes. SIGINT / SIGTERM cancel cleanly: running cells
+are stopped, recorded as ``cancelled``, the engine is closed (``ray.shutdown()``) in ``finally``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import threading
+import time
+from collections import deque
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from empbench.errors import EmpbenchError
+from empbench.sweep.engines import make_engine
+from empbench.sweep.grid import Cell, GridSpec, Resources
+from empbench.sweep.manifest import Manifest, cell_states, read_events
+from empbench.sweep.report import HEADLINE_METRIC, CellReport, Progress, summary_table
+from empbench.sweep.worker import FORWARDED_ENV
+
+DEFAULT_OUT = Path("empbench-sweep")
+DEFAULT_LEADERBOARD = Path("leaderboards")
+POLL_SECONDS = 0.25
+
+
+@dataclasses.dataclass
+class SweepConfig:
+    """Everything that defines a sweep (the CLI's flags). ``grid`` may be None only with ``resume``."""
+
+    grid: GridSpec | None
+    out: Path = DEFAULT_OUT
+    engine: str = "local"
+    workers: int | None = None
+    address: str | None = None
+    resources: Resources = dataclasses.field(default_factory=Resources)
+    device: str = "cpu"
+    leaderboard: Path | None = DEFAULT_LEADERBOARD
+    resume: bool = False
+    progress: bool = True
+    command: list[str] | None = None
+
+
+@dataclasses.dataclass
+class SweepSummary:
+    """What a sweep did: one row per cell, the wall time, and where things are."""
+
+    rows: list[CellReport]
+    wall_seconds: float
+    out: Path
+    manifest: Path
+    tables: list[Path]
+    cancelled_by: str | None = None
+
+    def count(self, status: str) -> int:
+        return sum(r.status == status for r in self.rows)
+
+    def table(self) -> str:
+        """The printed summary table."""
+        extra = {"manifest": self.manifest}
+        if self.tables:
+            extra["leaderboard tables"] = ", ".join(str(t) for t in self.tables)
+        if self.cancelled_by:
+            extra["cancelled by"] = f"{self.cancelled_by}; continue with --resume --out {self.out}"
+        elif self.count("failed"):
+            extra["failed cells"] = f"see their errors in the manifest and logs; redo them with --resume --out " \
+                                    f"{self.out}"
+        return summary_table(self.rows, wall_seconds=self.wall_seconds, extra=extra)
+
+
+class _Stop:
+    signum: int | None = None
+
+
+@contextlib.contextmanager
+def _cancel_on_signals() -> Iterator[_Stop]:
+    """SIGINT / SIGTERM set a flag the scheduling loop checks; a second one interrupts at once."""
+    stop = _Stop()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        if stop.signum is not None:
+            raise KeyboardInterrupt
+        stop.signum = signum
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def run_command(cell: Cell, *, device: str, runs: Path, leaderboard: Path | None) -> list[str]:
+    """The ``empbench run`` command a cell is equivalent to (recorded as the run's provenance)."""
+    cmd = ["empbench", "run", cell.estimator, cell.env, "--preset", cell.preset, "--seed", str(cell.seed)]
+    if device != "cpu":
+        cmd += ["--device", device]
+    if leaderboard is not None:
+        cmd += ["--leaderboard", str(leaderboard)]
+    return cmd + ["--out", str(runs), "--no-progress"]
+
+
+def _install(runs: Path, name: str, files: dict[str, bytes]) -> Path:
+    """Write a run folder returned by a remote worker into ``runs/`` (staged, then renamed)."""
+    final = runs / name
+    staging = runs / f".{name}.installing"
+    if staging.exists():
+        shutil.rmtree(staging)
+    for rel, data in files.items():
+        target = staging / rel
+        if Path(rel).is_absolute() or ".." in Path(rel).parts:
+            raise EmpbenchError(f"a worker returned a file outside its run folder: {rel!r}")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+    staging.mkdir(parents=True, exist_ok=True)
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(staging, final)
+    return final
+
+
+def _load_definition(config: SweepConfig, out: Path, events: list[dict[str, Any]]
+                     ) -> tuple[GridSpec, Resources, str, Path | None]:
+    """The grid and settings of this sweep: the config's, or on --resume the manifest's."""
+    manifest = out / "manifest.jsonl"
+    if not config.resume:
+        if events:
+            raise EmpbenchError(f"{str(out)!r} already holds a sweep ({manifest}); continue it with --resume, or pass "
+                                "another --out")
+        if config.grid is None:
+            raise EmpbenchError("no grid: pass --estimators and --envs (and --seeds), or --grid FILE.toml")
+        board = Path(config.leaderboard).resolve() if config.leaderboard is not None else None
+        return config.grid, config.resources, config.device, board
+    starts = [e for e in events if e.get("event") == "sweep"]
+    if not starts:
+        raise EmpbenchError(f"nothing to resume: {str(manifest)!r} has no sweep in it; start the sweep without "
+                            "--resume (and check --out)")
+    first = starts[0]
+    grid = GridSpec.from_dict(first["grid"])
+    if config.grid is not None and [c.key for c in config.grid.cells()] != [c.key for c in grid.cells()]:
+        raise EmpbenchError(f"the sweep in {str(out)!r} was started with another grid ({json.dumps(first['grid'])}); "
+                            "resume it without grid flags, or start the new grid with another --out")
+    board = Path(first["leaderboard"]) if first.get("leaderboard") else None
+    return grid, Resources(**first["resources"]), first["device"], board
+
+
+def run_sweep(config: SweepConfig) -> SweepSummary:
+    """Run (or resume) a sweep to the end, or until SIGINT / SIGTERM; see the module docstring."""
+    from empbench.leaderboard import HEADLINE, regenerate, result_path, write_result
+    from empbench.runner import git_commit, hardware, package_versions
+
+    started = time.monotonic()
+    out = Path(config.out).resolve()
+    manifest_path = out / "manifest.jsonl"
+    events = read_events(manifest_path)
+    grid, resources, device, board = _load_definition(config, out, events)
+    cells = grid.cells()  # names checked before anything is written
+    states = cell_states(events)
+    runs = out / "runs"
+
+    rows: dict[str, CellReport] = {c.key: CellReport(c.key, "pending") for c in cells}
+    todo: deque[Cell] = deque()
+    for cell in cells:
+        last = states.get(cell.key)
+        run_dir = Path(last["run_dir"]) if last and last.get("run_dir") else None
+        if last and last["event"] == "done" and run_dir and (run_dir / "metrics.json").is_file():
+            rows[cell.key] = CellReport(cell.key, "done", last.get("wall_seconds"),
+                                        (last.get("headline") or {}).get(HEADLINE_METRIC), str(run_dir),
+                                        earlier=True)
+            if board is not None:
+                metrics = json.loads((run_dir / "metrics.json").read_text())
+                if not result_path(board, metrics).is_file():  # restore a deleted result from its run folder
+                    write_result(board, metrics)
+        else:
+            todo.append(cell)
+
+    engine = make_engine(config.engine, out, workers=config.workers, resources=resources, address=config.address,
+                         device=device)
+    env_vars = {k: os.environ[k] for k in FORWARDED_ENV if k in os.environ}
+    progress = Progress(len(cells), enabled=config.progress)
+    cancelled_by = None
+    manifest = None
+    try:
+        manifest = Manifest.open(manifest_path)
+        manifest.append("sweep", resume=config.resume, grid=grid.as_dict(), cells=[c.key for c in cells],
+                        todo=[c.key for c in todo], resources=resources.as_dict(), device=device,
+                        leaderboard=str(board) if board else None, out=str(out), engine=engine.describe(),
+                        command=config.command, git_commit=git_commit(), versions=package_versions(),
+                        hardware=hardware(), pid=os.getpid())
+        if not config.resume:
+            for cell in cells:
+                manifest.append("scheduled", cell=cell.key, **cell.as_dict())
+        attempts = {c.key: sum(1 for e in events if e.get("event") == "running" and e.get("cell") == c.key)
+                    for c in cells}
+
+        def handle(cell: Cell, outcome: dict[str, Any]) -> None:
+            files = outcome.pop("files", None)
+            run_dir = outcome.get("run_dir")
+            if files:
+                run_dir = str(_install(runs, outcome["run_name"], files))
+            common = {"cell": cell.key, "run_dir": run_dir, "wall_seconds": outcome.get("wall_seconds"),
+                      "host": outcome.get("host"), "pid": outcome.get("pid"), "node_id": outcome.get("node_id"),
+                      "log": outcome.get("log")}
+            if outcome.get("status") == "done":
+                metrics = outcome["metrics"]
+                result = str(write_result(board, metrics)) if board is not None else None
+                headline = {k: metrics["metrics"].get(k) for k in HEADLINE}
+                manifest.append("done", result=result, run_id=metrics.get("run_id"), headline=headline, **common)
+                progress.walls.append(float(outcome.get("wall_seconds") or 0.0))
+                rows[cell.key] = CellReport(cell.key, "done", outcome.get("wall_seconds"),
+                                            headline.get(HEADLINE_METRIC), run_dir)
+            else:
+                error = outcome.get("error") or "unknown error"
+                manifest.append("failed", error=error, traceback=outcome.get("traceback"), **common)
+                rows[cell.key] = CellReport(cell.key, "failed", outcome.get("wall_seconds"), None, run_dir, error)
+
+        def counts() -> tuple[int, int, int]:
+            done = sum(r.status == "done" for r in rows.values())
+            failed = sum(r.status == "failed" for r in rows.values())
+            return done, len(engine.running()), failed
+
+        with _cancel_on_signals() as stop:
+            progress.update(*counts(), parallel=max(1, engine.slots()), force=True)
+            while (todo or engine.running()) and stop.signum is None:
+                free = engine.slots()
+                while free > 0 and todo and stop.signum is None:
+                    cell = todo.popleft()
+                    attempts[cell.key] += 1
+                    spec = {**cell.as_dict(), "device": device, "out": str(runs), "threads": resources.threads,
+                            "env_vars": env_vars, "command": run_command(cell, device=device, runs=runs,
+                                                                         leaderboard=board)}
+                    info = engine.submit(cell, spec)
+                    manifest.append("running", cell=cell.key, attempt=attempts[cell.key], engine=engine.name,
+                                    **info)
+                    free -= 1
+                for cell, outcome in engine.wait(POLL_SECONDS):
+                    handle(cell, outcome)
+                progress.update(*counts(), parallel=len(engine.running()) + max(0, engine.slots()))
+            if stop.signum is not None:
+                cancelled_by = signal.Signals(stop.signum).name
+                for cell in engine.cancel_all():
+                    manifest.append("cancelled", cell=cell.key, signal=cancelled_by)
+                    rows[cell.key] = CellReport(cell.key, "cancelled")
+        progress.finish()
+    finally:
+        try:
+            engine.close()
+        finally:
+            if manifest is not None:
+                final = [rows[c.key].status for c in cells]
+                manifest.append("end", done=final.count("done"), failed=final.count("failed"),
+                                cancelled=final.count("cancelled"), pending=final.count("pending"),
+                                signal=cancelled_by, wall_seconds=time.monotonic() - started)
+                manifest.close()
+
+    tables: list[Path] = []
+    if board is not None and any(r.status == "done" for r in rows.values()):
+        try:
+            tables = regenerate(board)
+        except ValueError as exc:
+            raise EmpbenchError(f"the sweep finished but the leaderboard tables could not be regenerated: {exc}") \
+                from exc
+    return SweepSummary([rows[c.key] for c in cells], time.monotonic() - started, out, manifest_path, tables,
+                        cancelled_by)

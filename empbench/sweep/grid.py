@@ -1,0 +1,303 @@
+"""The grid of a sweep: which (estimator, env, preset, seed) cells to run, parsed from flags or a TOML file.
+
+Syntax (flags and file alike):
+
+* seeds: ``0-2``, ``0,3,5``, ``0-2+7`` (items are ``N`` or ``A-B``, separated by ``,`` or ``+``);
+* estimators: a comma-separated list of ``NAME[:PRESET][@SEEDS]``, e.g. ``analytic,latent:cpu@0-2``. A preset
+  after ``:`` overrides ``--preset`` for that estimator, seeds after ``@`` (``+``-separated) override ``--seeds``;
+  without a preset a cell uses the estimator's own default preset;
+* a TOML file (``--grid FILE``) has the same keys: ``estimators`` (a list of strings as above or of tables
+  ``{name, preset, seeds}``), ``envs``, ``seeds`` (a string or a list of integers), ``preset``, and an optional
+  ``[resources]`` table (``cpus``, ``gpus``, ``memory``) and ``device``.
+
+This module is also the inverse: :func:`sweep_command` writes the one ``empbench sweep`` command that re-creates a
+set of leaderboard results (used in the header of ``leaderboards/<env>.md``). It imports nothing heavy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import tomllib
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+from empbench.errors import EmpbenchError
+
+_SEED_ITEM = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
+_MEMORY = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*([kmgt]i?b?|b)?\s*$", re.IGNORECASE)
+_NAME = re.compile(r"^[A-Za-z0-9_.\-/]+$")
+
+
+class GridError(EmpbenchError):
+    """A sweep grid that cannot be parsed or names nothing to run."""
+
+
+def parse_seeds(text: str | int | Sequence[int], *, what: str = "--seeds") -> list[int]:
+    """``"0-2"`` -> [0, 1, 2]; ``"0,3"`` / ``"0+3"`` -> [0, 3]; a list of ints passes through (sorted, unique)."""
+    if isinstance(text, bool):
+        raise GridError(f"{what} must be seeds like 0-2 or 0,3,5, got {text!r}")
+    if isinstance(text, int):
+        items: list[int] = [text]
+    elif isinstance(text, (list, tuple)):
+        if not all(isinstance(s, int) and not isinstance(s, bool) for s in text):
+            raise GridError(f"{what} must be a list of whole numbers, got {text!r}")
+        items = list(text)
+    elif isinstance(text, str):
+        items = []
+        for part in re.split(r"[,+]", text):
+            m = _SEED_ITEM.match(part)
+            if not m:
+                raise GridError(f"{what}: cannot read {part.strip()!r} in {text!r}; write seeds like 0-2, 0,3,5 "
+                                "or 0-2+7")
+            lo, hi = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
+            if hi < lo:
+                raise GridError(f"{what}: range {part.strip()!r} runs backwards; write it as {hi}-{lo}")
+            items.extend(range(lo, hi + 1))
+    else:
+        raise GridError(f"{what} must be a string like 0-2 or a list of integers, got {type(text).__name__}")
+    if any(s < 0 for s in items):
+        raise GridError(f"{what}: seeds must be >= 0, got {text!r}")
+    if not items:
+        raise GridError(f"{what} is empty; give at least one seed, e.g. 0")
+    return sorted(set(items))
+
+
+def format_seeds(seeds: Iterable[int], *, sep: str = ",") -> str:
+    """The shortest spec for a set of seeds: runs of consecutive seeds become ``A-B`` (inverse of parse_seeds)."""
+    out: list[str] = []
+    ordered = sorted(set(seeds))
+    i = 0
+    while i < len(ordered):
+        j = i
+        while j + 1 < len(ordered) and ordered[j + 1] == ordered[j] + 1:
+            j += 1
+        out.append(str(ordered[i]) if j == i else f"{ordered[i]}-{ordered[j]}")
+        i = j + 1
+    return sep.join(out)
+
+
+def parse_memory(text: str | int | None) -> int | None:
+    """``"4GB"`` / ``"512MiB"`` / ``2000000000`` -> bytes (powers of 1024 for every unit); None stays None."""
+    if text is None or text == "":
+        return None
+    if isinstance(text, int) and not isinstance(text, bool):
+        value, unit = float(text), "b"
+    else:
+        m = _MEMORY.match(str(text))
+        if not m:
+            raise GridError(f"--memory: cannot read {text!r}; write it like 4GB, 512MB or a number of bytes")
+        value, unit = float(m.group(1)), (m.group(2) or "b").lower()
+    scale = {"b": 1, "k": 1024, "m": 1024**2, "g": 1024**3, "t": 1024**4}[unit[0]]
+    nbytes = int(value * scale)
+    if nbytes <= 0:
+        raise GridError(f"--memory must be more than 0 bytes, got {text!r}")
+    return nbytes
+
+
+@dataclasses.dataclass(frozen=True)
+class Resources:
+    """What each cell declares: CPUs (also its torch thread count), GPUs and memory in bytes (None: undeclared)."""
+
+    cpus: float = 1.0
+    gpus: float = 0.0
+    memory: int | None = None
+
+    def __post_init__(self) -> None:
+        if not self.cpus > 0:
+            raise GridError(f"--cpus must be > 0, got {self.cpus!r}")
+        if self.gpus < 0:
+            raise GridError(f"--gpus must be >= 0, got {self.gpus!r}")
+
+    @property
+    def threads(self) -> int:
+        """Torch / OpenMP threads a cell uses: its CPUs, rounded up."""
+        return max(1, int(-(-self.cpus // 1)))
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class EstimatorSpec:
+    """One entry of ``--estimators``: a name with an optional preset and seed override."""
+
+    name: str
+    preset: str | None = None
+    seeds: tuple[int, ...] | None = None
+
+    def __str__(self) -> str:
+        text = self.name + (f":{self.preset}" if self.preset else "")
+        return text + (f"@{format_seeds(self.seeds, sep='+')}" if self.seeds else "")
+
+
+def parse_estimator(text: str) -> EstimatorSpec:
+    """``latent:cpu@0-2`` -> EstimatorSpec("latent", "cpu", (0, 1, 2))."""
+    raw = text.strip()
+    body, _, seeds = raw.partition("@")
+    name, _, preset = body.partition(":")
+    name, preset = name.strip(), preset.strip()
+    if not name or not _NAME.match(name) or (preset and not _NAME.match(preset)) or ("@" in raw and not seeds) \
+            or (":" in body and not preset):
+        raise GridError(f"--estimators: cannot read {raw!r}; write NAME[:PRESET][@SEEDS], e.g. latent:cpu@0-2")
+    return EstimatorSpec(name, preset or None,
+                         tuple(parse_seeds(seeds, what=f"seeds of {name!r}")) if seeds else None)
+
+
+def _split(text: str | Sequence[str] | None) -> list[str]:
+    if text is None:
+        return []
+    items = [text] if isinstance(text, str) else list(text)
+    return [part.strip() for item in items for part in str(item).split(",") if part.strip()]
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One run of the grid. ``key`` is unique in a sweep and mirrors the leaderboard result path."""
+
+    estimator: str
+    env: str
+    preset: str
+    seed: int
+
+    @property
+    def key(self) -> str:
+        from empbench.runner import env_slug
+
+        return f"{env_slug(self.env)}/{self.estimator}/{self.preset}-seed{self.seed}"
+
+    @property
+    def file_key(self) -> str:
+        """``key`` as one file name."""
+        return self.key.replace("/", "--")
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class GridSpec:
+    """What the user asked for, before names are checked and default presets resolved."""
+
+    estimators: tuple[EstimatorSpec, ...]
+    envs: tuple[str, ...]
+    seeds: tuple[int, ...] = (0,)
+    preset: str | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """A JSON form that :meth:`from_dict` reads back (stored in the manifest)."""
+        return {"estimators": [str(e) for e in self.estimators], "envs": list(self.envs),
+                "seeds": format_seeds(self.seeds), "preset": self.preset}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> GridSpec:
+        return build_grid(estimators=data.get("estimators"), envs=data.get("envs"), seeds=data.get("seeds"),
+                          preset=data.get("preset"))
+
+    def cells(self) -> list[Cell]:
+        """Every cell, names checked against the installed plugins, default presets resolved, in a stable order."""
+        from empbench.plugins import get_plugins
+        from empbench.scenes import is_path
+
+        plugins = get_plugins()
+        envs = []
+        for env in self.envs:
+            if is_path(env):
+                path = Path(env).expanduser().resolve()
+                if not path.is_file():
+                    raise GridError(f"--envs: scene file {env!r} does not exist; pass a registered env name "
+                                    "(see `empbench envs`) or the path of an MJCF file")
+                envs.append(str(path))
+            else:
+                plugins.env(env)  # raises UnknownNameError with suggestions
+                envs.append(env)
+        out: list[Cell] = []
+        for spec in self.estimators:
+            info = plugins.estimator(spec.name)
+            preset = info.resolve_preset(spec.preset or self.preset)
+            for env in envs:
+                for seed in spec.seeds or self.seeds:
+                    out.append(Cell(info.name, env, preset, int(seed)))
+        keys = Counter(c.key for c in out)
+        dupes = [k for k, n in keys.items() if n > 1]
+        if dupes:
+            raise GridError(f"the grid names cell(s) {', '.join(dupes)} more than once; list each estimator/preset "
+                            "once")
+        return out
+
+
+def build_grid(*, estimators: str | Sequence[Any] | None, envs: str | Sequence[str] | None,
+               seeds: str | int | Sequence[int] | None = None, preset: str | None = None) -> GridSpec:
+    """A GridSpec from flag values or file values (see module docstring)."""
+    specs: list[EstimatorSpec] = []
+    if isinstance(estimators, str) or estimators is None:
+        specs = [parse_estimator(t) for t in _split(estimators)]
+    else:
+        for item in estimators:
+            if isinstance(item, dict):
+                unknown = set(item) - {"name", "preset", "seeds"}
+                if unknown or "name" not in item:
+                    raise GridError(f"estimator table {item!r} needs 'name' and may have 'preset' and 'seeds' "
+                                    f"(unknown: {', '.join(sorted(unknown)) or 'none'})")
+                s = item.get("seeds")
+                specs.append(EstimatorSpec(str(item["name"]), item.get("preset"),
+                                           tuple(parse_seeds(s, what=f"seeds of {item['name']!r}"))
+                                           if s is not None else None))
+            else:
+                specs.extend(parse_estimator(t) for t in _split(str(item)))
+    env_list = _split(envs)
+    if not specs:
+        raise GridError("the sweep names no estimator; pass --estimators NAME[,NAME...] (see `empbench "
+                        "estimators`) or a --grid file with an 'estimators' list")
+    if not env_list:
+        raise GridError("the sweep names no env; pass --envs NAME[,NAME...] (see `empbench envs`) or a --grid "
+                        "file with an 'envs' list")
+    return GridSpec(tuple(specs), tuple(env_list), tuple(parse_seeds(seeds if seeds is not None else "0")),
+                    preset or None)
+
+
+GRID_FILE_KEYS = {"estimators", "envs", "seeds", "preset", "resources", "device"}
+
+
+def load_grid_file(path: str | Path) -> dict[str, Any]:
+    """The keys of a TOML grid file, checked (see module docstring)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise GridError(f"grid file {str(path)!r} cannot be read ({exc.strerror}); pass --grid FILE.toml") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise GridError(f"grid file {str(path)!r} is not valid TOML: {exc}") from exc
+    unknown = set(data) - GRID_FILE_KEYS
+    if unknown:
+        raise GridError(f"grid file {str(path)!r} has unknown key(s) {', '.join(sorted(unknown))}; known keys: "
+                        f"{', '.join(sorted(GRID_FILE_KEYS))}")
+    res = data.get("resources", {})
+    if not isinstance(res, dict) or set(res) - {"cpus", "gpus", "memory"}:
+        raise GridError(f"grid file {str(path)!r}: [resources] may only set cpus, gpus and memory")
+    return data
+
+
+# ------------------------------------------------------------------------------------ results -> command
+def sweep_command(env: str, results: Iterable[dict[str, Any]], *, leaderboard: str = "leaderboards") -> str:
+    """The one ``empbench sweep`` command that re-creates these leaderboard results of one env.
+
+    Every (estimator, preset) group becomes ``NAME:PRESET``; the seed set most groups share becomes ``--seeds``
+    and any other group carries its own ``@SEEDS``. Derived from the results alone, so it stays true as
+    estimators are added.
+    """
+    groups: dict[tuple[str, str], set[int]] = {}
+    for r in results:
+        groups.setdefault((r["estimator"], r["preset"]), set()).add(int(r["seed"]))
+    if not groups:
+        raise GridError(f"no results for env {env!r} to derive a sweep command from")
+    counts = Counter(tuple(sorted(s)) for s in groups.values())
+    common = max(counts, key=lambda s: (counts[s], len(s), [-x for x in s]))
+    parts = []
+    for (est, preset), seeds in sorted(groups.items()):
+        spec = EstimatorSpec(est, preset, None if tuple(sorted(seeds)) == common else tuple(sorted(seeds)))
+        parts.append(str(spec))
+    cmd = f"empbench sweep --envs {env} --estimators {','.join(parts)} --seeds {format_seeds(common)}"
+    return cmd + ("" if leaderboard == "leaderboards" else f" --leaderboard {leaderboard}")
