@@ -1,0 +1,70 @@
+"""Presets of the variational estimator: network sizes, the sampling budget and the training schedule.
+
+* ``cpu`` (default): pixel encoder 2x2-pooled 32x32 frames, convs 16-32-64 (the latent estimator's cpu design,
+  built by :class:`empbench_latent.model.PixelEncoder`), d_z = 64; MLP heads 128-128; full-covariance Gaussian
+  source omega and planning distribution q over the k*nu-dimensional pre-squash action sequence. Each training
+  step draws ``envs`` fresh action sequences from omega in the env (``envs_state`` for the state variant) and
+  takes one on-policy gradient step on them (no replay). A fixed number of steps on one torch
+  thread (``threads=1``): deterministic under a seed. Measured (seed 0, 2 shared cores): ``variational-state``
+  pendulum fit 77 s, Spearman 0.86; ``variational`` (pixels) pendulum fit 359 s, and it learns no bound yet
+  (docs/variational.md).
+* ``tiny``: for tests, a second or two.
+
+Any field can be overridden: ``VariationalEstimator(scene, preset="cpu", steps=500)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """One configuration of the variational estimator (see module docstring)."""
+
+    name: str
+    # --- networks
+    pool: int = 2                                   # average-pool factor of the 64x64 frames (pixel encoder)
+    conv: tuple[int, ...] = (16, 32, 64)            # pixel encoder conv widths (4x4, stride 2)
+    d_z: int = 64                                   # observation embedding width (pixels and state)
+    state_hidden: tuple[int, ...] = (128, 128)      # state encoder MLP widths
+    hidden: tuple[int, ...] = (128, 128)            # omega, q and critic head widths
+    init_std: float = 1.0                           # omega's initial std in pre-squash (u) space
+    q_init_scale: float = 0.01                      # scale of q's last layer at init (omega's: 0.01)
+    log_std_min: float = -5.0                       # clamp of log-std (Cholesky diagonal) of omega and q
+    log_std_max: float = 1.0
+    # --- sampling in the env
+    envs: int = 48                                  # fresh action sequences per step, pixel estimator
+    envs_state: int = 128                           # fresh action sequences per step, state estimator
+    windows_per_reset: int = 4                      # k-step windows an env runs before it is reset again
+    # --- training
+    steps: int = 2_000                              # training steps, pixel estimator
+    steps_state: int = 3_000                        # training steps, state estimator
+    lr: float = 1e-3                                # q, encoder and critic
+    lr_omega: float = 3e-4                          # source omega (score-function gradient)
+    omega_warmup: int = 200                         # steps that train only q and the critic (omega fixed)
+    grad_clip: float = 10.0
+    threads: int | None = 1                         # torch.set_num_threads during fit (None: leave it)
+    log_every: int = 10
+    checkpoint_every: int = 500
+    heldout: int = 1024                             # fresh tuples drawn after training to report the bound
+    eval_chunk: int = 4096
+
+
+PRESETS: dict[str, Preset] = {
+    "cpu": Preset(name="cpu"),
+    "tiny": Preset(
+        name="tiny", pool=4, conv=(4, 8), d_z=8, state_hidden=(32,), hidden=(32,), envs=8, envs_state=32,
+        steps=40, steps_state=40, omega_warmup=10, log_every=5, checkpoint_every=10,
+        heldout=64, eval_chunk=512),
+}
+DEFAULT_PRESET = "cpu"
+
+
+def get_preset(name: str, **overrides: object) -> Preset:
+    """The named preset with optional field overrides; an unknown name raises with suggestions."""
+    from empbench.errors import UnknownNameError
+
+    if name not in PRESETS:
+        raise UnknownNameError("preset of estimator 'variational'", name, PRESETS)
+    return dataclasses.replace(PRESETS[name], **overrides) if overrides else PRESETS[name]
