@@ -1,0 +1,26 @@
+"""Empowerment as an intrinsic reward (the seed's section 5): a stable-baselines3 reward wrapper, PPO training
+with the run-folder layout of ``empbench run``, the pendulum swing-up and double-tunnel safety tasks, and the
+downstream leaderboard.
+
+* :mod:`empbench.rl.sources`: where E(s) comes from (the estimator per step, or a cached landscape lookup);
+* :mod:`empbench.rl.wrapper`: :class:`EmpowermentReward`, the ``VecEnvWrapper`` adding beta * E(s);
+* :mod:`empbench.rl.tasks`: PPO settings and metrics per task;
+* :mod:`empbench.rl.train`: :func:`train` (``empbench rl``);
+* :mod:`empbench.rl.leaderboard`: ``leaderboards/results/rl/...`` and ``leaderboards/downstream.md``.
+"""
+
+from __future__ import annotations
+
+__all__ = ["DirectSource", "EmpowermentReward", "LookupSource", "make_source"]
+
+
+def __getattr__(name: str):  # lazy: `empbench --help` must not import stable-baselines3 and torch
+    if name == "EmpowermentReward":
+        from empbench.rl.wrapper import EmpowermentReward
+
+        return EmpowermentReward
+    if name in ("DirectSource", "LookupSource", "make_source"):
+        from empbench.rl import sources
+
+        return getattr(sources, name)
+    raise AttributeError(name)

@@ -1,0 +1,81 @@
+"""The ``empbench rl`` command (registered on the main CLI group in :mod:`empbench.cli`)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+
+def _beta(value: str | None) -> float | None:
+    """Parse ``--beta``: a number or a fraction such as ``1/800``."""
+    if value is None:
+        return None
+    from empbench.errors import EmpbenchError
+
+    try:
+        if "/" in value:
+            num, den = value.split("/", 1)
+            return float(num) / float(den)
+        return float(value)
+    except (ValueError, ZeroDivisionError) as exc:
+        raise EmpbenchError(f"--beta must be a number or a fraction like 1/800, got {value!r}") from exc
+
+
+@click.command("rl")
+@click.argument("estimator")
+@click.argument("env")
+@click.option("--beta", default=None, help="Weight of the intrinsic reward, e.g. 1 or 1/800 (default: the task's: "
+                                           "1 for the pendulum, 1/800 for the tunnel).")
+@click.option("--steps", type=int, default=200_000, show_default=True, help="PPO env steps.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed for the estimator, PPO and evaluation.")
+@click.option("--preset", default=None, help="Estimator preset (default: the estimator's own default).")
+@click.option("--reward-source", type=click.Choice(["lookup", "direct"]), default="lookup", show_default=True,
+              help="lookup: evaluate the estimator once on a fine grid and interpolate; direct: call it every step.")
+@click.option("--lookup-refine", type=int, default=3, show_default=True,
+              help="Lookup grid = the env's landscape grid with this many times its resolution.")
+@click.option("--eval-episodes", type=int, default=10, show_default=True, help="Final evaluation episodes.")
+@click.option("--evals", type=int, default=10, show_default=True,
+              help="Evaluations during training (the learning curve; 0 for none).")
+@click.option("--train-reset", type=click.Choice(["start", "random"]), default=None,
+              help="Where training episodes start (default: the task's: start for the pendulum, random for the "
+                   "tunnel).")
+@click.option("--gamma", type=float, default=None, help="PPO discount (default: the task's).")
+@click.option("--n-envs", type=int, default=None, help="Parallel envs (default: the task's).")
+@click.option("--threads", type=int, default=1, show_default=True, help="torch threads.")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("empbench-runs"), show_default=True,
+              help="Folder that receives the run folder <run-id>/.")
+@click.option("--leaderboard", type=click.Path(path_type=Path), default=None,
+              help="Also write the result into LEADERBOARD/results/rl/<env>/<estimator>/...json.")
+@click.option("--no-progress", is_flag=True, help="Hide progress bars.")
+def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, preset: str | None, reward_source: str,
+       lookup_refine: int, eval_episodes: int, evals: int, train_reset: str | None, gamma: float | None,
+       n_envs: int | None, threads: int, out: Path, leaderboard: Path | None, no_progress: bool) -> None:
+    """Train PPO on ENV with reward r_ext + BETA * E(s) from ESTIMATOR, and evaluate it on the env's task.
+
+    \b
+    Tasks: pendulum = swing-up from hanging at rest (reward: empowerment only);
+           double_tunnel = reach the goal, R = 1[goal] + beta * E(s) (seed Fig. 5).
+    Writes OUT/<run-id>/ with metrics.json, rl.png, trajectories.npz and run.rrd.
+    """
+    from empbench.cli import _user_errors
+    from empbench.rl.train import RLConfig, train
+
+    @_user_errors
+    def go() -> None:
+        result = train(RLConfig(
+            estimator=estimator, env=env, beta=_beta(beta), steps=steps, seed=seed, preset=preset,
+            reward_source=reward_source, lookup_refine=lookup_refine, eval_episodes=eval_episodes, evals=evals,
+            train_reset=train_reset, gamma=gamma, n_envs=n_envs, threads=threads, out=out, leaderboard=leaderboard,
+            progress=not no_progress, command=["empbench", *sys.argv[1:]]))
+        m = result.metrics
+        click.echo(f"run folder: {result.run_dir}")
+        click.echo(f"  task {m['task']}, beta {m['beta_label']}, {m['estimator']} ({m['reward_source']}), "
+                   f"{m['ppo']['total_timesteps']} PPO steps in {m['cost']['train_seconds']:.0f} s")
+        for key in m["headline"]:
+            click.echo(f"  {key:<20} {m['metrics'].get(key, float('nan')):.4g}  "
+                       f"(deterministic: {m['deterministic'].get(key, float('nan')):.4g})")
+        click.echo(f"  mean_empowerment     {m['metrics']['mean_empowerment']:.4g} nats")
+
+    go()
