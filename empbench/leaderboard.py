@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from empbench import atomic
+from empbench.sweep.grid import sweep_command
 
 DEFAULT_DIR = Path("leaderboards")
 HEADLINE = ("spearman", "pearson", "nrmse_affine", "argmax_error", "top10_iou", "mean_signed_error")
@@ -74,7 +75,8 @@ def render_env_table(env_slug: str, results: list[dict[str, Any]]) -> str:
         "Higher is better for spearman, pearson and top10_iou; lower for nrmse_affine and argmax_error "
         "(normalised state units); mean_signed_error is meaningful only for estimators in nats of the same channel.",
         "",
-        f"Reproduce a row: `empbench run ESTIMATOR {env} --preset PRESET --seed N --leaderboard leaderboards`, "
+        f"Reproduce this table (every row, then the table itself): `{sweep_command(env, results)}`. "
+        f"One row: `empbench run ESTIMATOR {env} --preset PRESET --seed N --leaderboard leaderboards`, "
         "then `empbench leaderboard`.",
         "",
         "## Accuracy",
@@ -130,4 +132,7 @@ def regenerate(root: Path = DEFAULT_DIR) -> list[Path]:
     written = []
     for slug, results in sorted(by_env.items()):
         written.append(atomic.write_text(Path(root) / f"{slug}.md", render_env_table(slug, results)))
-    return written
+    from empbench.rl.leaderboard import regenerate_downstream  # results/rl/ -> downstream.md
+
+    downstream = regenerate_downstream(root)
+    return written + ([downstream] if downstream is not None else [])

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Install empbench into ./.venv on a fresh Debian/Ubuntu machine, system GL libraries included.
-#   bash scripts/install.sh            # runtime + test dependencies
+#   bash scripts/install.sh            # runtime + test dependencies (+ Ray, for `empbench sweep --engine ray`)
 # As root, missing system packages are installed with apt-get; otherwise the exact command is printed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -29,5 +29,7 @@ if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv
 fi
 # torch==2.13.0 is pinned to the CPU wheel; pip's other choices would pull a multi-GB CUDA build.
-.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]"
+.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test,ray]"
+# the example third-party estimator plugin, its own distribution (docs/plugins.md); CI runs its tests
+.venv/bin/python -m pip install -q --disable-pip-version-check -e plugins/empbench-reachable --no-deps
 .venv/bin/python -c "import empbench, mujoco; print('empbench', empbench.__version__, '| mujoco', mujoco.__version__, '| MUJOCO_GL =', empbench.GL_BACKEND)"
