@@ -222,17 +222,17 @@ def view(run_dir: Path) -> None:
         click.echo("  " + " ".join(rerun_command(path)))
 
 
-from empbench.rl.cli import rl as _rl_command  # noqa: E402  (empowerment as intrinsic reward: `empbench rl`)
+# ----------------------------------------------------------------- commands defined in their own packages
+def _add_package_commands() -> None:
+    from empbench.rl.cli import rl  # empowerment as intrinsic reward
+    from empbench.scaffold import new_plugin  # scaffold an estimator plugin distribution
+    from empbench.sweep.cli import sweep  # grids of runs, local or Ray
 
-main.add_command(_rl_command)
+    for command in (rl, sweep, new_plugin):
+        main.add_command(command)
 
-from empbench.sweep.cli import sweep as _sweep_command  # noqa: E402  (benchmark grids: `empbench sweep`)
 
-main.add_command(_sweep_command)
-
-from empbench.scaffold import new_plugin as _new_plugin_command  # noqa: E402  (`empbench new-plugin NAME`)
-
-main.add_command(_new_plugin_command)
+_add_package_commands()
 
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -172,10 +172,14 @@ def test_a_hostile_pickle_checkpoint_is_refused_and_never_runs(tmp_path, pendulu
         read_tensors(tmp_path / "hostile.safetensors")
     from empbench_latent.estimator import LatentEstimator
 
-    est = LatentEstimator(pendulum, preset="tiny", seed=0, observation="state")
-    for name in ("hostile.safetensors", "hostile.pt", "hostile_zip.pt"):
-        with pytest.raises(CheckpointError, match="never unpickles"):
-            est.load_checkpoint(tmp_path / name)
+    from empbench_variational.estimator import VariationalEstimator
+
+    learned = (LatentEstimator(pendulum, preset="tiny", seed=0, observation="state"),
+               VariationalEstimator(pendulum, preset="tiny", seed=0, observation="state"))
+    for est in learned:
+        for name in ("hostile.safetensors", "hostile.pt", "hostile_zip.pt"):
+            with pytest.raises(CheckpointError, match="never unpickles"):
+                est.load_checkpoint(tmp_path / name)
     # even torch's own loader, in the only mode empbench would ever allow, refuses it
     with pytest.raises(pickle.UnpicklingError):
         torch.load(tmp_path / "hostile_zip.pt", weights_only=True)

@@ -288,16 +288,14 @@ class VariationalEstimator:
     def save_checkpoint(self, path: str | Path, *, optimizer: bool = True, extra: dict[str, str] | None = None,
                         arrays: dict[str, np.ndarray] | None = None) -> Path:
         """Write the networks (and optimizer state) atomically as safetensors (no pickle)."""
-        from safetensors.torch import save
-
-        from empbench.atomic import write_bytes
+        from empbench.checkpoints import write_tensors
 
         meta = self._metadata()
         meta.update(extra or {})
         tensors = self._tensors(optimizer)
         for k, v in (arrays or {}).items():
             tensors[f"sampler/{k}"] = torch.from_numpy(np.ascontiguousarray(v))
-        return write_bytes(path, save(tensors, metadata=meta))
+        return write_tensors(path, tensors, meta)
 
     def _save_training(self, path: Path, sampler: ChannelSampler, seconds: float) -> None:
         arrays, smeta = sampler.state_dict()
@@ -310,19 +308,17 @@ class VariationalEstimator:
                         sampler: ChannelSampler | None = None) -> dict[str, str]:
         """Load a checkpoint written by :meth:`save_checkpoint` (safetensors only); with ``sampler`` (and a
         training checkpoint) also the envs' states and random stream, so training resumes exactly."""
-        from safetensors import safe_open
+        from empbench.checkpoints import CheckpointError, read_tensors
 
-        with safe_open(str(path), framework="pt", device="cpu") as f:
-            meta = dict(f.metadata() or {})
-            tensors = {k: f.get_tensor(k) for k in f.keys()}
+        tensors, meta = read_tensors(path)
         if meta.get("estimator") != "variational" or meta.get("observation") != self.observation:
-            raise ValueError(f"{path}: not a variational[{self.observation}] checkpoint (metadata "
+            raise CheckpointError(f"{path}: not a variational[{self.observation}] checkpoint (metadata "
                              f"{meta.get('estimator')!r}/{meta.get('observation')!r})")
         saved = json.loads(meta["preset"])
         mine = json.loads(json.dumps(dataclasses.asdict(self.preset)))
         bad = [a for a in ARCH_FIELDS if saved.get(a) != mine.get(a)]
         if bad:
-            raise ValueError(f"{path}: checkpoint was written by preset {saved.get('name')!r}, whose {bad} differ "
+            raise CheckpointError(f"{path}: checkpoint was written by preset {saved.get('name')!r}, whose {bad} differ "
                              f"from preset {self.preset.name!r}; load it with the same preset")
         self.model.load_state_dict({k.removeprefix("model/"): v for k, v in tensors.items()
                                     if k.startswith("model/")})
