@@ -45,6 +45,13 @@ def landscape_figure(grid: Grid, panels: dict[str, np.ndarray], *, title: str = 
             ax.set_title(name)
     if title:
         fig.suptitle(title)
+    return png_bytes(fig)
+
+
+def png_bytes(fig) -> bytes:  # noqa: ANN001 - a matplotlib Figure
+    """Lay out, encode as PNG (100 dpi) and close a matplotlib figure."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)

@@ -245,16 +245,9 @@ def run(config: RunConfig) -> RunResult:
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S")
     run_id = f"{stamp}-{info.name}-{slug}-{preset}-seed{config.seed}"
     out = Path(config.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".{run_id}.probe"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise EmpbenchError(f"output folder {str(out)!r} is not writable ({exc.strerror}); pass --out DIR with a "
-                            "folder you can write to") from exc
+    check_writable(out, "--out")
     if config.leaderboard is not None:  # checked now, not after minutes of training
-        _check_writable(Path(config.leaderboard) / "results", "--leaderboard")
+        check_writable(Path(config.leaderboard) / "results", "--leaderboard")
     staging = out / f".{run_id}.partial"
     final = out / run_id
     staging.mkdir(parents=True)
@@ -289,7 +282,8 @@ def run(config: RunConfig) -> RunResult:
         raise
 
 
-def _seed_everything(seed: int) -> None:
+def seed_everything(seed: int) -> None:
+    """Seed numpy's global generator and torch (if installed) the way every run does."""
     np.random.seed(seed % (2**32))
     try:
         import torch
@@ -299,20 +293,21 @@ def _seed_everything(seed: int) -> None:
         pass
 
 
-def _check_writable(folder: Path, flag: str) -> None:
+def check_writable(folder: Path, flag: str) -> None:
+    """Create ``folder`` if needed and prove it writable, or raise naming the flag that chose it."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
         probe = folder / f".probe-{os.getpid()}"
         probe.write_text("")
         probe.unlink()
     except OSError as exc:
-        raise EmpbenchError(f"{flag} folder {str(folder)!r} is not writable ({exc.strerror}); pass a folder you "
-                            "can write to") from exc
+        raise EmpbenchError(f"{flag} folder {str(folder)!r} is not writable ({exc.strerror}); pass {flag} with a "
+                            "folder you can write to") from exc
 
 
 def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scene, slug: str, run_id: str,
                 staging: Path, recording: Any, started: float, stage: dict[str, str]) -> RunResult:
-    _seed_everything(config.seed)
+    seed_everything(config.seed)
     stage["name"] = "build"
     estimator = info.build(scene, preset=preset, seed=config.seed, device=config.device)
     context = FitContext(scene=scene, seed=config.seed, device=config.device, work_dir=staging / "work",

@@ -223,9 +223,9 @@ def sample_grid_states(scene: Any, n: int, seed: int) -> np.ndarray:
 
 
 def _seed_globals(seed: int) -> None:
-    from empbench.runner import _seed_everything  # the runner seeds numpy's and torch's globals this way
+    from empbench.runner import seed_everything  # the runner seeds numpy's and torch's globals this way
 
-    _seed_everything(seed)
+    seed_everything(seed)
 
 
 def _max_diff(a: np.ndarray, b: np.ndarray) -> float:

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import io
 from typing import Any
 
 import numpy as np
 
+from empbench.figures import png_bytes
 from empbench.rl.tasks import Episode
 from empbench.scene import Grid, Scene
 
@@ -63,8 +63,4 @@ def rl_figure(scene: Scene, grid: Grid, landscape: np.ndarray, episodes: list[Ep
         cax.legend(fontsize=8)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)

@@ -29,8 +29,8 @@ from empbench import atomic
 from empbench.errors import EmpbenchError
 from empbench.estimator import FitContext
 from empbench.plugins import get_plugins
-from empbench.runner import (DEFAULT_OUT, _seed_everything, env_slug, git_commit, hardware, package_versions,
-                             peak_rss_mb)
+from empbench.runner import (DEFAULT_OUT, check_writable, env_slug, git_commit, hardware, package_versions,
+                             peak_rss_mb, seed_everything)
 from empbench.scenes import load_scene
 
 DEFAULT_STEPS = 200_000
@@ -131,14 +131,7 @@ def train(config: RLConfig) -> RLResult:
     run_id = (f"{stamp}-rl-{info.name}-{slug}-{config.reward_source}-{preset}-beta{beta_slug(beta)}"
               f"-seed{config.seed}")
     out = Path(config.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".{run_id}.probe"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise EmpbenchError(f"output folder {str(out)!r} is not writable ({exc.strerror}); pass --out DIR with a "
-                            "folder you can write to") from exc
+    check_writable(out, "--out")
     staging, final = out / f".{run_id}.partial", out / run_id
     staging.mkdir(parents=True)
     from empbench.recording import Recording
@@ -194,7 +187,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     from empbench.rl.sources import landscape_on, make_source
     from empbench.rl.wrapper import EmpowermentReward
 
-    _seed_everything(config.seed)
+    seed_everything(config.seed)
     # 1. the estimator (fitted as in `empbench run`) and the reward source built on it
     estimator = info.build(scene, preset=preset, seed=config.seed)
     context = FitContext(scene=scene, seed=config.seed, work_dir=staging / "work", recorder=recording,
