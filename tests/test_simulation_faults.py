@@ -13,6 +13,7 @@ import pytest
 
 from empbench.collect import collect
 from empbench.envs import EmpowermentEnv
+from empbench.plugins import get_plugins
 from empbench.runner import RunConfig, run
 from empbench.scene import Scene
 
@@ -83,3 +84,24 @@ def test_gym_step_flags_an_unstable_step_and_ends_the_episode(wall):
         assert env.unstable_steps == 1
     finally:
         env.close()
+
+
+def test_the_rl_reward_gives_nothing_for_an_unstable_step(wall):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from empbench.rl.sources import DirectSource
+    from empbench.rl.wrapper import EmpowermentReward
+
+    info = get_plugins().estimator("analytic")
+    source = DirectSource(info.build(wall), info, wall)
+    venv = EmpowermentReward(DummyVecEnv([lambda: EmpowermentEnv(wall, obs="state")] * 2), source, beta=1.0,
+                             scene=wall)
+    try:
+        venv.reset()
+        for i, state in enumerate(([0.0, 0.0], [1.1, 0.0])):  # the second env starts pressed into the wall
+            venv.env_method("set_state", np.array(state), indices=[i])
+        _, rewards, dones, infos = venv.step(np.array([[1.0], [1.0]], dtype=np.float32))
+        assert not dones[0] and rewards[0] > 0 and infos[0]["empowerment"] > 0
+        assert dones[1] and infos[1]["simulation_unstable"] and rewards[1] == 0.0 and infos[1]["empowerment"] == 0.0
+    finally:
+        venv.close()

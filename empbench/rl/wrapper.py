@@ -15,6 +15,7 @@ source is given:
 * pixels: the observation itself when the policy sees pixels, else rendered from the raw states
   (:class:`empbench.envs.PixelRenderer`).
 
+A step the env flags ``info["simulation_unstable"]`` (MuJoCo reset the state) earns no intrinsic reward.
 Each step's ``info`` gains ``reward_extrinsic``, ``reward_intrinsic`` (beta * E) and ``empowerment`` (E, nats);
 at the end of an episode ``info["episode_intrinsic"] = {"r": sum of beta * E, "l": length, "e_mean": mean E}``.
 """
@@ -104,6 +105,9 @@ class EmpowermentReward(VecEnvWrapper):
         else:
             values = self.source.values(states=states)
         values = np.asarray(values, dtype=np.float64)
+        # a step MuJoCo found unstable reset the simulator: its "reached state" is not one, so it earns nothing
+        unstable = np.array([bool(info.get("simulation_unstable")) for info in infos])
+        values = np.where(unstable, 0.0, values)
         intrinsic = self.beta * values
         extrinsic = np.asarray(rewards, dtype=np.float64)
         self._ep_int += intrinsic
