@@ -7,6 +7,9 @@ naming the file; nothing in it is executed, because safetensors is a header of J
 
 from __future__ import annotations
 
+import dataclasses
+import json
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -42,3 +45,60 @@ def read_tensors(path: str | Path) -> tuple[dict[str, Any], dict[str, str]]:
             "truncated or not written by empbench. empbench never unpickles files; delete it to train afresh"
         ) from exc
     return tensors, metadata
+
+
+# ------------------------------------------------------------------- what learned estimators store in one
+def identity_metadata(*, estimator: str, observation: str, preset: Any, scene: Any, seed: int,
+                      format_version: str) -> dict[str, str]:
+    """The metadata that says whose checkpoint a file is (checked by :func:`check_identity`)."""
+    return {"format": format_version, "estimator": estimator, "observation": observation,
+            "preset": json.dumps(dataclasses.asdict(preset)), "scene": scene.name,
+            "scene_hash": scene.content_hash, "seed": str(seed)}
+
+
+def check_identity(path: str | Path, meta: Mapping[str, str], *, estimator: str, observation: str, preset: Any,
+                   arch_fields: Iterable[str]) -> None:
+    """Raise :class:`CheckpointError` unless ``meta`` belongs to this estimator, observation and architecture."""
+    if meta.get("estimator") != estimator or meta.get("observation") != observation:
+        raise CheckpointError(f"{path}: not a {estimator}[{observation}] checkpoint (metadata "
+                              f"{meta.get('estimator')!r}/{meta.get('observation')!r})")
+    saved = json.loads(meta["preset"])
+    mine = json.loads(json.dumps(dataclasses.asdict(preset)))
+    bad = [a for a in arch_fields if saved.get(a) != mine.get(a)]
+    if bad:
+        raise CheckpointError(f"{path}: checkpoint was written by preset {saved.get('name')!r}, whose {bad} differ "
+                              f"from preset {preset.name!r}; load it with the same preset")
+
+
+def training_tensors(model: Any, optimizers: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """A model's parameters as ``model/<name>`` and each optimizer's state as ``<prefix>/<param>/<name>``, plus
+    torch's global RNG state as ``torch_rng``: everything :func:`load_training_tensors` restores."""
+    import torch
+
+    out = {f"model/{k}": v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    for prefix, opt in (optimizers or {}).items():
+        for i, state in opt.state_dict()["state"].items():
+            for name, v in state.items():
+                out[f"{prefix}/{i}/{name}"] = torch.as_tensor(v).detach().cpu().contiguous()
+    out["torch_rng"] = torch.get_rng_state()
+    return out
+
+
+def load_training_tensors(tensors: Mapping[str, Any], model: Any, optimizers: Mapping[str, Any] | None = None,
+                          *, device: Any = "cpu") -> None:
+    """Restore what :func:`training_tensors` stored (an optimizer only where the file holds its state)."""
+    import torch
+
+    model.load_state_dict({k.removeprefix("model/"): v for k, v in tensors.items() if k.startswith("model/")})
+    for prefix, opt in (optimizers or {}).items():
+        state: dict[int, dict[str, Any]] = {}
+        for key, v in tensors.items():
+            if key.startswith(prefix + "/"):
+                _, i, name = key.split("/", 2)
+                state.setdefault(int(i), {})[name] = v.to(device) if name != "step" else v
+        if state:
+            full = opt.state_dict()
+            full["state"] = state
+            opt.load_state_dict(full)
+    if "torch_rng" in tensors:
+        torch.set_rng_state(tensors["torch_rng"])

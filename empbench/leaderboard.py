@@ -36,12 +36,18 @@ def write_result(root: Path, metrics: dict[str, Any]) -> Path:
 
 
 def load_results(root: Path) -> list[dict[str, Any]]:
+    """Every accuracy result under ``root/results/<env>/<estimator>/``."""
+    return read_result_files(sorted((Path(root) / "results").glob("*/*/*.json")), "leaderboard result")
+
+
+def read_result_files(paths: list[Path], what: str) -> list[dict[str, Any]]:
+    """The parsed JSON of each result file; an unreadable one raises naming it (``what`` says which kind)."""
     results = []
-    for path in sorted((Path(root) / "results").glob("*/*/*.json")):
+    for path in paths:
         try:
             results.append(json.loads(path.read_text()))
         except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"leaderboard result {path} is unreadable ({exc}); delete it or re-run that run") from exc
+            raise ValueError(f"{what} {path} is unreadable ({exc}); delete it or re-run that run") from exc
     return results
 
 

@@ -4,7 +4,6 @@ written by ``empbench rl --leaderboard DIR``, and ``leaderboards/downstream.md``
 
 from __future__ import annotations
 
-import json
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -12,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from empbench import atomic
-from empbench.leaderboard import _fmt
+from empbench.leaderboard import _fmt, read_result_files
 
 RESULT_KEYS = ("run_id", "kind", "task", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug",
                "scene_hash", "seed", "preset", "beta", "beta_label", "reward_source", "units", "headline",
@@ -43,13 +42,7 @@ def write_result(root: Path, metrics: dict[str, Any]) -> Path:
 
 def load_results(root: Path) -> list[dict[str, Any]]:
     """Every result under ``root/results/rl/``."""
-    out = []
-    for path in sorted((Path(root) / "results" / "rl").glob("*/*/*.json")):
-        try:
-            out.append(json.loads(path.read_text()))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"downstream result {path} is unreadable ({exc}); delete it or re-run that run") from exc
-    return out
+    return read_result_files(sorted((Path(root) / "results" / "rl").glob("*/*/*.json")), "downstream result")
 
 
 def _cell(values: list[float]) -> str:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import time
@@ -21,6 +20,9 @@ from empbench_latent.presets import Preset, get_preset
 CHECKPOINT = "latent_checkpoint.safetensors"
 FIGURE = "latent_predictions.png"
 FORMAT_VERSION = "1"
+# preset fields that fix the networks' shapes: a checkpoint loads only into a preset that agrees on them
+ARCH_FIELDS = ("pool", "conv", "seed_conv", "d_z", "d_b", "act_enc", "act_dec", "a_net", "state_hidden", "offset",
+               "cov")
 
 torch.set_flush_denormal(True)  # denormals slowed CPU training 3x (GUIDE section 4)
 
@@ -313,19 +315,15 @@ class LatentEstimator:
 
     # -------------------------------------------------------------------------------------- checkpoints
     def _tensors(self, optimizer: bool) -> dict[str, torch.Tensor]:
-        t = {f"model/{k}": v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
-        if optimizer:
-            st = self.optimizer.state_dict()
-            for i, s in st["state"].items():
-                for name, v in s.items():
-                    t[f"opt/{i}/{name}"] = torch.as_tensor(v).detach().cpu().contiguous()
-        t["torch_rng"] = torch.get_rng_state()
-        return t
+        from empbench.checkpoints import training_tensors
+
+        return training_tensors(self.model, {"opt": self.optimizer} if optimizer else None)
 
     def _metadata(self) -> dict[str, str]:
-        return {"format": FORMAT_VERSION, "estimator": "latent", "observation": self.observation,
-                "preset": json.dumps(dataclasses.asdict(self.preset)), "scene": self.scene.name,
-                "scene_hash": self.scene.content_hash, "seed": str(self.seed)}
+        from empbench.checkpoints import identity_metadata
+
+        return identity_metadata(estimator="latent", observation=self.observation, preset=self.preset,
+                                 scene=self.scene, seed=self.seed, format_version=FORMAT_VERSION)
 
     def save_checkpoint(self, path: str | Path, *, optimizer: bool = True, extra: dict[str, str] | None = None
                         ) -> Path:
@@ -343,33 +341,13 @@ class LatentEstimator:
 
     def load_checkpoint(self, path: str | Path, *, optimizer: bool = False) -> dict[str, str]:
         """Load a checkpoint written by :meth:`save_checkpoint` (safetensors only). Returns its metadata."""
-        from empbench.checkpoints import CheckpointError, read_tensors
+        from empbench.checkpoints import check_identity, load_training_tensors, read_tensors
 
         tensors, meta = read_tensors(path)
-        if meta.get("estimator") != "latent" or meta.get("observation") != self.observation:
-            raise CheckpointError(f"{path}: not a latent[{self.observation}] checkpoint (metadata {meta.get('estimator')!r}"
-                             f"/{meta.get('observation')!r})")
-        saved = json.loads(meta["preset"])
-        mine = json.loads(json.dumps(dataclasses.asdict(self.preset)))
-        arch = ("pool", "conv", "seed_conv", "d_z", "d_b", "act_enc", "act_dec", "a_net", "state_hidden", "offset",
-                "cov")
-        bad = [a for a in arch if saved.get(a) != mine.get(a)]
-        if bad:
-            raise CheckpointError(f"{path}: checkpoint was written by preset {saved.get('name')!r}, whose {bad} differ "
-                             f"from preset {self.preset.name!r}; load it with the same preset")
-        sd = {k.removeprefix("model/"): v for k, v in tensors.items() if k.startswith("model/")}
-        self.model.load_state_dict(sd)
-        if optimizer and any(k.startswith("opt/") for k in tensors):
-            st = self.optimizer.state_dict()
-            state: dict[int, dict[str, torch.Tensor]] = {}
-            for key, v in tensors.items():
-                if key.startswith("opt/"):
-                    _, i, name = key.split("/", 2)
-                    state.setdefault(int(i), {})[name] = v.to(self.device) if name != "step" else v
-            st["state"] = state
-            self.optimizer.load_state_dict(st)
-        if "torch_rng" in tensors:
-            torch.set_rng_state(tensors["torch_rng"])
+        check_identity(path, meta, estimator="latent", observation=self.observation, preset=self.preset,
+                       arch_fields=ARCH_FIELDS)
+        load_training_tensors(tensors, self.model, {"opt": self.optimizer} if optimizer else None,
+                              device=self.device)
         self.model.eval()
         return meta
 

@@ -24,7 +24,6 @@ max(B, 0) is still a lower bound), in nats.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import time
@@ -270,20 +269,20 @@ class VariationalEstimator:
 
     # -------------------------------------------------------------------------------------- checkpoints
     def _tensors(self, optimizer: bool) -> dict[str, torch.Tensor]:
-        t = {f"model/{k}": v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
-        if optimizer:
-            for prefix, opt in (("opt", self.optimizer), ("opt_omega", self.omega_optimizer)):
-                for i, s in opt.state_dict()["state"].items():
-                    for name, v in s.items():
-                        t[f"{prefix}/{i}/{name}"] = torch.as_tensor(v).detach().cpu().contiguous()
-        t["torch_rng"] = torch.get_rng_state()
+        from empbench.checkpoints import training_tensors
+
+        t = training_tensors(self.model, self._optimizers() if optimizer else None)
         t["generator"] = self.generator.get_state()
         return t
 
+    def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {"opt": self.optimizer, "opt_omega": self.omega_optimizer}
+
     def _metadata(self) -> dict[str, str]:
-        return {"format": FORMAT_VERSION, "estimator": "variational", "observation": self.observation,
-                "preset": json.dumps(dataclasses.asdict(self.preset)), "scene": self.scene.name,
-                "scene_hash": self.scene.content_hash, "seed": str(self.seed)}
+        from empbench.checkpoints import identity_metadata
+
+        return identity_metadata(estimator="variational", observation=self.observation, preset=self.preset,
+                                 scene=self.scene, seed=self.seed, format_version=FORMAT_VERSION)
 
     def save_checkpoint(self, path: str | Path, *, optimizer: bool = True, extra: dict[str, str] | None = None,
                         arrays: dict[str, np.ndarray] | None = None) -> Path:
@@ -308,33 +307,12 @@ class VariationalEstimator:
                         sampler: ChannelSampler | None = None) -> dict[str, str]:
         """Load a checkpoint written by :meth:`save_checkpoint` (safetensors only); with ``sampler`` (and a
         training checkpoint) also the envs' states and random stream, so training resumes exactly."""
-        from empbench.checkpoints import CheckpointError, read_tensors
+        from empbench.checkpoints import check_identity, load_training_tensors, read_tensors
 
         tensors, meta = read_tensors(path)
-        if meta.get("estimator") != "variational" or meta.get("observation") != self.observation:
-            raise CheckpointError(f"{path}: not a variational[{self.observation}] checkpoint (metadata "
-                             f"{meta.get('estimator')!r}/{meta.get('observation')!r})")
-        saved = json.loads(meta["preset"])
-        mine = json.loads(json.dumps(dataclasses.asdict(self.preset)))
-        bad = [a for a in ARCH_FIELDS if saved.get(a) != mine.get(a)]
-        if bad:
-            raise CheckpointError(f"{path}: checkpoint was written by preset {saved.get('name')!r}, whose {bad} differ "
-                             f"from preset {self.preset.name!r}; load it with the same preset")
-        self.model.load_state_dict({k.removeprefix("model/"): v for k, v in tensors.items()
-                                    if k.startswith("model/")})
-        if optimizer:
-            for prefix, opt in (("opt", self.optimizer), ("opt_omega", self.omega_optimizer)):
-                state: dict[int, dict[str, torch.Tensor]] = {}
-                for key, v in tensors.items():
-                    if key.startswith(prefix + "/"):
-                        _, i, name = key.split("/", 2)
-                        state.setdefault(int(i), {})[name] = v.to(self.device) if name != "step" else v
-                if state:
-                    st = opt.state_dict()
-                    st["state"] = state
-                    opt.load_state_dict(st)
-        if "torch_rng" in tensors:
-            torch.set_rng_state(tensors["torch_rng"])
+        check_identity(path, meta, estimator="variational", observation=self.observation, preset=self.preset,
+                       arch_fields=ARCH_FIELDS)
+        load_training_tensors(tensors, self.model, self._optimizers() if optimizer else None, device=self.device)
         if "generator" in tensors:
             self.generator.set_state(tensors["generator"])
         if sampler is not None and "sampler_rng" in meta:
