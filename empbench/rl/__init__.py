@@ -3,7 +3,8 @@ with the run-folder layout of ``empbench run``, the pendulum swing-up and double
 downstream leaderboard.
 
 * :mod:`empbench.rl.sources`: where E(s) comes from (the estimator per step, or a cached landscape lookup);
-* :mod:`empbench.rl.wrapper`: :class:`EmpowermentReward`, the ``VecEnvWrapper`` adding beta * E(s);
+* :mod:`empbench.rl.wrapper`: :class:`EmpowermentReward`, the ``VecEnvWrapper`` adding beta * E(s) (or, with an
+  offset, the penalty form beta * (E(s) - E_max));
 * :mod:`empbench.rl.tasks`: PPO settings and metrics per task;
 * :mod:`empbench.rl.train`: :func:`train` (``empbench rl``);
 * :mod:`empbench.rl.leaderboard`: ``leaderboards/results/rl/...`` and ``leaderboards/downstream.md``.

@@ -33,6 +33,10 @@ def _beta(value: str | None) -> float | None:
 @click.option("--preset", default=None, help="Estimator preset (default: the estimator's own default).")
 @click.option("--reward-source", type=click.Choice(["lookup", "direct"]), default="lookup", show_default=True,
               help="lookup: evaluate the estimator once on a fine grid and interpolate; direct: call it every step.")
+@click.option("--intrinsic", type=click.Choice(["raw", "penalty"]), default="raw", show_default=True,
+              help="Form of the intrinsic reward: raw = beta * E(s') (the seed's bonus); penalty = beta * (E(s') - "
+                   "E_max), E_max = the landscape's maximum over the lookup grid (a cost <= 0: no reward for "
+                   "lingering before a terminating goal).")
 @click.option("--lookup-refine", type=int, default=3, show_default=True,
               help="Lookup grid = the env's landscape grid with this many times its resolution.")
 @click.option("--eval-episodes", type=int, default=10, show_default=True, help="Final evaluation episodes.")
@@ -50,9 +54,10 @@ def _beta(value: str | None) -> float | None:
               help="Also write the result into LEADERBOARD/results/rl/<env>/<estimator>/...json.")
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, preset: str | None, reward_source: str,
-       lookup_refine: int, eval_episodes: int, evals: int, train_reset: str | None, gamma: float | None,
+       intrinsic: str, lookup_refine: int, eval_episodes: int, evals: int, train_reset: str | None, gamma: float | None,
        n_envs: int | None, threads: int, out: Path, leaderboard: Path | None, no_progress: bool) -> None:
-    """Train PPO on ENV with reward r_ext + BETA * E(s) from ESTIMATOR, and evaluate it on the env's task.
+    """Train PPO on ENV with reward r_ext + BETA * E(s) (or BETA * (E(s) - E_max), --intrinsic penalty) from
+    ESTIMATOR, and evaluate it on the env's task.
 
     \b
     Tasks: pendulum = swing-up from hanging at rest (reward: empowerment only);
@@ -66,13 +71,18 @@ def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, preset
     def go() -> None:
         result = train(RLConfig(
             estimator=estimator, env=env, beta=_beta(beta), steps=steps, seed=seed, preset=preset,
-            reward_source=reward_source, lookup_refine=lookup_refine, eval_episodes=eval_episodes, evals=evals,
+            reward_source=reward_source, intrinsic=intrinsic, lookup_refine=lookup_refine,
+            eval_episodes=eval_episodes, evals=evals,
             train_reset=train_reset, gamma=gamma, n_envs=n_envs, threads=threads, out=out, leaderboard=leaderboard,
             progress=not no_progress, command=["empbench", *sys.argv[1:]]))
         m = result.metrics
         click.echo(f"run folder: {result.run_dir}")
-        click.echo(f"  task {m['task']}, beta {m['beta_label']}, {m['estimator']} ({m['reward_source']}), "
-                   f"{m['ppo']['total_timesteps']} PPO steps in {m['cost']['train_seconds']:.0f} s")
+        click.echo(f"  task {m['task']}, beta {m['beta_label']} ({m['intrinsic']}), {m['estimator']} "
+                   f"({m['reward_source']}), {m['ppo']['total_timesteps']} PPO steps in "
+                   f"{m['cost']['train_seconds']:.0f} s")
+        if m["empowerment_max"] is not None:
+            click.echo(f"  E_max                {m['empowerment_max']:.4g} nats (offset "
+                       f"{m['empowerment_offset']:.4g})")
         for key in m["headline"]:
             click.echo(f"  {key:<20} {m['metrics'].get(key, float('nan')):.4g}  "
                        f"(deterministic: {m['deterministic'].get(key, float('nan')):.4g})")

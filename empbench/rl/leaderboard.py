@@ -1,6 +1,8 @@
-"""The downstream (RL) leaderboard: ``leaderboards/results/rl/<env>/<estimator>/<source>-<preset>-beta<B>-seed<N>.json``
-written by ``empbench rl --leaderboard DIR``, and ``leaderboards/downstream.md`` generated from those files alone
-(so regenerating reproduces the committed table byte for byte)."""
+"""The downstream (RL) leaderboard: ``leaderboards/results/rl/<env>/<estimator>/<source>-<preset>[-<form>]-beta<B>
+-seed<N>.json`` written by ``empbench rl --leaderboard DIR`` (``-<form>`` only for a non-default intrinsic reward,
+e.g. ``-penalty``, so raw results keep their names), and ``leaderboards/downstream.md`` generated from those files
+alone (so regenerating reproduces the committed table byte for byte). An env's tables gain an ``intrinsic`` column
+only once one of its results uses a non-default form; results written before the form existed read as ``raw``."""
 
 from __future__ import annotations
 
@@ -14,7 +16,8 @@ from empbench import atomic
 from empbench.leaderboard import _fmt, read_result_files
 
 RESULT_KEYS = ("run_id", "kind", "task", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug",
-               "scene_hash", "seed", "preset", "beta", "beta_label", "reward_source", "units", "headline",
+               "scene_hash", "seed", "preset", "beta", "beta_label", "reward_source", "intrinsic",
+               "empowerment_max", "empowerment_offset", "units", "headline",
                "metrics", "deterministic", "episodes", "deterministic_episode", "learning_curve", "source", "ppo",
                "cost", "provenance")
 TASK_TEXT = {
@@ -25,13 +28,22 @@ TASK_TEXT = {
                      "of evaluation episodes passing through the wide right / narrow middle tunnel; `success_rate`; "
                      "`mean_steps_to_goal` over the successful episodes.",
 }
+INTRINSIC_TEXT = ("`intrinsic`: `raw` = beta * E(s') (the seed's bonus); `penalty` = beta * (E(s') - E_max), a cost "
+                  "<= 0, with E_max the maximum of the estimator's landscape over the lookup grid (nats; "
+                  "`empowerment_max` in the result file).")
+
+
+def intrinsic_form(result: dict[str, Any]) -> str:
+    """The intrinsic-reward form of a result (``raw`` for results written before the form was recorded)."""
+    return result.get("intrinsic") or "raw"
 
 
 def result_path(root: Path, metrics: dict[str, Any]) -> Path:
     """Where the result file of an RL run goes under ``root`` (a leaderboards/ folder)."""
-    from empbench.rl.train import beta_slug
+    from empbench.rl.train import beta_slug, intrinsic_slug
 
-    name = f"{metrics['reward_source']}-{metrics['preset']}-beta{beta_slug(metrics['beta'])}-seed{metrics['seed']}"
+    name = (f"{metrics['reward_source']}-{metrics['preset']}{intrinsic_slug(intrinsic_form(metrics))}"
+            f"-beta{beta_slug(metrics['beta'])}-seed{metrics['seed']}")
     return Path(root) / "results" / "rl" / metrics["env_slug"] / metrics["estimator"] / f"{name}.json"
 
 
@@ -80,24 +92,32 @@ def render(results: list[dict[str, Any]]) -> str:
         headline = list(rs[0]["headline"])
         groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
         for r in rs:
-            groups[(r["estimator"], r["reward_source"], r["preset"], r["beta"])].append(r)
-        lines += ["", f"## {rs[0]['env']} ({task})", "", TASK_TEXT.get(task, ""), "",
-                  "| estimator | source | preset | beta | seeds | PPO steps | " + " | ".join(headline) +
+            groups[(r["estimator"], r["reward_source"], r["preset"], intrinsic_form(r), r["beta"])].append(r)
+        # the intrinsic column appears only when a non-default form is present (raw-only tables stay as they were)
+        forms = any(key[3] != "raw" for key in groups)
+        form_head, form_rule = ("intrinsic | ", "---|") if forms else ("", "")
+        lines += ["", f"## {rs[0]['env']} ({task})", "", TASK_TEXT.get(task, "")
+                  + (" " + INTRINSIC_TEXT if forms else ""), "",
+                  f"| estimator | source | preset | {form_head}beta | seeds | PPO steps | " + " | ".join(headline) +
                   " | det. " + headline[0] + f" | first step {headline[0]} > 0.5 | train s | steps/s |",
-                  "|---|---|---|---|---|---|" + "---|" * len(headline) + "---|---|---|---|"]
-        for (est, src, preset, beta), g in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][3])):
+                  f"|---|---|---|{form_rule}---|---|---|" + "---|" * len(headline) + "---|---|---|---|"]
+        order = sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][3], kv[0][4]))
+        for (est, src, preset, form, beta), g in order:
             g = sorted(g, key=lambda r: r["seed"])
             seeds = ",".join(str(r["seed"]) for r in g)
             steps = ",".join(sorted({str(r["ppo"]["total_timesteps"]) for r in g}))
             cells = [_cell([r["metrics"].get(m, float("nan")) for r in g]) for m in headline]
             det = _cell([r["deterministic"].get(headline[0], float("nan")) for r in g])
-            lines.append(f"| {est} | {src} | {preset} | {g[0]['beta_label']} | {seeds} | {steps} | "
+            form_cell = f"{form} | " if forms else ""
+            lines.append(f"| {est} | {src} | {preset} | {form_cell}{g[0]['beta_label']} | {seeds} | {steps} | "
                          + " | ".join(cells) + f" | {det} | {_first_above(g, headline[0])} | "
                          f"{_cell([r['cost']['train_seconds'] for r in g])} | "
                          f"{_cell([r['cost']['env_steps_per_s'] for r in g])} |")
-        lines += ["", "Provenance:", "", "| estimator | source | beta | seed | command | git commit | lookup grid | "
-                  "wall s | versions | hardware |", "|---|---|---|---|---|---|---|---|---|---|"]
-        for (est, src, preset, beta), g in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][3])):
+        e_max_head, e_max_rule = ("E_max | ", "---|") if forms else ("", "")
+        lines += ["", "Provenance:", "", f"| estimator | source | {form_head}beta | seed | command | git commit | "
+                  f"lookup grid | {e_max_head}wall s | versions | hardware |",
+                  f"|---|---|{form_rule}---|---|---|---|---|{e_max_rule}---|---|---|"]
+        for (est, src, preset, form, beta), g in order:
             for r in sorted(g, key=lambda r: r["seed"]):
                 p = r["provenance"]
                 v = p["versions"]
@@ -109,8 +129,11 @@ def render(results: list[dict[str, Any]]) -> str:
                 commit = str(p.get("git_commit"))
                 commit = commit[:12] + ("-dirty" if commit.endswith("-dirty") else "")
                 grid = "x".join(str(n) for n in r["source"].get("lookup_grid", [])) or "—"
-                lines.append(f"| {est} | {src} | {r['beta_label']} | {r['seed']} | `{command}` | {commit} | {grid} | "
-                             f"{r['cost']['wall_seconds']:.0f} | {versions} | {hardware} |")
+                form_cell = f"{form} | " if forms else ""
+                e_max = r.get("empowerment_max")
+                e_max_cell = ((f"{e_max:.3f} | " if e_max is not None else "— | ") if forms else "")
+                lines.append(f"| {est} | {src} | {form_cell}{r['beta_label']} | {r['seed']} | `{command}` | {commit} | "
+                             f"{grid} | {e_max_cell}{r['cost']['wall_seconds']:.0f} | {versions} | {hardware} |")
     return "\n".join(lines) + "\n"
 
 
@@ -122,4 +145,4 @@ def regenerate_downstream(root: Path) -> Path | None:
     return atomic.write_text(Path(root) / "downstream.md", render(results))
 
 
-__all__ = ["load_results", "regenerate_downstream", "render", "result_path", "write_result"]
+__all__ = ["intrinsic_form", "load_results", "regenerate_downstream", "render", "result_path", "write_result"]

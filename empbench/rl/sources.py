@@ -175,6 +175,26 @@ def _interpolate(axes: tuple[np.ndarray, ...], table: np.ndarray, points: np.nda
     return out
 
 
+def landscape_max(source: DirectSource | LookupSource, estimator: Any, info: EstimatorInfo, scene: Scene, *,
+                  refine: int = DEFAULT_REFINE, progress: bool = False) -> float:
+    """E_max (nats): the maximum of the estimator's landscape over the scene's lookup grid (``refine``).
+
+    A :class:`LookupSource` already holds that landscape; for a :class:`DirectSource` the estimator is evaluated
+    on the same grid once (the reference answers from its cache). Interpolation never exceeds the lookup table's
+    maximum, so ``E - E_max <= 0`` at every state on the lookup source; the direct source can exceed it slightly
+    between grid points.
+    """
+    if isinstance(source, LookupSource):
+        values = source.raw
+    else:
+        values, _ = landscape_on(estimator, info, scene, lookup_grid(scene, refine), progress=progress)
+    values = np.asarray(values, dtype=np.float64)
+    if not np.isfinite(values).any():
+        raise EmpbenchError(f"estimator {info.name!r} returned no finite empowerment on the lookup grid, so the "
+                            "penalty form has no E_max; check the estimator (or use --intrinsic raw)")
+    return float(np.nanmax(np.where(np.isfinite(values), values, np.nan)))
+
+
 def make_source(kind: str, estimator: Any, info: EstimatorInfo, scene: Scene, *, refine: int = DEFAULT_REFINE,
                 progress: bool = False) -> DirectSource | LookupSource:
     """The reward source named ``kind`` ("lookup" or "direct") for a built (and fitted) estimator."""

@@ -1,5 +1,13 @@
 """``empbench rl``: train PPO with r = r_ext + beta * E(s) and evaluate it on the env's downstream task.
 
+The intrinsic reward's form (``--intrinsic``, :data:`empbench.rl.wrapper.INTRINSIC_FORMS`): ``raw`` (default, the
+seed's) adds beta * E(s'); ``penalty`` adds beta * (E(s') - E_max), where E_max is the maximum of the estimator's
+landscape over the scene's lookup grid (:func:`empbench.rl.sources.landscape_max`). Under goal termination a
+positive per-step bonus pays the agent for staying out of the goal anywhere; the penalty keeps the differences
+between states and makes every step cost, except at the landscape's maximum itself (so a large enough beta still
+makes parking there beat reaching the goal; see docs/rl.md). E_max is recorded in metrics.json
+(``empowerment_max``) for every lookup run.
+
 A run writes, like ``empbench run``, into ``OUT/.<run-id>.partial`` and renames it to ``OUT/<run-id>`` when it is
 complete; a failed run leaves ``OUT/<run-id>/error.json``. The folder holds ``metrics.json`` (task metrics over
 the evaluation episodes, the learning curve, PPO settings, cost, provenance), ``rl.png`` (trajectories over the
@@ -48,6 +56,7 @@ class RLConfig:
     seed: int = 0
     preset: str | None = None
     reward_source: str = "lookup"
+    intrinsic: str = "raw"
     lookup_refine: int = 3
     eval_episodes: int = 10
     evals: int = DEFAULT_EVALS
@@ -65,6 +74,7 @@ class RLConfig:
     def validate(self) -> None:
         """Raise :class:`EmpbenchError` naming the bad flag."""
         from empbench.rl.sources import REWARD_SOURCES
+        from empbench.rl.wrapper import INTRINSIC_FORMS
 
         def whole(name: str, v: Any, lo: int) -> None:
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
@@ -84,6 +94,8 @@ class RLConfig:
         if self.reward_source not in REWARD_SOURCES:
             raise EmpbenchError(f"--reward-source must be one of {', '.join(REWARD_SOURCES)}, "
                                 f"got {self.reward_source!r}")
+        if self.intrinsic not in INTRINSIC_FORMS:
+            raise EmpbenchError(f"--intrinsic must be one of {', '.join(INTRINSIC_FORMS)}, got {self.intrinsic!r}")
         if self.train_reset not in (None, "start", "random"):
             raise EmpbenchError(f"--train-reset must be 'start' or 'random', got {self.train_reset!r}")
         if self.gamma is not None and not 0 < self.gamma <= 1:
@@ -113,6 +125,17 @@ def beta_slug(beta: float) -> str:
     return beta_label(beta).replace("/", "over")
 
 
+def intrinsic_slug(form: str) -> str:
+    """The file-name part of an intrinsic-reward form: empty for ``raw`` (existing names stay valid), else
+    ``-<form>`` (``-penalty``)."""
+    return "" if form == "raw" else f"-{form}"
+
+
+def reward_label(beta: float, form: str) -> str:
+    """How the intrinsic reward reads in titles: ``1/800 x E`` or ``1/800 x (E - E_max)``."""
+    return f"{beta_label(beta)} x " + ("E" if form == "raw" else "(E - E_max)")
+
+
 def train(config: RLConfig) -> RLResult:
     """Train and evaluate one PPO agent (see module docstring)."""
     config.validate()
@@ -128,8 +151,8 @@ def train(config: RLConfig) -> RLResult:
     beta = task.default_beta if config.beta is None else float(config.beta)
     slug = env_slug(config.env)
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S")
-    run_id = (f"{stamp}-rl-{info.name}-{slug}-{config.reward_source}-{preset}-beta{beta_slug(beta)}"
-              f"-seed{config.seed}")
+    run_id = (f"{stamp}-rl-{info.name}-{slug}-{config.reward_source}-{preset}{intrinsic_slug(config.intrinsic)}"
+              f"-beta{beta_slug(beta)}-seed{config.seed}")
     out = Path(config.out)
     check_writable(out, "--out")
     staging, final = out / f".{run_id}.partial", out / run_id
@@ -137,8 +160,9 @@ def train(config: RLConfig) -> RLResult:
     from empbench.recording import Recording
 
     recording = Recording(staging / "run.rrd", run_id=run_id,
-                          description=f"PPO on {config.env} ({task.name}) with beta = {beta_label(beta)} times "
-                                      f"{info.name} empowerment ({config.reward_source}), seed {config.seed}")
+                          description=f"PPO on {config.env} ({task.name}) with intrinsic reward "
+                                      f"{reward_label(beta, config.intrinsic)}, E = {info.name} empowerment "
+                                      f"({config.reward_source}), seed {config.seed}")
     started = time.perf_counter()
     try:
         metrics = _stages(config, info, preset, scene, task, beta, slug, run_id, staging, recording, started)
@@ -155,7 +179,7 @@ def train(config: RLConfig) -> RLResult:
         atomic.write_json(staging / "error.json", {
             "run_id": run_id, "kind": "rl", "estimator": info.name, "plugin": info.plugin, "env": config.env,
             "seed": config.seed, "preset": preset, "beta": beta, "reward_source": config.reward_source,
-            "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
+            "intrinsic": config.intrinsic, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
             "command": config.command or sys.argv,
         })
         if final.exists():
@@ -184,7 +208,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
 
     from empbench.rl.callback import TrainingLog
     from empbench.rl.evaluate import evaluate_policy
-    from empbench.rl.sources import landscape_on, make_source
+    from empbench.rl.sources import landscape_max, landscape_on, make_source
     from empbench.rl.wrapper import EmpowermentReward
 
     seed_everything(config.seed)
@@ -199,6 +223,10 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     t0 = time.perf_counter()
     source = make_source(config.reward_source, estimator, info, scene, refine=config.lookup_refine,
                          progress=config.progress)
+    # E_max over the lookup grid: free for the lookup source, one grid evaluation for the direct one (penalty only)
+    e_max = (landscape_max(source, estimator, info, scene, refine=config.lookup_refine, progress=config.progress)
+             if config.reward_source == "lookup" or config.intrinsic == "penalty" else None)
+    offset = e_max if config.intrinsic == "penalty" else 0.0
     source_seconds = time.perf_counter() - t0
     if config.reward_source == "lookup":
         land_grid, land_values = source.grid, source.raw.ravel()
@@ -214,7 +242,8 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     settings = dataclasses.replace(settings, **overrides)
     if settings.batch_size > settings.n_steps * settings.n_envs:
         settings = dataclasses.replace(settings, batch_size=settings.n_steps * settings.n_envs)
-    venv = EmpowermentReward(_make_venv(scene, settings, config.seed), source, beta=beta, scene=scene)
+    venv = EmpowermentReward(_make_venv(scene, settings, config.seed), source, beta=beta, scene=scene,
+                             offset=offset)
     model = PPO("MlpPolicy", venv, seed=config.seed, device="cpu", verbose=0, **settings.ppo_kwargs())
     every = max(1, config.steps // config.evals) if config.evals else 0
     log = TrainingLog(task, scene, source, recording, eval_every=every, eval_episodes=min(config.eval_episodes, 5),
@@ -239,6 +268,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
         "observation": info.observation, "needs_simulator": info.needs_simulator, "env": config.env,
         "env_slug": slug, "scene_hash": scene.content_hash, "seed": config.seed, "preset": preset,
         "beta": beta, "beta_label": beta_label(beta), "reward_source": config.reward_source,
+        "intrinsic": config.intrinsic, "empowerment_max": e_max, "empowerment_offset": offset,
         "units": "nats", "headline": list(task.headline),
         "metrics": scores, "deterministic": det,
         "episodes": [task.episode_summary(e) for e in episodes],
@@ -269,8 +299,8 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
 
     atomic.write_bytes(staging / "rl.png", rl_figure(
         scene, land_grid, land_values, episodes, greedy, log.curve, task.curve_keys,
-        title=f"PPO, {info.name} empowerment ({config.reward_source}) x {beta_label(beta)} on {config.env}, "
-              f"{env_steps} steps, seed {config.seed}"))
+        title=f"PPO, {info.name} empowerment ({config.reward_source}), reward {reward_label(beta, config.intrinsic)} "
+              f"on {config.env}, {env_steps} steps, seed {config.seed}"))
     _record(recording, scene, land_grid, land_values, episodes, greedy, metrics)
     atomic.write_json(staging / "metrics.json", metrics)
     return metrics
@@ -293,5 +323,7 @@ def _record(recording: Any, scene: Any, grid: Any, values: np.ndarray, episodes:
     flat.update({f"deterministic_{k}": v for k, v in metrics["deterministic"].items()})
     flat.update({k: metrics["cost"][k] for k in ("env_steps", "env_steps_per_s", "train_seconds", "wall_seconds")})
     flat["beta"] = metrics["beta"]
+    flat["empowerment_offset"] = metrics["empowerment_offset"]
     recording.log_metrics(flat)
-    recording.log_text(json.dumps({k: metrics[k] for k in ("estimator", "env", "seed", "beta", "reward_source")}))
+    recording.log_text(json.dumps({k: metrics[k] for k in ("estimator", "env", "seed", "beta", "reward_source",
+                                                            "intrinsic", "empowerment_max")}))

@@ -1,4 +1,7 @@
-"""The intrinsic-reward wrapper: r_t = r_ext + beta * E(s_{t+1}), batched across a stable-baselines3 vector env.
+"""The intrinsic-reward wrapper: r_t = r_ext + beta * (E(s_{t+1}) - offset), batched across an SB3 vector env.
+
+``offset`` is 0 for the seed's raw bonus (``--intrinsic raw``) and the landscape's maximum E_max for the safety
+penalty (``--intrinsic penalty``, r_int = beta * (E - E_max) <= 0 on the lookup source); see :data:`INTRINSIC_FORMS`.
 
 Wrap the ``VecEnv`` of :class:`empbench.envs.EmpowermentEnv` instances (each may be inside a
 ``stable_baselines3.common.monitor.Monitor``, which then keeps logging the *extrinsic* episode return)::
@@ -15,9 +18,10 @@ source is given:
 * pixels: the observation itself when the policy sees pixels, else rendered from the raw states
   (:class:`empbench.envs.PixelRenderer`).
 
-A step the env flags ``info["simulation_unstable"]`` (MuJoCo reset the state) earns no intrinsic reward.
-Each step's ``info`` gains ``reward_extrinsic``, ``reward_intrinsic`` (beta * E) and ``empowerment`` (E, nats);
-at the end of an episode ``info["episode_intrinsic"] = {"r": sum of beta * E, "l": length, "e_mean": mean E}``.
+A step the env flags ``info["simulation_unstable"]`` (MuJoCo reset the state) earns no intrinsic reward (0, in
+either form). Each step's ``info`` gains ``reward_extrinsic``, ``reward_intrinsic`` (the reward actually added,
+beta * (E - offset)), ``empowerment`` (E, nats) and ``empowerment_offset`` (the offset, nats); at the end of an
+episode ``info["episode_intrinsic"] = {"r": sum of the intrinsic rewards, "l": length, "e_mean": mean E}``.
 """
 
 from __future__ import annotations
@@ -29,9 +33,13 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from empbench.scene import Scene
 
+#: The forms of the intrinsic reward (``empbench rl --intrinsic``): ``raw`` = beta * E(s') (the seed's, a
+#: non-negative bonus), ``penalty`` = beta * (E(s') - E_max), a non-positive cost for low-empowerment states.
+INTRINSIC_FORMS = ("raw", "penalty")
+
 
 class EmpowermentReward(VecEnvWrapper):
-    """Adds ``beta`` times the empowerment of the reached state to every reward (see module docstring).
+    """Adds ``beta * (E - offset)`` at the reached state to every reward (see module docstring).
 
     Args:
         venv: a vector env of EmpowermentEnv instances over ``scene``.
@@ -39,16 +47,24 @@ class EmpowermentReward(VecEnvWrapper):
         beta: the weight of the intrinsic reward (>= 0).
         scene: the scene of the envs (for decoding observations and rendering).
         obs: what the envs observe, ``"state"`` (normalised states) or ``"pixels"``.
+        offset: nats subtracted from E before weighting (finite; 0 = the raw bonus, E_max = the penalty form).
     """
 
-    def __init__(self, venv: VecEnv, source: Any, *, beta: float, scene: Scene, obs: str = "state") -> None:
-        super().__init__(venv)
-        if not np.isfinite(beta) or beta < 0:
-            raise ValueError(f"beta must be finite and >= 0, got {beta!r}")
+    def __init__(self, venv: VecEnv, source: Any, *, beta: float, scene: Scene, obs: str = "state",
+                 offset: float = 0.0) -> None:
+        if not isinstance(beta, (int, float, np.floating, np.integer)) or isinstance(beta, bool) \
+                or not np.isfinite(beta) or beta < 0:
+            raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
+        if not isinstance(offset, (int, float, np.floating, np.integer)) or isinstance(offset, bool) \
+                or not np.isfinite(offset):
+            raise ValueError(f"offset must be a finite number of nats (0 for the raw bonus, E_max for the "
+                             f"penalty form), got {offset!r}")
         if obs not in ("state", "pixels"):
             raise ValueError(f"obs must be 'state' or 'pixels', got {obs!r}")
+        super().__init__(venv)
         self.source = source
         self.beta = float(beta)
+        self.offset = float(offset)
         self.scene = scene
         self.obs_mode = obs
         self._renderer = None
@@ -96,7 +112,7 @@ class EmpowermentReward(VecEnvWrapper):
 
     # --------------------------------------------------------------------------------------------- step
     def step_wait(self):
-        """Step every env, then add beta * E(reached state) to the rewards in one batched evaluation."""
+        """Step every env, then add beta * (E(reached state) - offset) to the rewards in one batched evaluation."""
         obs, rewards, dones, infos = self.venv.step_wait()
         reached = self.reached_observations(obs, dones, infos)
         states = self.reached_states(reached, infos)
@@ -108,7 +124,7 @@ class EmpowermentReward(VecEnvWrapper):
         # a step MuJoCo found unstable reset the simulator: its "reached state" is not one, so it earns nothing
         unstable = np.array([bool(info.get("simulation_unstable")) for info in infos])
         values = np.where(unstable, 0.0, values)
-        intrinsic = self.beta * values
+        intrinsic = np.where(unstable, 0.0, self.beta * (values - self.offset))
         extrinsic = np.asarray(rewards, dtype=np.float64)
         self._ep_int += intrinsic
         self._ep_emp += values
@@ -117,6 +133,7 @@ class EmpowermentReward(VecEnvWrapper):
             info["reward_extrinsic"] = float(extrinsic[i])
             info["reward_intrinsic"] = float(intrinsic[i])
             info["empowerment"] = float(values[i])
+            info["empowerment_offset"] = self.offset
             if dones[i]:
                 info["episode_intrinsic"] = {"r": float(self._ep_int[i]), "l": int(self._ep_len[i]),
                                              "e_mean": float(self._ep_emp[i] / max(1, self._ep_len[i]))}
