@@ -213,3 +213,51 @@ def test_cuda_device(pendulum, grid_pixels):
     est = LatentEstimator(pendulum, preset="tiny", seed=0, device="cuda")
     est.fit(FitContext(scene=pendulum, seed=0, device="cuda", progress=False))
     assert np.isfinite(est.evaluate(pixel_batch(pendulum, grid_pixels))).all()
+
+
+# ------------------------------------------------------------------------------ the fixed PCA embedding variant
+PCA_TINY = {"encoder": "pca", "action_code": "identity", "d_z": 4, "pool": 4}
+
+
+def test_pca_code_losses_equal_the_pixel_losses(pendulum):
+    # training on precomputed codes must optimise exactly the seed's loss on the frames
+    est = LatentEstimator(pendulum, preset="tiny", seed=0, **PCA_TINY)
+    rng = np.random.default_rng(0)
+    r = PixelRenderer(pendulum)
+    try:
+        frames = r.render(np.column_stack([rng.uniform(-np.pi, np.pi, 64), rng.uniform(-8, 8, 64)]))
+    finally:
+        r.close()
+    m = est.model
+    kept = m.encoder.fit(m.prep(torch.from_numpy(frames)))
+    assert 0 < kept <= 1
+    f_t, f_tk = torch.from_numpy(frames[:32]), torch.from_numpy(frames[32:])
+    actions = torch.from_numpy(rng.uniform(-1, 1, (32, 5)).astype(np.float32))
+    on_frames = m.losses(f_t, actions, f_tk)
+    on_codes = m.losses_from_codes(m.codes(f_t), actions, m.codes(f_tk))
+    for name in ("obs", "act", "lat", "org", "reg_z", "reg_b", "loss"):
+        a, b = float(on_frames[name].detach()), float(on_codes[name].detach())
+        assert abs(a - b) <= 1e-3 * max(1.0, abs(a)), (name, a, b)
+
+
+def test_pca_variant_fits_evaluates_and_round_trips(pendulum, grid_pixels, tmp_path):
+    est, _ = fit(pendulum, work_dir=tmp_path, **PCA_TINY)
+    assert est.preset.d_b == pendulum.action_dim  # identity action code: b is the action sequence
+    assert 0 < est.report["pca_variance_kept"] <= 1
+    batch = pixel_batch(pendulum, grid_pixels)
+    v = est.evaluate(batch)
+    assert np.all(np.isfinite(v)) and np.all(v >= 0) and np.ptp(v) > 0
+    fresh = LatentEstimator(pendulum, preset="tiny", seed=0, **PCA_TINY)
+    assert not bool(fresh.model.encoder.fitted)
+    fresh.load_checkpoint(tmp_path / CHECKPOINT)  # the embedding travels in the checkpoint
+    assert np.array_equal(fresh.evaluate(batch), v)
+    assert est.loss_history[-1] < est.loss_history[0]
+
+
+def test_bad_encoder_and_action_code_are_named(pendulum):
+    with pytest.raises(ValueError, match="encoder"):
+        LatentEstimator(pendulum, preset="tiny", encoder="vit")
+    with pytest.raises(ValueError, match="action_code"):
+        LatentEstimator(pendulum, preset="tiny", action_code="fourier")
+    with pytest.raises(ValueError, match="lr_schedule"):
+        LatentEstimator(pendulum, preset="tiny", lr_schedule="warmup")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -22,7 +23,7 @@ FIGURE = "latent_predictions.png"
 FORMAT_VERSION = "1"
 # preset fields that fix the networks' shapes: a checkpoint loads only into a preset that agrees on them
 ARCH_FIELDS = ("pool", "conv", "seed_conv", "d_z", "d_b", "act_enc", "act_dec", "a_net", "state_hidden", "offset",
-               "cov")
+               "cov", "action_code", "encoder", "blur")
 
 torch.set_flush_denormal(True)  # denormals slowed CPU training 3x (GUIDE section 4)
 
@@ -38,6 +39,11 @@ class LatentEstimator:
                  observation: str = "pixels", **overrides: Any) -> None:
         self.scene = scene
         self.preset = get_preset(preset, **overrides) if isinstance(preset, str) else preset
+        if self.preset.action_code == "identity" and self.preset.d_b != scene.action_dim:
+            # b is the (scaled) action sequence itself: its size is the scene's k * nu
+            self.preset = dataclasses.replace(self.preset, d_b=scene.action_dim)
+        if self.preset.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"lr_schedule must be 'constant' or 'cosine'; got {self.preset.lr_schedule!r}")
         self.seed = int(seed)
         self.device = torch.device(device)
         self.observation = observation
@@ -111,6 +117,11 @@ class LatentEstimator:
             rng.bit_generator.state = json.loads(meta["numpy_rng"])
             train_seconds = float(meta.get("train_seconds", 0.0))
             self.loss_history = json.loads(meta.get("loss_history", "[]"))
+        pca_kept = self._fit_pca(train)
+        if pca_kept is not None:  # the embedding is fixed from here on: train on the codes of every frame once
+            codes = self._pca_codes(data)
+            coded = dataclasses.replace(data, states=codes, frames=None)
+            train = coded.windows(k, slice(0, n_train))
         step = int(self.model.steps_done)
         recorder = context.recorder or NullRecorder()
         self.model.train()
@@ -120,8 +131,15 @@ class LatentEstimator:
         last_ckpt = step
         with bar:
             while step < p.steps and (p.seconds is None or time.perf_counter() - start < p.seconds):
-                obs_t, actions, obs_tk = self._batch(train, rng)
-                terms = self.model.losses(obs_t, actions, obs_tk)
+                if p.lr_schedule == "cosine":
+                    for group in self.optimizer.param_groups:
+                        group["lr"] = p.lr * 0.5 * (1.0 + math.cos(math.pi * step / p.steps))
+                if pca_kept is not None:
+                    b = train.sample(rng, p.batch_size, device=self.device, pixels=False)
+                    terms = self.model.losses_from_codes(b["states_t"], b["actions"], b["states_tk"])
+                else:
+                    obs_t, actions, obs_tk = self._batch(train, rng)
+                    terms = self.model.losses(obs_t, actions, obs_tk)
                 self.optimizer.zero_grad(set_to_none=True)
                 terms["loss"].backward()
                 self.optimizer.step()
@@ -157,6 +175,7 @@ class LatentEstimator:
             "n_parameters": float(self.n_parameters),
             "final_loss": float(np.mean(self.loss_history[-20:])) if self.loss_history else float("nan"),
             "power": self.power(),
+            **({"pca_variance_kept": pca_kept} if pca_kept is not None else {}),
             **self.heldout_errors(held),
         }
         try:
@@ -165,6 +184,32 @@ class LatentEstimator:
         except Exception as exc:  # a diagnostic must never sink a fit (e.g. no GL backend)
             self.report["figure_error"] = float("nan")
             context.extras.setdefault("latent_figure_error", repr(exc))
+
+    def _fit_pca(self, train: Any, n_max: int = 4096) -> float | None:
+        """Fit the fixed PCA embedding (``encoder="pca"``) to up to ``n_max`` training frames, evenly spaced (no
+        random draws, so the training stream is the same with or without it). Skipped when a resumed checkpoint
+        already carries it. Returns the fraction of the frames' variance kept (None for a learned encoder)."""
+        enc = self.model.encoder
+        if self.observation != "pixels" or self.preset.encoder != "pca":
+            return None
+        idx = np.linspace(0, len(train) - 1, min(len(train), n_max)).astype(np.int64)
+        frames = train.gather(idx, device=self.device)["frames_t"]
+        x = enc.prep(frames)
+        kept = enc.fit(x) if not bool(enc.fitted) else None
+        if kept is None:  # resumed: report what the stored embedding keeps of these frames
+            flat = x.flatten(1) - enc.mean
+            proj = flat @ enc.components
+            kept = float(proj.pow(2).sum() / flat.pow(2).sum())
+        return kept
+
+    @torch.no_grad()
+    def _pca_codes(self, data: Any, chunk: int = 2048) -> np.ndarray:
+        """(n, T+1, d_z + 1) float32 :meth:`LatentModel.codes` of every collected frame."""
+        frames = data.frames.reshape(-1, *data.frames.shape[2:])
+        out = np.empty((len(frames), self.preset.d_z + 1), dtype=np.float32)
+        for s in range(0, len(frames), chunk):
+            out[s:s + chunk] = self.model.codes(torch.from_numpy(frames[s:s + chunk]).to(self.device)).cpu().numpy()
+        return out.reshape(*data.frames.shape[:2], -1)
 
     # ------------------------------------------------------------------------------------- evaluation
     @torch.no_grad()

@@ -25,6 +25,19 @@ def mlp(sizes: list[int], *, last_act: bool = False) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def pool_frames(frames: torch.Tensor, p: int) -> torch.Tensor:
+    """uint8 (B, H, W, C) frames -> float (B, C, H/p, W/p) in [0, 1], p x p average-pooled."""
+    if p == 1:
+        return frames.permute(0, 3, 1, 2).float().div_(255.0)
+    B, H, W, C = frames.shape
+    # pool in int16 before converting to float: ~2x faster than float avg_pool2d on full-size frames
+    x = frames.reshape(B, H // p, p, W // p, p * C).to(torch.int16)
+    x = x[:, :, 0] + x[:, :, 1] if p == 2 else x.sum(2, dtype=torch.int16)
+    x = x.view(B, H // p, W // p, p, C)
+    x = x[:, :, :, 0] + x[:, :, :, 1] if p == 2 else x.sum(3, dtype=torch.int16)
+    return x.permute(0, 3, 1, 2).float().mul_(1.0 / (255.0 * p * p))
+
+
 class PixelEncoder(nn.Module):
     """uint8 (B, H, W, C) frames -> z (B, d_z). Seed layout: 4x4 stride-2 convs, no padding, z = flattened output."""
 
@@ -46,19 +59,76 @@ class PixelEncoder(nn.Module):
 
     def prep(self, frames: torch.Tensor) -> torch.Tensor:
         """uint8 (B, H, W, C) -> float (B, C, H/pool, W/pool) in [0, 1]; also the reconstruction target."""
-        p = self.pool
-        if p == 1:
-            return frames.permute(0, 3, 1, 2).float().div_(255.0)
-        B, H, W, C = frames.shape
-        # pool in int16 before converting to float: ~2x faster than float avg_pool2d on full-size frames
-        x = frames.reshape(B, H // p, p, W // p, p * C).to(torch.int16)
-        x = x[:, :, 0] + x[:, :, 1] if p == 2 else x.sum(2, dtype=torch.int16)
-        x = x.view(B, H // p, W // p, p, C)
-        x = x[:, :, :, 0] + x[:, :, :, 1] if p == 2 else x.sum(3, dtype=torch.int16)
-        return x.permute(0, 3, 1, 2).float().mul_(1.0 / (255.0 * p * p))
+        return pool_frames(frames, self.pool)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.convs(x).flatten(1))
+
+
+class PCAEncoder(nn.Module):
+    """A fixed linear embedding: z = (pool(frames) - mean) @ V / scale, V the top-d_z principal directions of the
+    training frames (fitted once by :meth:`fit` before training, then frozen; stored as buffers, so checkpoints
+    carry it). Its local metric is the (pooled) pixel metric restricted to those directions, the same at every
+    state: nothing in training can warp it, which the jointly learned CNN encoder's metric is free to do."""
+
+    def __init__(self, p: Preset, channels: int, size: int) -> None:
+        super().__init__()
+        self.pool = p.pool
+        dim = channels * (size // p.pool) ** 2
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("components", torch.zeros(dim, p.d_z))
+        self.register_buffer("scale", torch.tensor(1.0))
+        self.register_buffer("fitted", torch.tensor(False))
+        self.kernel: torch.Tensor | None = None  # 1-D Gaussian taps (a constant of the preset, not state)
+        if p.blur > 0:
+            r = max(1, int(math.ceil(4 * p.blur)))
+            t = torch.arange(-r, r + 1, dtype=torch.float32)
+            g = torch.exp(-0.5 * (t / p.blur) ** 2)
+            self.kernel = g / g.sum()
+
+    def prep(self, frames: torch.Tensor) -> torch.Tensor:
+        """The same pooling as the CNN encoder, then the fixed Gaussian blur (``blur`` > 0, a std in pooled pixels):
+        a smoother pixel metric, which the leading principal directions capture far better (GUIDE section 4)."""
+        x = pool_frames(frames, self.pool)
+        if self.kernel is None:
+            return x
+        r = self.kernel.shape[-1] // 2
+        x = nn.functional.pad(x, (r, r, r, r), mode="reflect")
+        k = self.kernel.to(x.dtype)
+        c = x.shape[1]
+        x = nn.functional.conv2d(x, k.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)   # along width
+        x = nn.functional.conv2d(x, k.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)   # along height
+        return x
+
+    @torch.no_grad()
+    def fit(self, x: torch.Tensor) -> float:
+        """Fit the principal directions to prepped frames (n, C, H, W); returns the variance fraction kept."""
+        flat = x.flatten(1).double()
+        mean = flat.mean(0)
+        _, sv, vt = torch.linalg.svd(flat - mean, full_matrices=False)
+        d = self.components.shape[1]
+        comps = vt[:d].T
+        self.mean.copy_(mean.float())
+        self.components.copy_(comps.float())
+        self.scale.copy_(((flat - mean) @ comps).std(0).mean().float())
+        self.fitted.fill_(True)
+        return float((sv[:d] ** 2).sum() / (sv ** 2).sum())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x.flatten(1) - self.mean) @ self.components / self.scale
+
+
+class PCADecoder(nn.Module):
+    """The exact inverse of :class:`PCAEncoder` on its subspace: z -> mean + scale * z @ V^T, as an image."""
+
+    def __init__(self, encoder: PCAEncoder, channels: int, size: int) -> None:
+        super().__init__()
+        self.encoder = [encoder]  # a plain list: the buffers belong to the encoder, not twice to the model
+        self.shape = (channels, size // encoder.pool, size // encoder.pool)
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        e = self.encoder[0]
+        return (e.mean + e.scale * z @ e.components.T).view(-1, *self.shape)
 
 
 class PixelDecoder(nn.Module):
@@ -142,15 +212,32 @@ class LatentModel(nn.Module):
             h, w, c = obs_shape  # type: ignore[misc]
             if h != w:
                 raise ValueError(f"square frames expected, got {obs_shape}")
-            self.encoder: nn.Module = PixelEncoder(p, c, h)
-            self.decoder: nn.Module = PixelDecoder(p, c, h)
+            if p.encoder == "cnn":
+                self.encoder: nn.Module = PixelEncoder(p, c, h)
+                self.decoder: nn.Module = PixelDecoder(p, c, h)
+            elif p.encoder == "pca":
+                self.encoder = PCAEncoder(p, c, h)
+                self.decoder = PCADecoder(self.encoder, c, h)
+            else:
+                raise ValueError(f"encoder must be 'cnn' or 'pca'; got {p.encoder!r}")
         else:
             assert state_features is not None
             self.features = state_features
             self.encoder = mlp([state_features.dim, *p.state_hidden, p.d_z])
             self.decoder = mlp([p.d_z, *reversed(p.state_hidden), state_features.dim])
-        self.act_encoder = mlp([action_dim, *p.act_enc, p.d_b])
-        self.act_decoder = mlp([p.d_b, *p.act_dec, action_dim])
+        if p.action_code == "mlp":
+            self.act_encoder: nn.Module = mlp([action_dim, *p.act_enc, p.d_b])
+            self.act_decoder: nn.Module = mlp([p.d_b, *p.act_dec, action_dim])
+        elif p.action_code == "linear":
+            self.act_encoder = nn.Linear(action_dim, p.d_b)
+            self.act_decoder = mlp([p.d_b, *p.act_dec, action_dim])
+        elif p.action_code == "identity":
+            if p.d_b != action_dim:
+                raise ValueError(f"action_code='identity' needs d_b = k * nu = {action_dim}; got d_b = {p.d_b}")
+            self.act_encoder = nn.Identity()
+            self.act_decoder = nn.Identity()
+        else:
+            raise ValueError(f"action_code must be 'mlp', 'linear' or 'identity'; got {p.action_code!r}")
         n_out = p.d_z * p.d_b + (p.d_z if p.offset else 0)
         if p.cov == "diag":
             n_out += p.d_z
@@ -187,6 +274,8 @@ class LatentModel(nn.Module):
         return self.act_encoder((a - self.act_mid) / self.act_half)
 
     def decode_actions(self, b: torch.Tensor) -> torch.Tensor:
+        if self.p.action_code == "identity":
+            return b * self.act_half + self.act_mid
         return torch.tanh(self.act_decoder(b)) * self.act_half + self.act_mid
 
     def transition(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
@@ -245,6 +334,42 @@ class LatentModel(nn.Module):
             w = torch.linalg.solve_triangular(L, r.unsqueeze(-1), upper=False).squeeze(-1)
             logdet = 2 * torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum(1)
             out["lat"] = (0.5 * (w.pow(2).sum(1) + logdet) + 0.5 * p.d_z * math.log(2 * math.pi)).mean()
+        out["loss"] = (p.alpha_obs * out["obs"] + p.alpha_act * out["act"] + p.alpha_lat * out["lat"]
+                       + p.alpha_org * out["org"] + p.alpha_reg * (out["reg_z"] + out["reg_b"]))
+        with torch.no_grad():
+            out["b2"] = b.pow(2).sum(1).mean()
+        return out
+
+    def codes(self, frames: torch.Tensor) -> torch.Tensor:
+        """``encoder="pca"`` only: uint8 frames (B, H, W, C) -> (B, d_z + 1): z, and the squared norm of the frame's
+        part off the embedding's subspace (what the exact decoder cannot reconstruct)."""
+        x = self.prep(frames).flatten(1) - self.encoder.mean
+        z = x @ self.encoder.components
+        perp2 = x.pow(2).sum(1) - z.pow(2).sum(1)
+        return torch.cat([z / self.encoder.scale, perp2.clamp_min(0).unsqueeze(1)], dim=1)
+
+    def losses_from_codes(self, codes_t: torch.Tensor, actions: torch.Tensor, codes_tk: torch.Tensor
+                          ) -> dict[str, torch.Tensor]:
+        """:meth:`losses` for the fixed PCA embedding, from precomputed :meth:`codes`; the same values as
+        :meth:`losses` on the frames (the exact decoder makes ||S - dec(z')||^2 = perp^2 + scale^2 ||z - z'||^2),
+        at a fraction of the cost (no frame is touched during training)."""
+        p = self.p
+        z_t, perp_t = codes_t[:, :-1].float(), codes_t[:, -1].float()
+        z_tk, perp_tk = codes_tk[:, :-1].float(), codes_tk[:, -1].float()
+        b = self.encode_actions(actions)
+        A, c, L = self.transition(z_t)
+        pred = self.predict(A, b, c)
+        s2 = self.encoder.scale.pow(2)
+        out = {
+            "obs": perp_t.mean(),
+            "act": (actions - self.decode_actions(b)).pow(2).sum(1).mean(),
+            "org": (perp_tk + s2 * (z_tk - pred).pow(2).sum(1)).mean(),
+            "reg_z": (1 - z_t.pow(2).sum(1) / p.d_z).abs().mean(),
+            "reg_b": (1 - b.pow(2).sum(1) / p.d_b).abs().mean(),
+        }
+        out["lat_sq"] = out["lat"] = (z_tk - pred).pow(2).sum(1).mean()
+        if L is not None:
+            raise ValueError("encoder='pca' does not learn a residual covariance; use cov='none'")
         out["loss"] = (p.alpha_obs * out["obs"] + p.alpha_act * out["act"] + p.alpha_lat * out["lat"]
                        + p.alpha_org * out["org"] + p.alpha_reg * (out["reg_z"] + out["reg_b"]))
         with torch.no_grad():

@@ -14,13 +14,29 @@
   and only the output space puts the narrow tunnel below open space. Hence ``space="auto"``: output space for
   pixels, latent space for the state variant. Pixels do not work yet on the pendulum.
   For scale, against the same reference: the *exact* linearised channel in true normalised state coordinates
-  scores +0.998, the exact pixel-space channel (finite-difference Jacobian of the rendered frames, unit pixel
-  noise, i.e. what ``space="output"`` approximates) only +0.32..0.39, so an output-space pixel channel is capped
-  well below 0.8 and a latent whose metric matches the state's noise metric is needed.
+  scores +0.998, and the best linear channel of the *rendered frames* themselves (per state, a least-squares fit
+  of the true final frames on 48 random action sequences spanning the action box, unit pixel noise) +0.85..0.90
+  at any pooling (1, 2, 4) and blur (0-2 px): the pixel metric is not the limit. (An earlier figure of
+  +0.32..0.39 came from finite differences with a tiny step on frames rendered without anti-aliasing, which
+  mostly measure pixel quantisation.) What limits the cpu preset is the model: its decoded predictions carry
+  0.13-0.56 of the true frames' action effect (median ratio of the per-state fitted channels' norms over
+  training) and order the states by it at -0.3..-0.1 against the truth, whatever the readout space. The ceiling
+  figures: ``benchmarks/bench_pixel_ceiling.py``.
 * ``seed-cpu``: the cpu sizes and budget with the seed's exact form (no offset, no stop-gradient, P from the scene).
 * ``cpu-whiten``: the cpu sizes and budget, data with Gaussian process noise, a learned residual covariance
   Sigma(z) (Gaussian likelihood) and water-filling on Sigma(z)^{-1/2} A(z) restricted to its top ``whiten_rank``
   directions; latent sized near the noise dimension.
+* ``cpu-pca``: a *fixed* smooth embedding instead of the learned CNN: frames 4x4-averaged to 16x16, blurred
+  (Gaussian, 1 px), projected on their top d_z = 64 principal directions (fitted once to the collected frames,
+  stored in the checkpoint; :class:`~empbench_latent.model.PCAEncoder`), with the exact linear decoder; b = the
+  action sequence itself (``action_code="identity"``, so P = mean ||b||^2 is the actions' own power); the seed's
+  A-network (512-512) and loss, trained on the precomputed codes (the same loss values as on the frames, see
+  :meth:`~empbench_latent.model.LatentModel.losses_from_codes`) for 20,000 steps of batch 512 with a cosine
+  learning-rate decay; 1,600 trajectories (40,000 transitions). Nothing in training can warp this embedding's
+  metric, which is what inverts the CNN's landscape (GUIDE section 4). Measured during development (pendulum,
+  seed 0, Spearman of A(z) with unit noise against the reference): d_z 32 without blur +0.12; with blur +0.65
+  (10k steps); 3,200 trajectories +0.78; d_z 64 and a 512-512 A-network (this preset) +0.78. Committed rows:
+  leaderboards/pendulum.md and double_tunnel.md.
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
@@ -48,11 +64,16 @@ class Preset:
     name: str
     # --- model
     pool: int = 2                                   # average-pool factor applied to the 64x64 frames
+    encoder: str = "cnn"                            # pixels: "cnn" (the seed, learned) or "pca" (a fixed linear
+                                                    # embedding fitted to the collected frames; see model.PCAEncoder)
+    blur: float = 0.0                               # encoder="pca": Gaussian blur std (pooled pixels) before the PCA
     conv: tuple[int, ...] = (16, 32, 64)            # encoder conv widths (4x4, stride 2)
     seed_conv: bool = False                         # seed layout: no padding, z = flattened conv output
     d_z: int = 32
     d_b: int = 8
     act_enc: tuple[int, ...] = (64, 64)             # action-sequence encoder hidden widths
+    action_code: str = "mlp"                        # b = MLP(a) (the seed), "linear" (b = W a + w0) or "identity"
+                                                    # (b = the action sequence scaled to [-1, 1]; d_b = k * nu)
     act_dec: tuple[int, ...] = (64, 64)
     a_net: tuple[int, ...] = (128, 128)             # z -> A(z) hidden widths
     state_hidden: tuple[int, ...] = (128, 128)      # state-observation encoder/decoder widths (obs=state)
@@ -80,6 +101,7 @@ class Preset:
     # --- training
     batch_size: int = 32
     lr: float = 1e-3
+    lr_schedule: str = "constant"                   # "constant" or "cosine" (decays to 0 over ``steps``)
     steps: int = 9_000                              # the training budget: a fixed number of steps (deterministic)
     seconds: float | None = None                    # optional wall-clock cap (machine-dependent; None: steps only)
     threads: int | None = None                      # torch.set_num_threads during fit (None: leave torch's default)
@@ -98,6 +120,9 @@ PRESETS: dict[str, Preset] = {
     "seed-cpu": Preset(name="seed-cpu", offset=False, stop_grad_target=False, power="scene", steps=9_000, threads=1),
     "cpu-whiten": Preset(name="cpu-whiten", d_z=4, cov="full", whiten_rank=2, process_noise=0.05, steps=9_000,
                          threads=1),
+    "cpu-pca": Preset(name="cpu-pca", encoder="pca", pool=4, blur=1.0, d_z=64, action_code="identity", d_b=5,
+                      a_net=(512, 512), n_trajectories=1600, batch_size=512, lr_schedule="cosine", steps=20_000,
+                      threads=1, space="latent"),
     "tiny": Preset(
         name="tiny", pool=4, conv=(4, 8), d_z=4, d_b=3, act_enc=(16,), act_dec=(16,), a_net=(16,),
         state_hidden=(16,), n_trajectories=12, steps_per_trajectory=8, batch_size=16, lr=3e-3, steps=20,

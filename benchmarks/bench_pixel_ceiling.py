@@ -1,0 +1,79 @@
+"""The best linear channel of the rendered frames themselves, scored against the reference (no learning).
+
+    python benchmarks/bench_pixel_ceiling.py [--env pendulum] [--sequences 48] [--seed 0]
+
+For every grid state: roll out ``--sequences`` random action sequences (uniform in the action box) in MuJoCo,
+render the final frames, and fit them by least squares as linear in the actions (per state). That fitted
+pixel-space channel, water-filled with unit (or 0.01) pixel noise, is what a perfect latent model read out in
+pixel space could reach; the same fit on the normalised final *states* is the analytic channel (a check). Prints
+Spearman against the Blahut-Arimoto reference for pooling 1, 2, 4 and Gaussian blur 0, 1, 2 px.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from scipy.ndimage import gaussian_filter
+from scipy.stats import spearmanr
+
+import empbench  # noqa: F401
+from empbench.channel import gaussian_capacity
+from empbench.envs import PixelRenderer
+from empbench.runner import reference_for
+from empbench.scenes import load_scene
+
+
+def fitted_channels(actions: np.ndarray, outcomes: np.ndarray) -> np.ndarray:
+    """actions (M, m), outcomes (n, M, D) -> per-state least-squares channels (n, D, m)."""
+    n, M, _ = outcomes.shape
+    centred = actions - actions.mean(0)
+    F = (outcomes - outcomes.mean(1, keepdims=True)).transpose(1, 0, 2).reshape(M, -1)
+    sol = np.linalg.lstsq(centred, F, rcond=None)[0]
+    return sol.reshape(actions.shape[1], n, -1).transpose(1, 2, 0)
+
+
+def capacity(J: np.ndarray, power: float, noise: float) -> np.ndarray:
+    """Water-filling on the singular values of tall J, through the small Gram matrix."""
+    s = np.sqrt(np.clip(np.linalg.eigvalsh(np.einsum("ndk,ndl->nkl", J, J)), 0, None))
+    return gaussian_capacity(np.stack([np.diag(x) for x in s]), power, noise)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="pendulum")
+    ap.add_argument("--sequences", type=int, default=48)
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args()
+    scene = load_scene(a.env)
+    grid = scene.grid()
+    _, land = reference_for(scene, grid)
+    ref = land.value.ravel()
+    ok = np.isfinite(ref)
+    pts = grid.points[ok]
+    n, M, k, nu = len(pts), a.sequences, scene.horizon, scene.nu
+    acts = np.random.default_rng(a.seed).uniform(scene.spec.action_low, scene.spec.action_high, size=(M, k, nu))
+    finals = scene.rollout(np.repeat(pts, M, 0), np.tile(acts, (n, 1, 1)))
+    r = PixelRenderer(scene)
+    try:
+        px = r.render(finals).astype(np.float32) / 255.0
+    finally:
+        r.close()
+    px = px.reshape(n, M, *px.shape[1:])
+    flat_acts = acts.reshape(M, -1)
+    P = scene.spec.power
+    print(f"{a.env}: {n} grid states x {M} random sequences; Spearman against the reference")
+    J = fitted_channels(flat_acts, scene.scaled(finals).reshape(n, M, -1))
+    print(f"  normalised state, fitted (check)      {spearmanr(capacity(J, P, scene.spec.noise_variance), ref[ok])[0]:+.3f}")
+    H = px.shape[2]
+    for pool in (1, 2, 4):
+        f = px.reshape(n, M, H // pool, pool, H // pool, pool, -1).mean((3, 5)) if pool > 1 else px
+        for blur in (0, 1, 2):
+            g = gaussian_filter(f, sigma=(0, 0, blur, blur, 0)) if blur else f
+            J = fitted_channels(flat_acts, g.reshape(n, M, -1))
+            s = [spearmanr(capacity(J, P, N), ref[ok])[0] for N in (1e-2, 1.0)]
+            print(f"  pixels, pool {pool}, blur {blur} px: noise 0.01 {s[0]:+.3f}, noise 1 {s[1]:+.3f}")
+
+
+if __name__ == "__main__":
+    main()
