@@ -6,7 +6,8 @@ For every grid state: roll out ``--sequences`` random action sequences (uniform 
 render the final frames, and fit them by least squares as linear in the actions (per state). That fitted
 pixel-space channel, water-filled with unit (or 0.01) pixel noise, is what a perfect latent model read out in
 pixel space could reach; the same fit on the normalised final *states* is the analytic channel (a check). Prints
-Spearman against the Blahut-Arimoto reference for pooling 1, 2, 4 and Gaussian blur 0, 1, 2 px.
+Spearman against the Blahut-Arimoto reference for each pooling (``--pools``, default 2 and 4) and Gaussian blur
+0, 1, 2 px.
 """
 
 from __future__ import annotations
@@ -26,11 +27,9 @@ from empbench.scenes import load_scene
 
 def fitted_channels(actions: np.ndarray, outcomes: np.ndarray) -> np.ndarray:
     """actions (M, m), outcomes (n, M, D) -> per-state least-squares channels (n, D, m)."""
-    n, M, _ = outcomes.shape
     centred = actions - actions.mean(0)
-    F = (outcomes - outcomes.mean(1, keepdims=True)).transpose(1, 0, 2).reshape(M, -1)
-    sol = np.linalg.lstsq(centred, F, rcond=None)[0]
-    return sol.reshape(actions.shape[1], n, -1).transpose(1, 2, 0)
+    pinv = np.linalg.pinv(centred).astype(outcomes.dtype)          # (m, M): the same fit for every state
+    return np.einsum("kM,nMd->ndk", pinv, outcomes - outcomes.mean(1, keepdims=True))
 
 
 def capacity(J: np.ndarray, power: float, noise: float) -> np.ndarray:
@@ -44,6 +43,7 @@ def main() -> None:
     ap.add_argument("--env", default="pendulum")
     ap.add_argument("--sequences", type=int, default=48)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--pools", default="2,4", help="comma-separated pooling factors (1 = full 64x64: ~3 GB, slow)")
     a = ap.parse_args()
     scene = load_scene(a.env)
     grid = scene.grid()
@@ -56,7 +56,7 @@ def main() -> None:
     finals = scene.rollout(np.repeat(pts, M, 0), np.tile(acts, (n, 1, 1)))
     r = PixelRenderer(scene)
     try:
-        px = r.render(finals).astype(np.float32) / 255.0
+        px = r.render(finals)  # uint8; converted per pooling below (a float copy at 64x64 is ~3 GB)
     finally:
         r.close()
     px = px.reshape(n, M, *px.shape[1:])
@@ -66,8 +66,8 @@ def main() -> None:
     J = fitted_channels(flat_acts, scene.scaled(finals).reshape(n, M, -1))
     print(f"  normalised state, fitted (check)      {spearmanr(capacity(J, P, scene.spec.noise_variance), ref[ok])[0]:+.3f}")
     H = px.shape[2]
-    for pool in (1, 2, 4):
-        f = px.reshape(n, M, H // pool, pool, H // pool, pool, -1).mean((3, 5)) if pool > 1 else px
+    for pool in (int(p) for p in a.pools.split(",")):
+        f = px.reshape(n, M, H // pool, pool, H // pool, pool, -1).mean((3, 5), dtype=np.float32) / 255.0
         for blur in (0, 1, 2):
             g = gaussian_filter(f, sigma=(0, 0, blur, blur, 0)) if blur else f
             J = fitted_channels(flat_acts, g.reshape(n, M, -1))

@@ -343,6 +343,8 @@ class LatentModel(nn.Module):
     def codes(self, frames: torch.Tensor) -> torch.Tensor:
         """``encoder="pca"`` only: uint8 frames (B, H, W, C) -> (B, d_z + 1): z, and the squared norm of the frame's
         part off the embedding's subspace (what the exact decoder cannot reconstruct)."""
+        if not isinstance(self.encoder, PCAEncoder):
+            raise ValueError("codes() needs the fixed PCA embedding (encoder='pca'); a learned encoder has none")
         x = self.prep(frames).flatten(1) - self.encoder.mean
         z = x @ self.encoder.components
         perp2 = x.pow(2).sum(1) - z.pow(2).sum(1)

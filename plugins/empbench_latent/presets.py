@@ -12,7 +12,7 @@
   (kt-ba-gh/2), pendulum: ``latent-state`` Spearman +0.78 (latent space; its output space: +0.29); ``latent``
   (pixels) -0.08 in output space (-0.31 in latent space); double_tunnel, pixels: +0.39 output (-0.06 latent),
   and only the output space puts the narrow tunnel below open space. Hence ``space="auto"``: output space for
-  pixels, latent space for the state variant. Pixels do not work yet on the pendulum.
+  pixels, latent space for the state variant. The learned CNN does not work on the pendulum yet (see cpu-pca).
   For scale, against the same reference: the *exact* linearised channel in true normalised state coordinates
   scores +0.998, and the best linear channel of the *rendered frames* themselves (per state, a least-squares fit
   of the true final frames on 48 random action sequences spanning the action box, unit pixel noise) +0.85..0.90
@@ -34,8 +34,8 @@
   :meth:`~empbench_latent.model.LatentModel.losses_from_codes`) for 20,000 steps of batch 512 with a cosine
   learning-rate decay; 1,600 trajectories (40,000 transitions). Nothing in training can warp this embedding's
   metric, which is what inverts the CNN's landscape (GUIDE section 4). Measured during development (pendulum,
-  seed 0, Spearman of A(z) with unit noise against the reference): d_z 32 without blur +0.12; with blur +0.65
-  (10k steps); 3,200 trajectories +0.78; d_z 64 and a 512-512 A-network (this preset) +0.78. Committed rows:
+  seed 0, Spearman of A(z) with unit noise against the reference): d_z 32 without blur -0.03 (800
+  trajectories, 10k steps); with blur and 1,600 trajectories +0.65; 3,200 trajectories +0.78; d_z 64 and a 512-512 A-network (this preset) +0.78. Committed rows:
   leaderboards/pendulum.md and double_tunnel.md.
 * ``tiny``: for tests, a few seconds.
 
