@@ -35,8 +35,9 @@
   learning-rate decay; 1,600 trajectories (40,000 transitions). Nothing in training can warp this embedding's
   metric, which is what inverts the CNN's landscape (GUIDE section 4). Measured during development (pendulum,
   seed 0, Spearman of A(z) with unit noise against the reference): d_z 32 without blur -0.03 (800
-  trajectories, 10k steps); with blur and 1,600 trajectories +0.65; 3,200 trajectories +0.78; d_z 64 and a 512-512 A-network (this preset) +0.78. Committed rows:
-  leaderboards/pendulum.md and double_tunnel.md.
+  trajectories, 10k steps); with blur and 1,600 trajectories +0.65; 3,200 trajectories +0.78; d_z 64 and a 512-512 A-network (this preset) +0.78. Committed rows
+  (seeds 0-2, leaderboards/pendulum.md and double_tunnel.md): pendulum +0.795 +- 0.019, fit 453 +- 35 s;
+  double_tunnel +0.509 +- 0.011, narrow tunnel 2.84 nats below open space 3.57-3.59; ~12,900 states/s.
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
