@@ -32,6 +32,18 @@ def tunnel():
     return load_scene("double_tunnel")
 
 
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """Torch on one thread for a module (request it with ``pytestmark``): the tiny fits are latency-bound, and on a
+    shared 2-core machine 2 torch threads only oversubscribe the CPU."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="session")
 def data_dir() -> Path:
     return DATA

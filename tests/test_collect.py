@@ -7,12 +7,6 @@ import pytest
 
 import empbench  # noqa: F401  (picks the GL backend before mujoco is imported)
 from empbench.collect import collect
-from empbench.scenes import load_scene
-
-
-@pytest.fixture(scope="module")
-def pendulum():
-    return load_scene("pendulum")
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,6 @@ import empbench  # noqa: F401
 from empbench.envs import PixelRenderer
 from empbench.estimator import FitContext, ObservationNotGranted, StateBatch
 from empbench.plugins import get_plugins
-from empbench.scenes import load_scene
 from empbench_latent.estimator import CHECKPOINT, FIGURE, LatentEstimator
 from empbench_latent.presets import PRESETS
 
@@ -28,18 +27,7 @@ class ListRecorder:
         self.images.append((path, image))
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_torch_thread():
-    # the tiny fits are latency-bound: on a shared 2-core machine 2 torch threads only oversubscribe the CPU
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
-@pytest.fixture(scope="module")
-def pendulum():
-    return load_scene("pendulum")
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -345,10 +345,11 @@ class LatentModel(nn.Module):
         part off the embedding's subspace (what the exact decoder cannot reconstruct)."""
         if not isinstance(self.encoder, PCAEncoder):
             raise ValueError("codes() needs the fixed PCA embedding (encoder='pca'); a learned encoder has none")
-        x = self.prep(frames).flatten(1) - self.encoder.mean
-        z = x @ self.encoder.components
-        perp2 = x.pow(2).sum(1) - z.pow(2).sum(1)
-        return torch.cat([z / self.encoder.scale, perp2.clamp_min(0).unsqueeze(1)], dim=1)
+        x = self.prep(frames)
+        z = self.encoder(x)
+        # V is orthonormal: ||x - mean||^2 = ||V^T (x - mean)||^2 + perp^2, and V^T (x - mean) = scale * z
+        perp2 = (x.flatten(1) - self.encoder.mean).pow(2).sum(1) - (self.encoder.scale * z).pow(2).sum(1)
+        return torch.cat([z, perp2.clamp_min(0).unsqueeze(1)], dim=1)
 
     def losses_from_codes(self, codes_t: torch.Tensor, actions: torch.Tensor, codes_tk: torch.Tensor
                           ) -> dict[str, torch.Tensor]:
