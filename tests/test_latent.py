@@ -65,13 +65,19 @@ def test_plugin_is_registered():
     assert "latent" not in plugins.failures
     info = plugins.estimator("latent")
     assert info.observation == "pixels" and not info.needs_simulator
-    assert {"paper", "cpu", "tiny"} <= set(info.presets) and info.default_preset == "cpu"
-    assert plugins.estimator("latent-state").observation == "state"
+    assert {"paper", "cpu", "cpu-pca", "tiny"} <= set(info.presets)
+    # each observation has its own default: the fixed embedding from pixels, the seed's form from the state
+    assert info.default_preset == "cpu-pca" and PRESETS[info.default_preset].encoder == "pca"
+    state = plugins.estimator("latent-state")
+    assert state.observation == "state" and state.default_preset == "cpu"
 
 
 def test_factory_builds_through_plugin_system(pendulum):
     est = get_plugins().estimator("latent").build(pendulum, preset="tiny", seed=1)
     assert isinstance(est, LatentEstimator) and est.observation == "pixels"
+    # without a preset the class picks its observation's default, as the registry does
+    assert LatentEstimator(pendulum).preset.name == "cpu-pca"
+    assert LatentEstimator(pendulum, observation="state").preset.name == "cpu"
     # the runner treats an estimator with a ``landscape`` attribute as self-scoring (the reference's path)
     assert not hasattr(est, "landscape")
 

@@ -54,7 +54,8 @@ def test_grid_cells_resolve_default_presets_and_overrides(data_dir):
     assert Path(cells[1].env).is_absolute()  # scene files travel as absolute paths
     assert GridSpec.from_dict(json.loads(json.dumps(grid.as_dict()))).cells() == cells  # the manifest's form
     # --preset applies to estimators without their own; their default otherwise
-    assert {c.preset for c in build_grid(estimators="latent,latent-state", envs="pendulum").cells()} == {"cpu"}
+    assert [c.preset for c in build_grid(estimators="latent,latent-state", envs="pendulum").cells()] == \
+        ["cpu-pca", "cpu"]
     assert {c.preset for c in build_grid(estimators="latent,latent-state:cpu", envs="pendulum",
                                          preset="tiny").cells()} == {"tiny", "cpu"}
 

@@ -7,13 +7,15 @@ Registers two estimators through the public ``register_estimators`` hook, as any
   Gaussian water-filling capacity of A(z(s)), in nats.
 * ``latent-state`` (observation="state"): the same model with MLP encoder/decoder of the raw state.
 
-Presets: see :mod:`empbench_latent.presets` (``paper``, ``cpu`` (default), ``seed-cpu``, ``cpu-whiten``, ``tiny``).
+Presets: see :mod:`empbench_latent.presets` (``paper``, ``cpu``, ``cpu-pca``, ``seed-cpu``, ``cpu-whiten``,
+``tiny``). ``latent`` defaults to ``cpu-pca`` (a fixed PCA embedding of blurred frames; the learned CNN of ``cpu``
+does not yet rank pendulum states), ``latent-state`` to ``cpu``.
 """
 
 from __future__ import annotations
 
 import empbench
-from empbench_latent.presets import DEFAULT_PRESET, PRESETS
+from empbench_latent.presets import DEFAULT_PRESETS, PRESETS
 
 __all__ = ["register_estimators", "LatentEstimator"]
 
@@ -27,7 +29,7 @@ def __getattr__(name: str):  # lazy: importing the plugin for listing does not i
 
 
 def _factory(observation: str):
-    def factory(scene, *, preset: str = DEFAULT_PRESET, seed: int = 0, device: str = "cpu"):
+    def factory(scene, *, preset: str = DEFAULT_PRESETS[observation], seed: int = 0, device: str = "cpu"):
         from empbench_latent.estimator import LatentEstimator
 
         return LatentEstimator(scene, preset=preset, seed=seed, device=device, observation=observation)
@@ -39,9 +41,9 @@ def _factory(observation: str):
 @empbench.hookimpl
 def register_estimators(register) -> None:
     register("latent", _factory("pixels"), observation="pixels", needs_simulator=False, presets=tuple(PRESETS),
-             default_preset=DEFAULT_PRESET,
-             description="latent water-filling from pixels (Zhao, Tiomkin & Abbeel 2019): CNN z, linear-in-action "
+             default_preset=DEFAULT_PRESETS["pixels"],
+             description="latent water-filling from pixels (Zhao, Tiomkin & Abbeel 2019): CNN or PCA z, linear-in-action "
                          "latent dynamics A(z) b, Gaussian channel capacity of A(z), nats")
     register("latent-state", _factory("state"), observation="state", needs_simulator=False, presets=tuple(PRESETS),
-             default_preset=DEFAULT_PRESET,
+             default_preset=DEFAULT_PRESETS["state"],
              description="latent water-filling from the raw state (MLP encoder), same model and loss as 'latent'")

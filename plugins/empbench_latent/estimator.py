@@ -16,7 +16,7 @@ from empbench.channel import gaussian_capacity
 from empbench.estimator import FitContext, NullRecorder, StateBatch
 from empbench.scene import Scene
 from empbench_latent.model import LatentModel, StateFeatures
-from empbench_latent.presets import Preset, get_preset
+from empbench_latent.presets import DEFAULT_PRESETS, Preset, get_preset
 
 CHECKPOINT = "latent_checkpoint.safetensors"
 FIGURE = "latent_predictions.png"
@@ -31,13 +31,17 @@ torch.set_flush_denormal(True)  # denormals slowed CPU training 3x (GUIDE sectio
 class LatentEstimator:
     """Latent empowerment: E(s) = Gaussian water-filling capacity of the learned A(z(s)) (nats).
 
-    ``observation`` "pixels" (default, the seed) or "state". After :meth:`fit`, :attr:`report` holds held-out
+    ``observation`` "pixels" (default, the seed) or "state"; ``preset`` defaults to that observation's entry in
+    :data:`~empbench_latent.presets.DEFAULT_PRESETS`. After :meth:`fit`, :attr:`report` holds held-out
     prediction errors and training statistics (for metrics.json).
     """
 
-    def __init__(self, scene: Scene, *, preset: str | Preset = "cpu", seed: int = 0, device: str = "cpu",
+    def __init__(self, scene: Scene, *, preset: str | Preset | None = None, seed: int = 0, device: str = "cpu",
                  observation: str = "pixels", **overrides: Any) -> None:
         self.scene = scene
+        if observation not in DEFAULT_PRESETS:
+            raise ValueError(f"observation must be one of {sorted(DEFAULT_PRESETS)}; got {observation!r}")
+        preset = DEFAULT_PRESETS[observation] if preset is None else preset
         self.preset = get_preset(preset, **overrides) if isinstance(preset, str) else preset
         if self.preset.action_code == "identity" and self.preset.d_b != scene.action_dim:
             # b is the (scaled) action sequence itself: its size is the scene's k * nu

@@ -4,7 +4,7 @@
   64x64 frames flattened to d_z = 1024, the World-Models style deconv decoder, 512-wide action MLPs, d_b = 32 and
   the A-network 1024-4096-8192-(1024*32) (~300M parameters). Seed loss form (no offset, no stop-gradient, unit
   noise). Meant for a GPU; on a CPU it builds and steps, slowly.
-* ``cpu`` (default): frames 2x2-averaged to 32x32, convs 16-32-64, d_z = 32, d_b = 8, a state-dependent offset
+* ``cpu`` (the default of ``latent-state``; ``latent`` defaults to ``cpu-pca``): frames 2x2-averaged to 32x32, convs 16-32-64, d_z = 32, d_b = 8, a state-dependent offset
   c(z) (z' = A(z) b + c(z); a shift leaves the capacity unchanged), a stop-gradient on the target encoding and
   the power P = mean ||b||^2 (GUIDE section 4). Budget: a fixed 9,000 steps on one torch thread (``threads=1``),
   ~250-270 s of training for pixels on one core here (~33 steps/s free, ~24 under load), ~30-40 s for
@@ -12,7 +12,8 @@
   (kt-ba-gh/2), pendulum: ``latent-state`` Spearman +0.78 (latent space; its output space: +0.29); ``latent``
   (pixels) -0.08 in output space (-0.31 in latent space); double_tunnel, pixels: +0.39 output (-0.06 latent),
   and only the output space puts the narrow tunnel below open space. Hence ``space="auto"``: output space for
-  pixels, latent space for the state variant. The learned CNN does not work on the pendulum yet (see cpu-pca).
+  pixels, latent space for the state variant. The learned CNN does not work on the pendulum yet, which is why
+  ``latent`` (pixels) defaults to ``cpu-pca``.
   For scale, against the same reference: the *exact* linearised channel in true normalised state coordinates
   scores +0.998, and the best linear channel of the *rendered frames* themselves (per state, a least-squares fit
   of the true final frames on 48 random action sequences spanning the action box, unit pixel noise) +0.85..0.90
@@ -26,18 +27,19 @@
 * ``cpu-whiten``: the cpu sizes and budget, data with Gaussian process noise, a learned residual covariance
   Sigma(z) (Gaussian likelihood) and water-filling on Sigma(z)^{-1/2} A(z) restricted to its top ``whiten_rank``
   directions; latent sized near the noise dimension.
-* ``cpu-pca``: a *fixed* smooth embedding instead of the learned CNN: frames 4x4-averaged to 16x16, blurred
+* ``cpu-pca`` (the default of ``latent``, from pixels): a *fixed* smooth embedding instead of the learned CNN: frames 4x4-averaged to 16x16, blurred
   (Gaussian, 1 px), projected on their top d_z = 64 principal directions (fitted once to the collected frames,
   stored in the checkpoint; :class:`~empbench_latent.model.PCAEncoder`), with the exact linear decoder; b = the
   action sequence itself (``action_code="identity"``, so P = mean ||b||^2 is the actions' own power); the seed's
   A-network (512-512) and loss, trained on the precomputed codes (the same loss values as on the frames, see
   :meth:`~empbench_latent.model.LatentModel.losses_from_codes`) for 20,000 steps of batch 512 with a cosine
-  learning-rate decay; 1,600 trajectories (40,000 transitions). Nothing in training can warp this embedding's
+  learning-rate decay; 3,200 trajectories (80,000 transitions). Nothing in training can warp this embedding's
   metric, which is what inverts the CNN's landscape (GUIDE section 4). Measured during development (pendulum,
   seed 0, Spearman of A(z) with unit noise against the reference): d_z 32 without blur -0.03 (800
-  trajectories, 10k steps); with blur and 1,600 trajectories +0.65; 3,200 trajectories +0.78; d_z 64 and a 512-512 A-network (this preset) +0.78. Committed rows
-  (seeds 0-2, leaderboards/pendulum.md and double_tunnel.md): pendulum +0.795 +- 0.019, fit 453 +- 35 s;
-  double_tunnel +0.509 +- 0.011, narrow tunnel 2.84 nats below open space 3.57-3.59; ~12,900 states/s.
+  trajectories, 10k steps); with blur and 1,600 trajectories +0.65; 3,200 trajectories +0.78; d_z 64 and a
+  512-512 A-network with 1,600 trajectories +0.78 (committed over seeds 0-2 at 0061371: 0.795 +- 0.019); the
+  same with 3,200 trajectories (this preset) +0.846, 436 s of training and 127 s of collection on one loaded
+  core. The committed rows are in leaderboards/pendulum.md and double_tunnel.md.
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
@@ -122,14 +124,16 @@ PRESETS: dict[str, Preset] = {
     "cpu-whiten": Preset(name="cpu-whiten", d_z=4, cov="full", whiten_rank=2, process_noise=0.05, steps=9_000,
                          threads=1),
     "cpu-pca": Preset(name="cpu-pca", encoder="pca", pool=4, blur=1.0, d_z=64, action_code="identity", d_b=5,
-                      a_net=(512, 512), n_trajectories=1600, batch_size=512, lr_schedule="cosine", steps=20_000,
+                      a_net=(512, 512), n_trajectories=3200, batch_size=512, lr_schedule="cosine", steps=20_000,
                       threads=1, space="latent"),
     "tiny": Preset(
         name="tiny", pool=4, conv=(4, 8), d_z=4, d_b=3, act_enc=(16,), act_dec=(16,), a_net=(16,),
         state_hidden=(16,), n_trajectories=12, steps_per_trajectory=8, batch_size=16, lr=3e-3, steps=20,
         seconds=None, log_every=5, checkpoint_every=10, eval_chunk=512),
 }
-DEFAULT_PRESET = "cpu"
+# the default preset per observation: from pixels the fixed-embedding preset (the learned CNN's cpu preset ranks
+# pendulum states at about -0.08; see docs/latent.md), from the state the seed's form
+DEFAULT_PRESETS: dict[str, str] = {"pixels": "cpu-pca", "state": "cpu"}
 
 
 def get_preset(name: str, **overrides: object) -> Preset:
