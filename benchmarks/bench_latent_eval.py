@@ -1,9 +1,10 @@
 """Evaluation speed of the latent estimator: grid states/s, rendering excluded (evaluate() gets pixels).
 
-    python benchmarks/bench_latent_eval.py [--preset cpu] [--scene pendulum] [--n 10000] [--observation pixels]
+    python benchmarks/bench_latent_eval.py [--preset P] [--scene pendulum] [--n 10000] [--observation pixels]
 
 The network weights do not change the cost, so an unfitted estimator is timed. Target: >= 10,000 states/s for the
-cpu preset on 2 cores.
+default preset on 2 cores. ``--preset`` defaults to the observation's default (``cpu-pca`` from pixels, ``cpu``
+from the state).
 
 With ``--fit`` it instead fits the preset (its fixed step budget, or ``--steps N``; ``--fit-seconds S`` adds an
 optional wall-clock cap) and scores the landscape on the scene's grid against the Blahut-Arimoto reference
@@ -31,7 +32,7 @@ from empbench_latent.estimator import LatentEstimator
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--preset", default="cpu")
+    ap.add_argument("--preset", default=None, help="default: the observation's default preset")
     ap.add_argument("--scene", default="pendulum")
     ap.add_argument("--n", type=int, default=10_000)
     ap.add_argument("--observation", default="pixels", choices=["pixels", "state"])
@@ -73,7 +74,7 @@ def main() -> None:
         best = min(best, time.perf_counter() - t)
     assert np.isfinite(v).all()
     rate = len(v) / best
-    print(f"latent[{args.preset}] {args.observation} on {scene.name}: {len(v)} states in {best:.3f} s = "
+    print(f"latent[{est.preset.name}] {args.observation} on {scene.name}: {len(v)} states in {best:.3f} s = "
           f"{rate:.0f} states/s on {torch.get_num_threads()} threads (target 10000: ratio {rate / 10_000:.2f})")
 
 

@@ -7,7 +7,7 @@ render the final frames, and fit them by least squares as linear in the actions 
 pixel-space channel, water-filled with unit (or 0.01) pixel noise, is what a perfect latent model read out in
 pixel space could reach; the same fit on the normalised final *states* is the analytic channel (a check). Prints
 Spearman against the Blahut-Arimoto reference for each pooling (``--pools``, default 2 and 4) and Gaussian blur
-0, 1, 2 px.
+0, 1, 2 px, and the state at which each landscape (noise 1) peaks beside the reference's peak.
 """
 
 from __future__ import annotations
@@ -62,7 +62,8 @@ def main() -> None:
     px = px.reshape(n, M, *px.shape[1:])
     flat_acts = acts.reshape(M, -1)
     P = scene.spec.power
-    print(f"{a.env}: {n} grid states x {M} random sequences; Spearman against the reference")
+    print(f"{a.env}: {n} grid states x {M} random sequences; Spearman against the reference "
+          f"(reference peak at {np.round(pts[np.argmax(ref[ok])], 2).tolist()})")
     J = fitted_channels(flat_acts, scene.scaled(finals).reshape(n, M, -1))
     print(f"  normalised state, fitted (check)      {spearmanr(capacity(J, P, scene.spec.noise_variance), ref[ok])[0]:+.3f}")
     H = px.shape[2]
@@ -71,8 +72,11 @@ def main() -> None:
         for blur in (0, 1, 2):
             g = gaussian_filter(f, sigma=(0, 0, blur, blur, 0)) if blur else f
             J = fitted_channels(flat_acts, g.reshape(n, M, -1))
-            s = [spearmanr(capacity(J, P, N), ref[ok])[0] for N in (1e-2, 1.0)]
-            print(f"  pixels, pool {pool}, blur {blur} px: noise 0.01 {s[0]:+.3f}, noise 1 {s[1]:+.3f}")
+            lands = [capacity(J, P, N) for N in (1e-2, 1.0)]
+            s = [spearmanr(v, ref[ok])[0] for v in lands]
+            peak = np.round(pts[np.argmax(lands[1])], 2).tolist()
+            print(f"  pixels, pool {pool}, blur {blur} px: noise 0.01 {s[0]:+.3f}, noise 1 {s[1]:+.3f} "
+                  f"(peak at {peak})")
 
 
 if __name__ == "__main__":

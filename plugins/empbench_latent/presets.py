@@ -39,7 +39,9 @@
   trajectories, 10k steps); with blur and 1,600 trajectories +0.65; 3,200 trajectories +0.78; d_z 64 and a
   512-512 A-network with 1,600 trajectories +0.78 (committed over seeds 0-2 at 0061371: 0.795 +- 0.019); the
   same with 3,200 trajectories (this preset) +0.846, 436 s of training and 127 s of collection on one loaded
-  core. The committed rows are in leaderboards/pendulum.md and double_tunnel.md.
+  core. Committed rows (seeds 0-2 at 2fd239a, leaderboards/pendulum.md and double_tunnel.md): pendulum
+  +0.844 +- 0.002, fit 450 +- 5 s; double_tunnel +0.504 +- 0.007, narrow tunnel 2.80 nats below open space
+  3.55; 17,700 states/s in those runs.
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
