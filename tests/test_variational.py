@@ -81,7 +81,7 @@ def test_plugin_registers_both_estimators():
     px, st = plugins.estimator("variational"), plugins.estimator("variational-state")
     assert px.observation == "pixels" and st.observation == "state"
     assert not px.needs_simulator and not st.needs_simulator  # evaluation runs no rollouts (module docstring)
-    assert set(px.presets) == {"cpu", "tiny"} and px.default_preset == "cpu"
+    assert set(px.presets) == {"cpu", "cpu-pca", "tiny"} and px.default_preset == "cpu"
     est = px.build(load_scene("pendulum"), preset="tiny", seed=0)
     assert isinstance(est, VariationalEstimator) and est.observation == "pixels"
     assert not hasattr(est, "landscape")  # not self-scoring: the runner evaluates it on the grid
@@ -185,3 +185,30 @@ def test_run_end_to_end_streams_the_bound_to_rerun(tmp_path, data_dir):
     for name in ("entropy", "e_log_q"):
         rows = rec[f"train/variational/{name}"]
         assert len(rows) == p.steps_state // p.log_every
+
+
+PCA_TINY = dict(encoder="pca", pool=4, blur=1.0, pca_frames=256)
+
+
+def test_pca_variant_fits_a_fixed_embedding_and_resumes_exactly(pendulum, grid_pixels, tmp_path):
+    # the latent estimator's fixed embedding in front of omega, q and the critic (preset cpu-pca)
+    assert PRESETS["cpu-pca"].encoder == "pca" and PRESETS["cpu-pca"].blur > 0
+    batch = StateBatch(pendulum, "pixels", _pixels=grid_pixels)
+    straight, _ = fit(pendulum, steps=12, **PCA_TINY)
+    enc = straight.model.encoder
+    assert bool(enc.fitted) and 0 < straight.report["pca_variance_kept"] <= 1
+    assert not any(True for _ in enc.parameters())  # nothing in training can move it
+    assert torch.all(straight.model.end_scale > 0) and not torch.all(straight.model.end_scale == 1)
+    values = straight.evaluate(batch)
+    assert values.shape == (25,) and np.all(np.isfinite(values)) and np.all(values >= 0)
+    fit(pendulum, steps=6, work_dir=tmp_path, **PCA_TINY)
+    resumed, _ = fit(pendulum, steps=12, work_dir=tmp_path, **PCA_TINY)
+    assert resumed.report.get("pca_variance_kept") is None  # carried by the checkpoint, not refitted
+    assert torch.equal(resumed.model.encoder.components, enc.components)
+    assert resumed.loss_history == straight.loss_history
+    assert np.array_equal(resumed.terms(batch)[1], straight.terms(batch)[1])
+    cnn = VariationalEstimator(pendulum, preset="tiny")
+    with pytest.raises(ValueError, match="encoder"):
+        cnn.load_checkpoint(tmp_path / CHECKPOINT)
+    with pytest.raises(ValueError, match="encoder must be"):
+        VariationalEstimator(pendulum, preset="tiny", encoder="vit")

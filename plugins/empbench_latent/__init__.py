@@ -42,8 +42,8 @@ def _factory(observation: str):
 def register_estimators(register) -> None:
     register("latent", _factory("pixels"), observation="pixels", needs_simulator=False, presets=tuple(PRESETS),
              default_preset=DEFAULT_PRESETS["pixels"],
-             description="latent water-filling from pixels (Zhao, Tiomkin & Abbeel 2019): CNN or PCA z, linear-in-action "
-                         "latent dynamics A(z) b, Gaussian channel capacity of A(z), nats")
+             description="latent water-filling from pixels (Zhao, Tiomkin & Abbeel 2019): CNN or PCA z, "
+                         "linear-in-action latent dynamics A(z) b, Gaussian channel capacity of A(z), nats")
     register("latent-state", _factory("state"), observation="state", needs_simulator=False, presets=tuple(PRESETS),
              default_preset=DEFAULT_PRESETS["state"],
              description="latent water-filling from the raw state (MLP encoder), same model and loss as 'latent'")

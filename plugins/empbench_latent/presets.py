@@ -4,44 +4,42 @@
   64x64 frames flattened to d_z = 1024, the World-Models style deconv decoder, 512-wide action MLPs, d_b = 32 and
   the A-network 1024-4096-8192-(1024*32) (~300M parameters). Seed loss form (no offset, no stop-gradient, unit
   noise). Meant for a GPU; on a CPU it builds and steps, slowly.
-* ``cpu`` (the default of ``latent-state``; ``latent`` defaults to ``cpu-pca``): frames 2x2-averaged to 32x32, convs 16-32-64, d_z = 32, d_b = 8, a state-dependent offset
-  c(z) (z' = A(z) b + c(z); a shift leaves the capacity unchanged), a stop-gradient on the target encoding and
-  the power P = mean ||b||^2 (GUIDE section 4). Budget: a fixed 9,000 steps on one torch thread (``threads=1``),
-  ~250-270 s of training for pixels on one core here (~33 steps/s free, ~24 under load), ~30-40 s for
-  ``latent-state``. Measured with ``empbench run ... --preset cpu --seed 0`` against the Blahut-Arimoto reference
-  (kt-ba-gh/2), pendulum: ``latent-state`` Spearman +0.78 (latent space; its output space: +0.29); ``latent``
-  (pixels) -0.08 in output space (-0.31 in latent space); double_tunnel, pixels: +0.39 output (-0.06 latent),
-  and only the output space puts the narrow tunnel below open space. Hence ``space="auto"``: output space for
-  pixels, latent space for the state variant. The learned CNN does not work on the pendulum yet, which is why
-  ``latent`` (pixels) defaults to ``cpu-pca``.
-  For scale, against the same reference: the *exact* linearised channel in true normalised state coordinates
-  scores +0.998, and the best linear channel of the *rendered frames* themselves (per state, a least-squares fit
-  of the true final frames on 48 random action sequences spanning the action box, unit pixel noise) +0.85..0.90
-  at any pooling (1, 2, 4) and blur (0-2 px): the pixel metric is not the limit. (An earlier figure of
-  +0.32..0.39 came from finite differences with a tiny step on frames rendered without anti-aliasing, which
-  mostly measure pixel quantisation.) What limits the cpu preset is the model: its decoded predictions carry
-  0.13-0.56 of the true frames' action effect (median ratio of the per-state fitted channels' norms over
-  training) and order the states by it at -0.3..-0.1 against the truth, whatever the readout space. The ceiling
-  figures: ``benchmarks/bench_pixel_ceiling.py``.
+* ``cpu`` (the default of ``latent-state``; ``latent`` defaults to ``cpu-pca``): frames 2x2-averaged to 32x32, convs
+  16-32-64, d_z = 32, d_b = 8, a state-dependent offset c(z) (z' = A(z) b + c(z); a shift leaves the capacity
+  unchanged), a stop-gradient on the target encoding and the power P = mean ||b||^2 (GUIDE section 4). Budget: a
+  fixed 9,000 steps on one torch thread (``threads=1``), ~250-270 s of training for pixels on one core here (~33
+  steps/s free, ~24 under load), ~30-40 s for ``latent-state``. Measured with ``empbench run ... --preset cpu --seed
+  0`` against the Blahut-Arimoto reference (kt-ba-gh/2), pendulum: ``latent-state`` Spearman +0.78 (latent space;
+  its output space: +0.29); ``latent`` (pixels) -0.08 in output space (-0.31 in latent space); double_tunnel,
+  pixels: +0.39 output (-0.06 latent), and only the output space puts the narrow tunnel below open space. Hence
+  ``space="auto"``: output space for pixels, latent space for the state variant. The learned CNN does not work on
+  the pendulum yet, which is why ``latent`` (pixels) defaults to ``cpu-pca``. For scale, against the same reference:
+  the *exact* linearised channel in true normalised state coordinates scores +0.998, and the best linear channel of
+  the *rendered frames* themselves (per state, a least-squares fit of the true final frames on 48 random action
+  sequences spanning the action box, unit pixel noise) +0.85..0.90 at any pooling (1, 2, 4) and blur (0-2 px): the
+  pixel metric is not the limit. (An earlier figure of +0.32..0.39 came from finite differences with a tiny step on
+  frames rendered without anti-aliasing, which mostly measure pixel quantisation.) What limits the cpu preset is the
+  model: its decoded predictions carry 0.13-0.56 of the true frames' action effect (median ratio of the per-state
+  fitted channels' norms over training) and order the states by it at -0.3..-0.1 against the truth, whatever the
+  readout space. The ceiling figures: ``benchmarks/bench_pixel_ceiling.py``.
 * ``seed-cpu``: the cpu sizes and budget with the seed's exact form (no offset, no stop-gradient, P from the scene).
 * ``cpu-whiten``: the cpu sizes and budget, data with Gaussian process noise, a learned residual covariance
   Sigma(z) (Gaussian likelihood) and water-filling on Sigma(z)^{-1/2} A(z) restricted to its top ``whiten_rank``
   directions; latent sized near the noise dimension.
-* ``cpu-pca`` (the default of ``latent``, from pixels): a *fixed* smooth embedding instead of the learned CNN: frames 4x4-averaged to 16x16, blurred
-  (Gaussian, 1 px), projected on their top d_z = 64 principal directions (fitted once to the collected frames,
-  stored in the checkpoint; :class:`~empbench_latent.model.PCAEncoder`), with the exact linear decoder; b = the
-  action sequence itself (``action_code="identity"``, so P = mean ||b||^2 is the actions' own power); the seed's
-  A-network (512-512) and loss, trained on the precomputed codes (the same loss values as on the frames, see
-  :meth:`~empbench_latent.model.LatentModel.losses_from_codes`) for 20,000 steps of batch 512 with a cosine
-  learning-rate decay; 3,200 trajectories (80,000 transitions). Nothing in training can warp this embedding's
-  metric, which is what inverts the CNN's landscape (GUIDE section 4). Measured during development (pendulum,
-  seed 0, Spearman of A(z) with unit noise against the reference): d_z 32 without blur -0.03 (800
-  trajectories, 10k steps); with blur and 1,600 trajectories +0.65; 3,200 trajectories +0.78; d_z 64 and a
-  512-512 A-network with 1,600 trajectories +0.78 (committed over seeds 0-2 at 0061371: 0.795 +- 0.019); the
-  same with 3,200 trajectories (this preset) +0.846, 436 s of training and 127 s of collection on one loaded
-  core. Committed rows (seeds 0-2 at 2fd239a, leaderboards/pendulum.md and double_tunnel.md): pendulum
-  +0.844 +- 0.002, fit 450 +- 5 s; double_tunnel +0.504 +- 0.007, narrow tunnel 2.80 nats below open space
-  3.55; 17,700 states/s in those runs.
+* ``cpu-pca`` (the default of ``latent``, from pixels): a *fixed* smooth embedding instead of the learned CNN:
+  frames 4x4-averaged to 16x16, blurred (Gaussian, 1 px), projected on their top d_z = 64 principal directions
+  (fitted once to the collected frames, stored in the checkpoint; :class:`~empbench_latent.model.PCAEncoder`), with
+  the exact linear decoder; b = the action sequence itself (``action_code="identity"``, so P = mean ||b||^2 is the
+  actions' own power); the seed's A-network (512-512) and loss, trained on the precomputed codes (the same loss
+  values as on the frames, see :meth:`~empbench_latent.model.LatentModel.losses_from_codes`) for 20,000 steps of
+  batch 512 with a cosine learning-rate decay; 3,200 trajectories (80,000 transitions). Nothing in training can warp
+  this embedding's metric, which is what inverts the CNN's landscape (GUIDE section 4). Measured during development
+  (pendulum, seed 0, Spearman of A(z) with unit noise against the reference): d_z 32 without blur -0.03 (800
+  trajectories, 10k steps); with blur and 1,600 trajectories +0.65; 3,200 trajectories +0.78; d_z 64 and a 512-512
+  A-network with 1,600 trajectories +0.78 (committed over seeds 0-2 at 0061371: 0.795 +- 0.019); the same with 3,200
+  trajectories (this preset) +0.846, 436 s of training and 127 s of collection on one loaded core. Committed rows
+  (seeds 0-2 at 2fd239a, leaderboards/pendulum.md and double_tunnel.md): pendulum +0.844 +- 0.002, fit 450 +- 5 s;
+  double_tunnel +0.504 +- 0.007, narrow tunnel 2.80 nats below open space 3.55; 17,700 states/s in those runs.
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);

@@ -42,7 +42,7 @@ from empbench_variational.sampler import ChannelSampler
 
 CHECKPOINT = "variational_checkpoint.safetensors"
 FORMAT_VERSION = "1"
-ARCH_FIELDS = ("pool", "conv", "d_z", "state_hidden", "hidden")
+ARCH_FIELDS = ("pool", "conv", "d_z", "state_hidden", "hidden", "encoder", "blur")
 
 torch.set_flush_denormal(True)  # denormals slow CPU training (GUIDE section 4)
 
@@ -118,9 +118,9 @@ class VariationalEstimator:
         actions = m.squash(u).double().cpu().numpy().reshape(len(u), scene.horizon, scene.nu)
         out = sampler.step(actions)
         end = self._tensor(out["end"])
-        if train and self.observation == "state" and int(m.steps_done) == 0:
-            with torch.no_grad():  # data-dependent input scale of the end point, from the first batch only
-                m.end_scale.copy_(end.std(0).clamp_min(float(scene.spec.noise_std)))
+        if train and m.has_end_scale and int(m.steps_done) == 0:
+            # data-dependent input scale of the end point, from the first batch only (state: at least the noise)
+            m.set_end_scale(x, end, float(scene.spec.noise_std) if self.observation == "state" else 1e-3)
         log_q = m.q(z, m.encode_end(x, end)).log_prob(u)
         entropy = omega.entropy()
         log_omega = omega.log_prob(u)
@@ -154,6 +154,7 @@ class VariationalEstimator:
         if ckpt is not None and ckpt.is_file():
             meta = self.load_checkpoint(ckpt, optimizer=True, sampler=sampler)
             train_seconds = float(meta.get("train_seconds", 0.0))
+        pca_kept = self._fit_pca()
         step = int(self.model.steps_done)
         recorder = context.recorder or NullRecorder()
         omega_params = list(self.model.omega_head.parameters())
@@ -214,6 +215,25 @@ class VariationalEstimator:
             "final_bound": float(-np.mean(self.loss_history[-50:])) if self.loss_history else float("nan"),
             **held,
         }
+        if pca_kept is not None:
+            self.report["pca_variance_kept"] = pca_kept
+
+    def _fit_pca(self) -> float | None:
+        """Fit the fixed embedding (``encoder="pca"``) to ``pca_frames`` frames of reset states, drawn by their own
+        seeded sampler, once: a resumed model already carries it. Returns the fraction of the frames' variance kept
+        (None when there is nothing to fit)."""
+        from empbench_latent.model import PCAEncoder
+
+        enc = self.model.encoder
+        if not isinstance(enc, PCAEncoder) or bool(enc.fitted):
+            return None
+        frames = ChannelSampler(self.scene, self.preset.pca_frames, windows_per_reset=1, pixels=True,
+                                seed=self.seed + 104_729)
+        try:
+            x = enc.prep(self._tensor(frames.start_observation()))
+        finally:
+            frames.close()
+        return enc.fit(x)
 
     @torch.no_grad()
     def heldout_bound(self, n: int) -> dict[str, float]:

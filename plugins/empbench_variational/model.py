@@ -7,7 +7,8 @@ holds by construction. omega and q are full-covariance Gaussians (mean and Chole
 full-covariance Gaussian is an autoregressive linear-Gaussian model over the k*nu components conditioned on
 the exact sampled values, never on an argmax: there is no autoregressive sampling step to get wrong.
 
-The pixel encoder is the latent estimator's (:class:`empbench_latent.model.PixelEncoder`), imported, not copied.
+The pixel encoders are the latent estimator's (:class:`empbench_latent.model.PixelEncoder`, or the fixed
+:class:`empbench_latent.model.PCAEncoder` with ``encoder="pca"``), imported, not copied.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from empbench_latent.model import PixelEncoder, StateFeatures, mlp
+from empbench_latent.model import PCAEncoder, PixelEncoder, StateFeatures, mlp
 from empbench_latent.presets import Preset as LatentPreset
 from empbench_variational.presets import Preset
 
@@ -101,10 +102,18 @@ class VariationalModel(nn.Module):
             h, w, c = obs_shape  # type: ignore[misc]
             if h != w:
                 raise ValueError(f"square frames expected, got {obs_shape}")
-            enc_p = LatentPreset(name=f"variational-{p.name}", pool=p.pool, conv=p.conv, d_z=p.d_z)
-            self.encoder: nn.Module = PixelEncoder(enc_p, c, h)
-            # q is an inverse model: one CNN sees S and the difference S' - S stacked along the channels
-            self.end_encoder: nn.Module = PixelEncoder(enc_p, 2 * c, h)
+            enc_p = LatentPreset(name=f"variational-{p.name}", pool=p.pool, conv=p.conv, d_z=p.d_z, blur=p.blur)
+            if p.encoder == "cnn":
+                self.encoder: nn.Module = PixelEncoder(enc_p, c, h)
+                # q is an inverse model: one CNN sees S and the difference S' - S stacked along the channels
+                self.end_encoder: nn.Module = PixelEncoder(enc_p, 2 * c, h)
+            elif p.encoder == "pca":
+                self.encoder = PCAEncoder(enc_p, c, h)
+                # q sees the displacement of the fixed code, standardised, as the state variant sees the state's
+                self.end_encoder = mlp([p.d_z, *p.state_hidden, p.d_z])
+                self.register_buffer("end_scale", torch.ones(p.d_z))
+            else:
+                raise ValueError(f"encoder must be 'cnn' or 'pca'; got {p.encoder!r}")
             d_end = p.d_z
         elif observation == "state":
             assert state_features is not None and state_dim is not None
@@ -140,10 +149,28 @@ class VariationalModel(nn.Module):
     def encode_end(self, x_start: torch.Tensor, end: torch.Tensor) -> torch.Tensor:
         """The prepared start observation and the end observation (uint8 frames, or scaled displacements)
         -> e (B, d_z), q's view of the end point."""
+        return self.end_encoder(self.end_features(x_start, end))
+
+    def end_features(self, x_start: torch.Tensor, end: torch.Tensor) -> torch.Tensor:
+        """The end encoder's input: S and S' - S stacked (CNN), or the standardised displacement of the fixed code
+        (PCA) or of the scaled state."""
         if self.observation == "pixels":
             x_end = self.encoder.prep(end)
-            return self.end_encoder(torch.cat([x_start, x_end - x_start], dim=1))
-        return self.end_encoder(end.float() / self.end_scale)
+            if self.p.encoder == "pca":
+                return (self.encoder(x_end) - self.encoder(x_start)) / self.end_scale
+            return torch.cat([x_start, x_end - x_start], dim=1)
+        return end.float() / self.end_scale
+
+    @property
+    def has_end_scale(self) -> bool:
+        """Whether the end point is standardised by a data-dependent scale (set from the first training batch)."""
+        return hasattr(self, "end_scale")
+
+    @torch.no_grad()
+    def set_end_scale(self, x_start: torch.Tensor, end: torch.Tensor, floor: float) -> None:
+        """Set ``end_scale`` to the per-dimension std of the raw end features of one batch (at least ``floor``)."""
+        self.end_scale.fill_(1.0)
+        self.end_scale.copy_(self.end_features(x_start, end).float().std(0).clamp_min(floor))
 
     def omega(self, z: torch.Tensor) -> Gaussian:
         """The source omega(u|s) (the encoder gets no gradient from it)."""

@@ -8,6 +8,11 @@
   thread (``threads=1``): deterministic under a seed. Measured (seed 0, 2 shared cores): ``variational-state``
   pendulum fit 77 s, Spearman 0.86; ``variational`` (pixels) pendulum fit 359 s, and it learns no bound yet
   (docs/variational.md).
+* ``cpu-pca``: the cpu sizes and budget with the latent estimator's *fixed* embedding instead of the learned CNN
+  (:class:`empbench_latent.model.PCAEncoder`: frames 4x4-averaged to 16x16, blurred 1 px, projected on their top
+  d_z = 64 principal directions, fitted once to ``pca_frames`` reset-state frames before training). q sees the end
+  point as the displacement of its code, standardised from the first batch, as the state variant sees the state's.
+  The same embedding as ``latent``'s default ``cpu-pca``, so the two methods can be compared encoder for encoder.
 * ``tiny``: for tests, a second or two.
 
 Any field can be overridden: ``VariationalEstimator(scene, preset="cpu", steps=500)``.
@@ -25,6 +30,10 @@ class Preset:
     name: str
     # --- networks
     pool: int = 2                                   # average-pool factor of the 64x64 frames (pixel encoder)
+    encoder: str = "cnn"                            # pixels: "cnn" (learned) or "pca" (the latent estimator's fixed
+                                                    # PCA embedding of blurred frames, fitted before training)
+    blur: float = 0.0                               # encoder="pca": Gaussian blur std in pooled pixels
+    pca_frames: int = 4096                          # encoder="pca": reset-state frames the embedding is fitted to
     conv: tuple[int, ...] = (16, 32, 64)            # pixel encoder conv widths (4x4, stride 2)
     d_z: int = 64                                   # observation embedding width (pixels and state)
     state_hidden: tuple[int, ...] = (128, 128)      # state encoder MLP widths
@@ -53,6 +62,7 @@ class Preset:
 
 PRESETS: dict[str, Preset] = {
     "cpu": Preset(name="cpu"),
+    "cpu-pca": Preset(name="cpu-pca", encoder="pca", pool=4, blur=1.0, d_z=64),
     "tiny": Preset(
         name="tiny", pool=4, conv=(4, 8), d_z=8, state_hidden=(32,), hidden=(32,), envs=8, envs_state=32,
         steps=40, steps_state=40, omega_warmup=10, log_every=5, checkpoint_every=10,
