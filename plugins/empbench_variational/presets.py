@@ -13,6 +13,8 @@
   d_z = 64 principal directions, fitted once to ``pca_frames`` reset-state frames before training). q sees the end
   point as the displacement of its code, standardised from the first batch, as the state variant sees the state's.
   The same embedding as ``latent``'s default ``cpu-pca``, so the two methods can be compared encoder for encoder.
+  Committed rows (seeds 0-2 at 27df121): double_tunnel Spearman 0.418 +- 0.075 with a real bound of ~1 nat (the
+  CNN: 0.012, no bound); pendulum 0.005 +- 0.060, no bound (docs/variational.md says why).
 * ``tiny``: for tests, a second or two.
 
 Any field can be overridden: ``VariationalEstimator(scene, preset="cpu", steps=500)``.
