@@ -199,12 +199,8 @@ class LatentEstimator:
         idx = np.linspace(0, len(train) - 1, min(len(train), n_max)).astype(np.int64)
         frames = train.gather(idx, device=self.device)["frames_t"]
         x = enc.prep(frames)
-        kept = enc.fit(x) if not bool(enc.fitted) else None
-        if kept is None:  # resumed: report what the stored embedding keeps of these frames
-            flat = x.flatten(1) - enc.mean
-            proj = flat @ enc.components
-            kept = float(proj.pow(2).sum() / flat.pow(2).sum())
-        return kept
+        # resumed: report what the stored embedding keeps of these frames
+        return enc.variance_kept(x) if bool(enc.fitted) else enc.fit(x)
 
     @torch.no_grad()
     def _pca_codes(self, data: Any, chunk: int = 2048) -> np.ndarray:

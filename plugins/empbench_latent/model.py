@@ -114,6 +114,12 @@ class PCAEncoder(nn.Module):
         self.fitted.fill_(True)
         return float((sv[:d] ** 2).sum() / (sv ** 2).sum())
 
+    @torch.no_grad()
+    def variance_kept(self, x: torch.Tensor) -> float:
+        """The fraction of the prepped frames' variance about the fitted mean that the embedding keeps."""
+        flat = x.flatten(1) - self.mean
+        return float((flat @ self.components).pow(2).sum() / flat.pow(2).sum())
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return (x.flatten(1) - self.mean) @ self.components / self.scale
 
@@ -305,6 +311,15 @@ class LatentModel(nn.Module):
         return pred + c if c is not None else pred
 
     # ------------------------------------------------------------------------------------------- loss
+    def _total(self, out: dict[str, torch.Tensor], b: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Add the seed's weighted sum of the terms (``loss``) and the batch's power E||b||^2 (``b2``)."""
+        p = self.p
+        out["loss"] = (p.alpha_obs * out["obs"] + p.alpha_act * out["act"] + p.alpha_lat * out["lat"]
+                       + p.alpha_org * out["org"] + p.alpha_reg * (out["reg_z"] + out["reg_b"]))
+        with torch.no_grad():
+            out["b2"] = b.pow(2).sum(1).mean()
+        return out
+
     def losses(self, obs_t: torch.Tensor, actions: torch.Tensor, obs_tk: torch.Tensor) -> dict[str, torch.Tensor]:
         """The seed's loss terms (squared L2 norms summed over pixels / components, averaged over the batch)."""
         p = self.p
@@ -334,11 +349,7 @@ class LatentModel(nn.Module):
             w = torch.linalg.solve_triangular(L, r.unsqueeze(-1), upper=False).squeeze(-1)
             logdet = 2 * torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum(1)
             out["lat"] = (0.5 * (w.pow(2).sum(1) + logdet) + 0.5 * p.d_z * math.log(2 * math.pi)).mean()
-        out["loss"] = (p.alpha_obs * out["obs"] + p.alpha_act * out["act"] + p.alpha_lat * out["lat"]
-                       + p.alpha_org * out["org"] + p.alpha_reg * (out["reg_z"] + out["reg_b"]))
-        with torch.no_grad():
-            out["b2"] = b.pow(2).sum(1).mean()
-        return out
+        return self._total(out, b)
 
     def codes(self, frames: torch.Tensor) -> torch.Tensor:
         """``encoder="pca"`` only: uint8 frames (B, H, W, C) -> (B, d_z + 1): z, and the squared norm of the frame's
@@ -357,10 +368,12 @@ class LatentModel(nn.Module):
         :meth:`losses` on the frames (the exact decoder makes ||S - dec(z')||^2 = perp^2 + scale^2 ||z - z'||^2),
         at a fraction of the cost (no frame is touched during training)."""
         p = self.p
+        if p.cov != "none":
+            raise ValueError("encoder='pca' does not learn a residual covariance; use cov='none'")
         z_t, perp_t = codes_t[:, :-1].float(), codes_t[:, -1].float()
         z_tk, perp_tk = codes_tk[:, :-1].float(), codes_tk[:, -1].float()
         b = self.encode_actions(actions)
-        A, c, L = self.transition(z_t)
+        A, c, _ = self.transition(z_t)
         pred = self.predict(A, b, c)
         s2 = self.encoder.scale.pow(2)
         out = {
@@ -371,13 +384,7 @@ class LatentModel(nn.Module):
             "reg_b": (1 - b.pow(2).sum(1) / p.d_b).abs().mean(),
         }
         out["lat_sq"] = out["lat"] = (z_tk - pred).pow(2).sum(1).mean()
-        if L is not None:
-            raise ValueError("encoder='pca' does not learn a residual covariance; use cov='none'")
-        out["loss"] = (p.alpha_obs * out["obs"] + p.alpha_act * out["act"] + p.alpha_lat * out["lat"]
-                       + p.alpha_org * out["org"] + p.alpha_reg * (out["reg_z"] + out["reg_b"]))
-        with torch.no_grad():
-            out["b2"] = b.pow(2).sum(1).mean()
-        return out
+        return self._total(out, b)
 
     # --------------------------------------------------------------------------------------- channel
     @torch.no_grad()
