@@ -12,10 +12,10 @@ from __future__ import annotations
 import argparse
 import time
 
-import empbench  # noqa: F401  (GL backend before mujoco)
 import mujoco
 import numpy as np
 
+import empbench  # noqa: F401  (GL backend before mujoco)
 from empbench.collect import collect
 from empbench.scenes import load_scene
 

@@ -26,7 +26,7 @@ def main() -> None:
         states = grid.points[grid.mask.ravel()]
         est = analytic.build(scene)
         start = time.perf_counter()
-        est.evaluate(StateBatch(scene, "state", _states=states))
+        est.evaluate(StateBatch.from_states(scene, states))
         a = len(states) / (time.perf_counter() - start)
         start = time.perf_counter()
         land = reference_landscape(scene, states, progress=False)

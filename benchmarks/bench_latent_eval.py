@@ -20,10 +20,10 @@ from __future__ import annotations
 import argparse
 import time
 
-import empbench  # noqa: F401
 import numpy as np
 import torch
 
+import empbench  # noqa: F401
 from empbench.envs import PixelRenderer
 from empbench.estimator import StateBatch
 from empbench.scenes import load_scene
@@ -55,18 +55,16 @@ def main() -> None:
         np.random.default_rng(0), args.n)
     est = LatentEstimator(scene, preset=args.preset, seed=0, observation=args.observation)
     if args.observation == "pixels":
-        r = PixelRenderer(scene)
-        t = time.perf_counter()
-        px = r.render(states)
-        render_s = time.perf_counter() - t
-        r.close()
-        batch = StateBatch(scene=scene, observation="pixels", _pixels=px)
+        with PixelRenderer(scene) as r:
+            t = time.perf_counter()
+            px = r.render(states)
+            render_s = time.perf_counter() - t
+        batch = StateBatch.from_pixels(scene, px)
         print(f"rendering (excluded): {len(px) / render_s:.0f} states/s")
     else:
-        batch = StateBatch(scene=scene, observation="state", _states=states)
-    est.evaluate(StateBatch(scene=scene, observation=batch.observation,
-                            _pixels=batch._pixels[:64] if batch._pixels is not None else None,
-                            _states=batch._states[:64] if batch._states is not None else None))  # warm-up
+        batch = StateBatch.from_states(scene, states)
+    est.evaluate(StateBatch.from_pixels(scene, px[:64]) if args.observation == "pixels"
+                 else StateBatch.from_states(scene, states[:64]))  # warm-up
     best = np.inf
     for _ in range(args.repeats):
         t = time.perf_counter()
@@ -92,7 +90,7 @@ def score(scene, args) -> None:
     else:
         from empbench_analytic import AnalyticEstimator
 
-        ref = AnalyticEstimator(scene).evaluate(StateBatch(scene, "state", _states=pts))
+        ref = AnalyticEstimator(scene).evaluate(StateBatch.from_states(scene, pts))
     mask = grid.mask.ravel() & np.isfinite(ref)
     overrides = {"seconds": args.fit_seconds} if args.fit_seconds is not None else {}
     if args.steps is not None:

@@ -54,18 +54,16 @@ def main() -> None:
     n, M, k, nu = len(pts), a.sequences, scene.horizon, scene.nu
     acts = np.random.default_rng(a.seed).uniform(scene.spec.action_low, scene.spec.action_high, size=(M, k, nu))
     finals = scene.rollout(np.repeat(pts, M, 0), np.tile(acts, (n, 1, 1)))
-    r = PixelRenderer(scene)
-    try:
+    with PixelRenderer(scene) as r:
         px = r.render(finals)  # uint8; converted per pooling below (a float copy at 64x64 is ~3 GB)
-    finally:
-        r.close()
     px = px.reshape(n, M, *px.shape[1:])
     flat_acts = acts.reshape(M, -1)
     P = scene.spec.power
     print(f"{a.env}: {n} grid states x {M} random sequences; Spearman against the reference "
           f"(reference peak at {np.round(pts[np.argmax(ref[ok])], 2).tolist()})")
     J = fitted_channels(flat_acts, scene.scaled(finals).reshape(n, M, -1))
-    print(f"  normalised state, fitted (check)      {spearmanr(capacity(J, P, scene.spec.noise_variance), ref[ok])[0]:+.3f}")
+    rho = spearmanr(capacity(J, P, scene.spec.noise_variance), ref[ok])[0]
+    print(f"  normalised state, fitted (check)      {rho:+.3f}")
     H = px.shape[2]
     for pool in (int(p) for p in a.pools.split(",")):
         f = px.reshape(n, M, H // pool, pool, H // pool, pool, -1).mean((3, 5), dtype=np.float32) / 255.0

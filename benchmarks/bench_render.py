@@ -13,10 +13,10 @@ from __future__ import annotations
 import argparse
 import time
 
-import empbench  # noqa: I001 - must come before mujoco: it selects the GL backend mujoco reads at import
-
 import mujoco
 import numpy as np
+
+import empbench  # noqa: I001 - must come before mujoco: it selects the GL backend mujoco reads at import
 from empbench.envs import EmpowermentEnv
 from empbench.scenes import load_scene
 

@@ -18,7 +18,7 @@ import empbench  # noqa: F401  (selects the GL backend before mujoco is imported
 from empbench.plugins import get_plugins
 from empbench.rl.sources import DirectSource, LookupSource
 from empbench.rl.tasks import task_for
-from empbench.rl.train import _make_venv
+from empbench.rl.train import make_venv
 from empbench.rl.wrapper import EmpowermentReward
 from empbench.scenes import load_scene
 
@@ -43,9 +43,9 @@ def main() -> None:
     info = get_plugins().estimator("analytic")
     est = info.build(scene)
     lookup = LookupSource.build(est, info, scene)
-    rows = {"no wrapper": steps_per_second(_make_venv(scene, settings, 0), settings, args.steps)}
+    rows = {"no wrapper": steps_per_second(make_venv(scene, settings, 0), settings, args.steps)}
     for name, source in (("wrapper, lookup", lookup), ("wrapper, direct", DirectSource(est, info, scene))):
-        venv = EmpowermentReward(_make_venv(scene, settings, 0), source, beta=1.0, scene=scene)
+        venv = EmpowermentReward(make_venv(scene, settings, 0), source, beta=1.0, scene=scene)
         rows[name] = steps_per_second(venv, settings, args.steps)
     base = rows["no wrapper"]
     print(f"PPO on pendulum, {settings.n_envs} envs, {args.steps} steps, analytic empowerment "

@@ -18,10 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-import empbench  # noqa: F401, I001 - selects the GL backend before mujoco is imported
-
 import numpy as np
 
+import empbench  # noqa: F401, I001 - selects the GL backend before mujoco is imported
 from empbench.plugins import get_plugins
 from empbench.runner import RunConfig, run
 

@@ -9,8 +9,8 @@ from empbench.rendering import choose_gl_backend
 
 GL_BACKEND = choose_gl_backend()  # must run before the first `import mujoco`
 
-from empbench.hookspecs import hookimpl  # noqa: E402
 from empbench.envs import register_gymnasium_envs  # noqa: E402
+from empbench.hookspecs import hookimpl  # noqa: E402
 
 register_gymnasium_envs()
 

@@ -394,7 +394,7 @@ def _support(logq: FloatArray, tail_mass: float) -> tuple[IntArray, BoolArray]:
     Returns ``(sel, mask)``: ``sel`` (b, S) indices sorted by decreasing mass, padded to the largest
     support in the chunk, and ``mask`` (b, S) true on each row's own support.
     """
-    m = logq.shape[-1]
+    logq.shape[-1]
     order = np.argsort(-logq, axis=-1, kind="stable")
     q_sorted = _exp_normal(np.take_along_axis(logq, order, axis=-1) - np.max(logq, -1, keepdims=True))
     q_sorted /= np.sum(q_sorted, axis=-1, keepdims=True)

@@ -2,40 +2,33 @@
 
 from __future__ import annotations
 
-import functools
 import json
 import sys
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import click
 
 from empbench.errors import EmpbenchError
-from empbench.scene import SceneError
-from empbench.spec import ChannelSpecError
-
-USER_ERRORS = (EmpbenchError, SceneError, ChannelSpecError)
 
 
-def _user_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn the errors meant for users into one clear line and exit status 2 (no traceback)."""
+class Main(click.Group):
+    """The one error policy of every subcommand: an :class:`EmpbenchError` (a message meant for the user, naming
+    the thing at fault and the fix) prints as one line with exit status 2, never as a traceback."""
 
-    @functools.wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
+    def invoke(self, ctx: click.Context) -> Any:
         try:
-            return fn(*args, **kwargs)
-        except USER_ERRORS as exc:
+            return super().invoke(ctx)
+        except EmpbenchError as exc:
             click.echo(f"error: {exc}", err=True)
-            sys.exit(2)
-
-    return wrapper
+            ctx.exit(2)
 
 
 def _command_line() -> list[str]:
     return ["empbench", *sys.argv[1:]]
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.group(cls=Main, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.version_option(package_name="empbench")
 def main() -> None:
     """empbench: estimate empowerment in MuJoCo scenes and score estimators against an exact reference.
@@ -125,7 +118,6 @@ def estimators() -> None:
 @click.option("--metric", "shown", multiple=True, help="Print only this metric (repeatable; metrics.json always "
               "holds every metric). See `empbench metrics`.")
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
-@_user_errors
 def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, device: str,
         leaderboard: Path | None, horizon: int | None, noise_std: float | None, power: float | None,
         timeout: float | None, shown: tuple[str, ...], no_progress: bool) -> None:
@@ -144,9 +136,9 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
                               horizon=horizon, noise_std=noise_std, power=power, timeout=timeout))
     flat = flat_metrics(result.metrics)
     click.echo(f"run folder: {result.run_dir}")
-    keys = [k for k in flat if k in shown or k.startswith(tuple(f"{m}_" for m in shown))] if shown else (
-        "spearman", "pearson", "nrmse_affine", "argmax_error", "top10_iou", "mean_signed_error",
-        "fit_seconds", "eval_states_per_s", "env_transitions", "wall_seconds")
+    keys = [k for k in flat if k in shown or k.startswith(tuple(f"{m}_" for m in shown))] if shown else [
+        *(m.name for m in get_plugins().headline()), "fit_seconds", "eval_states_per_s", "env_transitions",
+        "wall_seconds"]
     for key in keys:
         if key in flat:
             click.echo(f"  {key:<18} {flat[key]:.4g}")
@@ -163,20 +155,20 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
 @click.option("--refine/--no-refine", default=True, show_default=True,
               help="Also compute with levels+1 on a coarser grid and report how much the landscape moves.")
 @click.option("--no-progress", is_flag=True)
-@_user_errors
 def reference(env: str, levels: int | None, refine: bool, no_progress: bool) -> None:
     """Compute (or show from the cache) the Blahut–Arimoto reference landscape of ENV."""
     import numpy as np
 
+    from empbench.plugins import get_plugins
     from empbench.scenes import load_scene
-    from empbench_reference.compute import default_levels, grid_reference, refinement_report
 
     if levels is not None and levels < 2:
         raise EmpbenchError(f"--levels must be >= 2, got {levels}")
     scene = load_scene(env)
     grid = scene.grid()
-    levels = levels or default_levels(scene)
-    land = grid_reference(scene, grid, levels=levels, progress=not no_progress)
+    ref: Any = get_plugins().estimator("reference").build(scene)
+    ref.levels = levels = levels or ref.levels
+    land = ref.landscape(grid, progress=not no_progress)
     m = grid.mask.ravel()
     v = land.value[m]
     click.echo(f"reference of {scene.name}: {int(m.sum())} grid states, {land.sequences} action sequences per state "
@@ -187,20 +179,17 @@ def reference(env: str, levels: int | None, refine: bool, no_progress: bool) -> 
     i = int(np.nanargmax(land.value))
     click.echo(f"  argmax at {dict(zip(grid.labels, np.round(grid.points[i], 3).tolist()))}")
     if refine:
-        click.echo(refinement_report(scene, levels, progress=not no_progress))
+        click.echo(ref.refinement_report(progress=not no_progress))
 
 
 @main.command()
 @click.option("--dir", "root", type=click.Path(path_type=Path), default=Path("leaderboards"), show_default=True)
-@_user_errors
 def leaderboard(root: Path) -> None:
     """Regenerate <dir>/<env>.md from the result files in <dir>/results/."""
     from empbench.leaderboard import regenerate
+    from empbench.rl.leaderboard import regenerate_downstream
 
-    try:
-        written = regenerate(root)
-    except ValueError as exc:
-        raise EmpbenchError(str(exc)) from exc
+    written = [*regenerate(root), *filter(None, [regenerate_downstream(root)])]
     if not written:
         click.echo(f"no results under {root / 'results'}; run `empbench run ... --leaderboard {root}` first")
     for path in written:
@@ -209,7 +198,6 @@ def leaderboard(root: Path) -> None:
 
 @main.command()
 @click.argument("run_dir", type=click.Path(path_type=Path))
-@_user_errors
 def view(run_dir: Path) -> None:
     """Open RUN_DIR/run.rrd (or an .rrd file) in the rerun viewer, or print the command to do so."""
     from empbench.recording import open_in_viewer, rerun_command

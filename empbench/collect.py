@@ -54,7 +54,7 @@ class Dataset:
     def nbytes(self) -> int:
         return int(self.states.nbytes + self.actions.nbytes + (0 if self.frames is None else self.frames.nbytes))
 
-    def windows(self, k: int, trajectories: np.ndarray | slice | None = None) -> "Windows":
+    def windows(self, k: int, trajectories: np.ndarray | slice | None = None) -> Windows:
         """All k-step windows (as views) of the given trajectories (default all; a slice keeps them views)."""
         k = int(k)
         if not 1 <= k <= self.steps_per_trajectory:
@@ -145,40 +145,31 @@ def collect(scene: Scene, n_trajectories: int, steps_per_trajectory: int, *, see
     actions = rng.uniform(spec.action_low, spec.action_high, size=(n, T, nu))
     noise = rng.standard_normal((n, T, d)) * (process_noise * spec.state_scale) if process_noise > 0 else None
 
-    renderer = None
     frames = None
-    try:
+    with tqdm(total=n * T, desc=f"collect {scene.name}", unit="step", disable=not progress, leave=False) as bar:
+        alive = np.ones(n, dtype=bool)  # trajectories on which the simulator stayed stable
+        for t in range(T):  # all trajectories advance together, one control step at a time
+            nxt = np.full((n, d), np.nan)
+            nxt[alive] = scene.rollout(states[alive, t], actions[alive, t:t + 1])
+            if noise is not None:
+                nxt = nxt + noise[:, t]
+            states[:, t + 1] = nxt
+            alive &= np.all(np.isfinite(nxt), axis=1)
+            if not alive.any():
+                raise RuntimeError(f"{scene.name}: the simulator went unstable on every trajectory by step "
+                                   f"{t + 1}; check the scene's timestep, gains and contacts")
+            bar.update(n)
+        if not alive.all():  # an unstable rollout is never data: drop those trajectories, and say so
+            states, actions = states[alive], actions[alive]
         if pixels:
             from empbench.envs import IMAGE_SIZE, PixelRenderer
 
-            renderer = PixelRenderer(scene, size=render_size or IMAGE_SIZE)
-            frames = np.empty((n, T + 1) + renderer.shape, dtype=np.uint8)
-        bar = tqdm(total=n * T, desc=f"collect {scene.name}", unit="step", disable=not progress, leave=False)
-        with bar:
-            alive = np.ones(n, dtype=bool)  # trajectories on which the simulator stayed stable
-            for t in range(T):  # all trajectories advance together, one control step at a time
-                nxt = np.full((n, d), np.nan)
-                nxt[alive] = scene.rollout(states[alive, t], actions[alive, t:t + 1])
-                if noise is not None:
-                    nxt = nxt + noise[:, t]
-                states[:, t + 1] = nxt
-                alive &= np.all(np.isfinite(nxt), axis=1)
-                if not alive.any():
-                    raise RuntimeError(f"{scene.name}: the simulator went unstable on every trajectory by step "
-                                       f"{t + 1}; check the scene's timestep, gains and contacts")
-                bar.update(n)
-            if not alive.all():  # an unstable rollout is never data: drop those trajectories, and say so
-                states, actions = states[alive], actions[alive]
-            if renderer is not None:
-                frames = frames[: int(alive.sum())]
-            if renderer is not None:
-                bar.reset(total=n)
+            with PixelRenderer(scene, size=render_size or IMAGE_SIZE) as renderer:
+                frames = np.empty((len(states), T + 1) + renderer.shape, dtype=np.uint8)
+                bar.reset(total=len(states))
                 bar.set_description(f"render {scene.name}")
                 for i in range(len(states)):
                     frames[i] = renderer.render(states[i])
                     bar.update(1)
-    finally:
-        if renderer is not None:
-            renderer.close()
     return Dataset(scene_name=scene.name, states=states, actions=actions, frames=frames, seed=int(seed),
                    process_noise=float(process_noise), dropped_unstable=int(n - len(states)))

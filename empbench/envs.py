@@ -28,7 +28,8 @@ BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 class PixelRenderer:
-    """Renders the (possibly stacked) pixel observation of raw states for one scene."""
+    """Renders the (possibly stacked) pixel observation of raw states for one scene; a context manager that
+    closes its GL context on exit (``with PixelRenderer(scene) as r: px = r.render(states)``)."""
 
     def __init__(self, scene: Scene, *, size: int = IMAGE_SIZE) -> None:
         self.scene = scene
@@ -70,6 +71,12 @@ class PixelRenderer:
 
     def close(self) -> None:
         self._renderer.close()
+
+    def __enter__(self) -> PixelRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 class EmpowermentEnv(gymnasium.Env):

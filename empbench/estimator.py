@@ -18,11 +18,11 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, Self, runtime_checkable
 
 import numpy as np
 
-from empbench.scene import Scene
+from empbench.scene import Grid, Scene
 
 OBSERVATIONS = ("state", "pixels")
 
@@ -33,12 +33,25 @@ class ObservationNotGranted(PermissionError):
 
 @dataclasses.dataclass
 class StateBatch:
-    """States to evaluate. ``states`` are raw (n, d); ``pixels`` are (n, H, W, C) uint8 observations."""
+    """States to evaluate. ``states`` are raw (n, d); ``pixels`` are (n, H, W, C) uint8 observations.
+
+    Build one with :meth:`from_states` or :meth:`from_pixels`; reading the observation it was not built with
+    raises :class:`ObservationNotGranted`."""
 
     scene: Scene
     observation: str
     _states: np.ndarray | None = None
     _pixels: np.ndarray | None = None
+
+    @classmethod
+    def from_states(cls, scene: Scene, states: Any) -> Self:
+        """A batch of raw states (copied, float64), for ``observation="state"`` estimators."""
+        return cls(scene, "state", _states=np.array(states, dtype=np.float64))
+
+    @classmethod
+    def from_pixels(cls, scene: Scene, pixels: Any) -> Self:
+        """A batch of rendered observations (n, H, W, C), for ``observation="pixels"`` estimators."""
+        return cls(scene, "pixels", _pixels=np.ascontiguousarray(pixels))
 
     @property
     def states(self) -> np.ndarray:
@@ -103,11 +116,32 @@ class FitContext:
 
 @runtime_checkable
 class Estimator(Protocol):
-    """An empowerment estimator. Values are in nats and must be finite and >= 0."""
+    """An empowerment estimator. Values are in nats and must be finite and >= 0.
+
+    Two members are optional, and the runner looks for exactly these names:
+
+    * ``report``: a dict of named numbers copied into metrics.json (:func:`report_of`); its ``eval_transitions``
+      is added to the run's transition count;
+    * ``landscape(grid, *, progress)``: see :class:`ScoresItself`.
+    """
 
     def fit(self, context: FitContext) -> None: ...
 
     def evaluate(self, batch: StateBatch) -> np.ndarray: ...
+
+
+@runtime_checkable
+class ScoresItself(Protocol):
+    """An estimator that computes its whole grid landscape itself (the reference does, from its cache). The runner
+    then calls ``landscape`` instead of ``evaluate``; the result has ``value``, ``lower`` and ``upper`` (flat over
+    the grid, nats) and ``levels``, ``sequences``, ``cached``, ``seconds``."""
+
+    def landscape(self, grid: Grid, *, progress: bool = False) -> Any: ...
+
+
+def report_of(estimator: Any) -> dict[str, Any]:
+    """A copy of an estimator's optional ``report`` (empty without one)."""
+    return dict(getattr(estimator, "report", None) or {})
 
 
 @dataclasses.dataclass(frozen=True)

@@ -7,7 +7,7 @@ provides, so one plugin may add several estimators, envs or metrics.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import pluggy
 

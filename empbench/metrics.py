@@ -32,7 +32,7 @@ class MetricInputs:
     wrap: np.ndarray  # per component: 1 where the normalised coordinate is periodic on [-1, 1)
 
     @classmethod
-    def from_landscapes(cls, estimate: np.ndarray, reference: np.ndarray, grid: Grid, scene) -> "MetricInputs":
+    def from_landscapes(cls, estimate: np.ndarray, reference: np.ndarray, grid: Grid, scene) -> MetricInputs:
         mask = grid.mask.ravel()
         points = grid.points[mask]
         return cls(np.asarray(estimate, dtype=np.float64).ravel()[mask],

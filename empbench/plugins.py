@@ -1,20 +1,24 @@
 """Plugin loading and the registries it fills.
 
-Every provider of estimators, envs and metrics, built-ins included, is an entry point in the ``empbench`` group.
-Entry points are loaded one at a time: a plugin that fails to import, fails pluggy's signature validation or
+The built-in providers are named by import path in :data:`DEFAULT_PLUGINS` (as llm's ``DEFAULT_PLUGINS``), so a
+source tree works without being installed; third-party plugins are entry points in the ``empbench`` group. Both
+go through the same hooks, one plugin at a time: a plugin that fails to import, fails pluggy's signature validation or
 raises inside a hook is recorded in :attr:`PluginSystem.failures` under its name, and the others still load.
 An import or hook that hangs is cut off after ``EMPBENCH_PLUGIN_TIMEOUT`` seconds (default 60; see
 :mod:`empbench.deadline`) and recorded the same way.
-Set ``EMPBENCH_DISABLE_PLUGIN_AUTOLOAD=1`` to load only the plugins shipped in the ``empbench`` distribution.
+Set ``EMPBENCH_DISABLE_PLUGIN_AUTOLOAD=1`` to load only the built-ins.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import importlib.metadata
 import os
+import sys
 import traceback
 from collections.abc import Callable, Iterable
+from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -26,6 +30,9 @@ from empbench.errors import EmpbenchError, UnknownNameError
 from empbench.estimator import OBSERVATIONS, EstimatorInfo
 
 GROUP = "empbench"
+DEFAULT_PLUGINS = {"scenes": "empbench.scenes", "metrics": "empbench.metrics", "reference": "empbench_reference",
+                   "analytic": "empbench_analytic", "latent": "empbench_latent", "variational": "empbench_variational"}
+SOURCE_PLUGINS = Path(__file__).resolve().parent.parent / "plugins"  # where a source tree keeps the built-ins
 DISABLE_ENV = "EMPBENCH_DISABLE_PLUGIN_AUTOLOAD"
 HOOKS = ("register_estimators", "register_envs", "register_metrics")
 TIMEOUT_ENV = "EMPBENCH_PLUGIN_TIMEOUT"
@@ -91,25 +98,31 @@ class PluginSystem:
 
     # ------------------------------------------------------------------------------------------ loading
     def load_entry_points(self, *, builtins_only: bool | None = None) -> None:
+        """Load the built-ins, then (unless ``builtins_only`` or ``$EMPBENCH_DISABLE_PLUGIN_AUTOLOAD``) every
+        entry point of another distribution."""
         if builtins_only is None:
             builtins_only = os.environ.get(DISABLE_ENV, "").strip() not in ("", "0", "false", "no")
         timeout = plugin_timeout()
-        for ep in sorted(importlib.metadata.entry_points(group=GROUP), key=lambda e: e.name):
-            dist = ep.dist.name if ep.dist is not None else None
-            version = ep.dist.version if ep.dist is not None else None
-            if builtins_only and dist != "empbench":
-                continue
-            if ep.name in self.records:
+        from empbench import __version__
+
+        sources = [(name, path, _import_builtin, "empbench", __version__) for name, path in DEFAULT_PLUGINS.items()]
+        if not builtins_only:
+            sources += [(ep.name, ep.value, lambda _, ep=ep: ep.load(), ep.dist.name if ep.dist else None,
+                         ep.dist.version if ep.dist else None)
+                        for ep in sorted(importlib.metadata.entry_points(group=GROUP), key=lambda e: e.name)
+                        if ep.dist is None or ep.dist.name != "empbench"]
+        for name, path, load, dist, version in sources:
+            if name in self.records:
                 continue
             try:
-                with deadline(timeout, f"importing plugin {ep.name!r} ({ep.value})"):
-                    plugin = ep.load()
+                with deadline(timeout, f"importing plugin {name!r} ({path})"):
+                    plugin = load(path)
             except BaseException as exc:  # noqa: BLE001 - a broken plugin must not break the others
                 if isinstance(exc, KeyboardInterrupt):
                     raise
-                self._fail(ep.name, dist, version, f"import failed: {type(exc).__name__}: {exc}")
+                self._fail(name, dist, version, f"import failed: {type(exc).__name__}: {exc}")
                 continue
-            self.add_plugin(plugin, name=ep.name, distribution=dist, version=version)
+            self.add_plugin(plugin, name=name, distribution=dist, version=version)
 
     def add_plugin(self, plugin: ModuleType | object, *, name: str, distribution: str | None = None,
                    version: str | None = None) -> PluginRecord:
@@ -212,9 +225,25 @@ class PluginSystem:
             raise UnknownNameError("metric", name, self.metrics)
         return self.metrics[name]
 
+    def headline(self, *, directed: bool = False) -> list[MetricInfo]:
+        """The metrics tables and summaries show, in registration order (built-ins first); ``directed``: only
+        those with a direction (higher or lower is better). The first directed one ranks rows."""
+        return [m for m in self.metrics.values() if not directed or m.higher_is_better is not None]
+
     @property
     def failures(self) -> dict[str, PluginRecord]:
         return {k: r for k, r in self.records.items() if r.error}
+
+
+def _import_builtin(path: str) -> ModuleType:
+    """Import a built-in plugin; in a source tree that is not installed, from its ``plugins/`` folder."""
+    try:
+        return importlib.import_module(path)
+    except ModuleNotFoundError as exc:
+        if exc.name != path.split(".")[0] or not SOURCE_PLUGINS.is_dir():
+            raise
+        sys.path.append(str(SOURCE_PLUGINS))
+        return importlib.import_module(path)
 
 
 _SYSTEM: PluginSystem | None = None

@@ -34,7 +34,6 @@ from typing import Any
 import pytest
 
 DEFAULT_ENV = "pendulum"
-SUMMARY_METRICS = ("spearman", "pearson", "nrmse_affine", "top10_iou", "argmax_error")
 
 
 # --------------------------------------------------------------------------------------------- options
@@ -56,7 +55,7 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                     help="grid states the conformance check evaluates (default 6)")
 
 
-def _store(config: pytest.Config) -> "_Store":
+def _store(config: pytest.Config) -> _Store:
     return config.stash[_STORE_KEY]
 
 
@@ -287,7 +286,7 @@ class EmpbenchSuite(pytest.Collector):
     def collect(self) -> list[pytest.Collector]:
         from empbench.errors import EmpbenchError
         from empbench.plugins import get_plugins
-        from empbench.runner import env_slug
+        from empbench.runs import env_slug
 
         store = _store(self.config)
         envs = self.config.option.empbench_envs or [DEFAULT_ENV]
@@ -384,16 +383,19 @@ def _fmt(value: Any) -> str:
 
 def summary_lines(rows: list[_Row]) -> list[str]:
     """The summary table as text lines: one row per estimator x env x preset x seed seen in the session."""
-    head = ["estimator", "env", "preset", "seed", "conformance", *SUMMARY_METRICS, "fit_s", "wall_s"]
+    from empbench.plugins import get_plugins
+
+    shown = [m.name for m in get_plugins().headline(directed=True)]
+    head = ["estimator", "env", "preset", "seed", "conformance", *shown, "fit_s", "wall_s"]
     table = [head]
     for r in rows:
         s = r.score
         cells = [r.estimator, r.env, r.preset, str(r.seed), r.conformance or "-"]
         if s is not None:
-            cells += [_fmt(s.metrics.get(m)) for m in SUMMARY_METRICS]
+            cells += [_fmt(s.metrics.get(m)) for m in shown]
             cells += [_fmt(s.cost.get("fit_seconds")), _fmt(s.cost.get("wall_seconds"))]
         else:
-            cells += ["-"] * (len(SUMMARY_METRICS) + 2)
+            cells += ["-"] * (len(shown) + 2)
         table.append(cells)
     widths = [max(len(row[i]) for row in table) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in table]

@@ -107,7 +107,7 @@ class FrameRenderer:
             renderer.close()
             self._renderer = None
 
-    def __enter__(self) -> "FrameRenderer":
+    def __enter__(self) -> FrameRenderer:
         return self
 
     def __exit__(self, *exc: object) -> None:

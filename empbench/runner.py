@@ -1,42 +1,31 @@
 """``empbench run``: fit an estimator, evaluate it on the env's grid, score it against the reference, record.
 
-A run writes into a staging folder ``OUT/.<run-id>.partial`` and renames it to ``OUT/<run-id>`` when it is
-complete, so a run folder with a ``metrics.json`` is always a whole result. A run that fails still leaves
-``OUT/<run-id>/error.json`` (and whatever recording it had flushed) so the failure is not lost.
+The run folder's life cycle (staging, error.json, provenance) is :mod:`empbench.runs`'.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-import datetime as _dt
 import json
 import math
-import os
-import platform
-import resource
-import shutil
-import subprocess
 import sys
 import time
-import traceback
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from empbench import atomic
+from empbench import atomic, runs
 from empbench.deadline import deadline
 from empbench.errors import EmpbenchError
-from empbench.estimator import EstimatorInfo, FitContext, StateBatch
+from empbench.estimator import EstimatorInfo, FitContext, ScoresItself, StateBatch, report_of
 from empbench.metrics import affine_fit, region_means, score
 from empbench.plugins import get_plugins
 from empbench.scene import Grid, Scene
-from empbench.scenes import is_path, load_scene
+from empbench.scenes import load_scene
 
-DEFAULT_OUT = Path("empbench-runs")
 EVAL_BATCH = 4096
-VERSION_PACKAGES = ("empbench", "numpy", "scipy", "torch", "mujoco", "gymnasium", "dm-control", "rerun-sdk",
-                    "pluggy", "stable-baselines3")
 
 
 class EstimatorOutputError(EmpbenchError):
@@ -51,7 +40,7 @@ class RunConfig:
     env: str
     seed: int = 0
     preset: str | None = None
-    out: Path = DEFAULT_OUT
+    out: Path = runs.DEFAULT_OUT
     device: str = "cpu"
     progress: bool = True
     leaderboard: Path | None = None  # a leaderboards/ folder to also write results/<env>/<est>/... into
@@ -64,8 +53,7 @@ class RunConfig:
 
     def validate(self) -> None:
         """Reject out-of-range values before anything is written, naming the flag and the fix."""
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
-            raise EmpbenchError(f"--seed must be a whole number >= 0, got {self.seed!r}")
+        runs.check_seed(self.seed)
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise EmpbenchError(f"--device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
         if self.horizon is not None and (isinstance(self.horizon, bool) or not isinstance(self.horizon, int)
@@ -97,68 +85,6 @@ class RunResult:
     grid: Grid
 
 
-def env_slug(env: str) -> str:
-    """A file-system-safe name for an env (``dmc:pendulum-swingup`` -> ``dmc-pendulum-swingup``)."""
-    if is_path(env):
-        return Path(env).stem
-    return "".join(c if c.isalnum() or c in "-_" else "-" for c in env)
-
-
-# ---------------------------------------------------------------------------------------------- provenance
-def package_versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
-    import importlib.metadata as md
-
-    out = {}
-    for name in VERSION_PACKAGES + extra:
-        try:
-            out[name] = md.version(name)
-        except md.PackageNotFoundError:
-            out[name] = "not installed"
-    out["python"] = platform.python_version()
-    return out
-
-
-def git_commit() -> str | None:
-    src = Path(__file__).resolve().parent
-    try:
-        out = subprocess.run(["git", "-C", str(src), "rev-parse", "HEAD"], capture_output=True, text=True,
-                             timeout=5)
-        # result files written by runs (leaderboards/) do not make the code dirty
-        dirty = subprocess.run(["git", "-C", str(src), "status", "--porcelain", "--untracked-files=no", "--",
-                                ":/", ":(exclude,top)leaderboards"],
-                               capture_output=True, text=True, timeout=5)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    if out.returncode != 0:
-        return None
-    return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
-
-
-def hardware() -> dict[str, Any]:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    gpu = None
-    try:
-        import torch
-
-        if torch.cuda.is_available():
-            gpu = torch.cuda.get_device_name(0)
-    except Exception:  # noqa: BLE001 - provenance only
-        pass
-    return {"cpu": cpu, "cpu_count": os.cpu_count(), "gpu": gpu, "platform": platform.platform()}
-
-
-def peak_rss_mb() -> float:
-    """Peak resident set size of this process so far, MiB."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
 # -------------------------------------------------------------------------------------------- evaluation
 def evaluate_grid(estimator: Any, info: EstimatorInfo, scene: Scene, grid: Grid, *,
                   progress: bool = False) -> tuple[np.ndarray, dict[str, float]]:
@@ -170,22 +96,19 @@ def evaluate_grid(estimator: Any, info: EstimatorInfo, scene: Scene, grid: Grid,
     values = np.full(mask.size, np.nan)
     out = np.empty(len(states))
     render_seconds = eval_seconds = 0.0
-    renderer = None
-    if info.observation == "pixels":
-        from empbench.envs import PixelRenderer
+    from empbench.envs import PixelRenderer
 
-        renderer = PixelRenderer(scene)
-    try:
-        bar = tqdm(total=len(states), desc=f"evaluate {info.name}", unit="state", disable=not progress,
-                   leave=False)
+    with (PixelRenderer(scene) if info.observation == "pixels" else contextlib.nullcontext()) as renderer, \
+            tqdm(total=len(states), desc=f"evaluate {info.name}", unit="state", disable=not progress,
+                 leave=False) as bar:
         for lo in range(0, len(states), EVAL_BATCH):
             block = states[lo: lo + EVAL_BATCH]
             if renderer is not None:
                 t0 = time.perf_counter()
-                batch = StateBatch(scene, "pixels", _pixels=renderer.render(block))
+                batch = StateBatch.from_pixels(scene, renderer.render(block))
                 render_seconds += time.perf_counter() - t0
             else:
-                batch = StateBatch(scene, "state", _states=block.copy())
+                batch = StateBatch.from_states(scene, block)
             t0 = time.perf_counter()
             unstable_before = scene.faults.unstable
             result = estimator.evaluate(batch)
@@ -194,10 +117,6 @@ def evaluate_grid(estimator: Any, info: EstimatorInfo, scene: Scene, grid: Grid,
             out[lo: lo + len(block)] = check_output(result, len(block), info.name,
                                                     allow_nan=scene.faults.unstable > unstable_before)
             bar.update(len(block))
-        bar.close()
-    finally:
-        if renderer is not None:
-            renderer.close()
     values[mask] = out
     timing = {"eval_seconds": eval_seconds, "render_seconds": render_seconds,
               "eval_states_per_s": len(states) / eval_seconds if eval_seconds > 0 else float("inf")}
@@ -237,97 +156,50 @@ def reference_for(scene: Scene, grid: Grid, *, preset: str = "default", progress
 def run(config: RunConfig) -> RunResult:
     """Run one estimator on one env end to end (see module docstring)."""
     config.validate()
-    plugins = get_plugins()
-    info = plugins.estimator(config.estimator)
+    info = get_plugins().estimator(config.estimator)
     preset = info.resolve_preset(config.preset)  # before anything is written
     scene = load_scene(config.env).with_channel(**config.channel_overrides)
-    slug = env_slug(config.env)
-    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S")
-    run_id = f"{stamp}-{info.name}-{slug}-{preset}-seed{config.seed}"
-    out = Path(config.out)
-    check_writable(out, "--out")
+    grid = scene.grid()  # resource checks (grid states, the reference's alphabet and memory) before any work
+    reference = get_plugins().estimator("reference").build(scene, preset=config.reference_preset)
     if config.leaderboard is not None:  # checked now, not after minutes of training
-        check_writable(Path(config.leaderboard) / "results", "--leaderboard")
-    staging = out / f".{run_id}.partial"
-    final = out / run_id
-    staging.mkdir(parents=True)
-    started = time.perf_counter()
-    from empbench.recording import Recording
+        runs.check_writable(Path(config.leaderboard) / "results", "--leaderboard")
+    command = config.command or sys.argv
+    with runs.staged(config.out, f"{info.name}-{runs.env_slug(config.env)}-{preset}-seed{config.seed}",
+                     description=f"{info.name} on {config.env}, preset {preset}, seed {config.seed}",
+                     error_fields={"estimator": info.name, "plugin": info.plugin, "env": config.env,
+                                   "seed": config.seed, "preset": preset}, command=command) as staged:
+        result = _run_stages(config, info, preset, scene, grid, reference, staged, time.perf_counter())
+    result.run_dir = staged.dir
+    if config.leaderboard is not None:
+        from empbench.leaderboard import write_result
 
-    recording = Recording(staging / "run.rrd", run_id=run_id,
-                          description=f"{info.name} on {config.env}, preset {preset}, seed {config.seed}")
-    stage = {"name": "setup"}
-    try:
-        result = _run_stages(config, info, preset, scene, slug, run_id, staging, recording, started, stage)
-        recording.close()
-        os.replace(staging, final)
-        result.run_dir = final
-        if config.leaderboard is not None:
-            from empbench.leaderboard import write_result
-
-            write_result(config.leaderboard, result.metrics)
-        return result
-    except BaseException as exc:
-        recording.log_text(f"run failed: {type(exc).__name__}: {exc}", level="ERROR")
-        recording.close()
-        atomic.write_json(staging / "error.json", {
-            "run_id": run_id, "estimator": info.name, "plugin": info.plugin, "env": config.env, "seed": config.seed,
-            "preset": preset, "stage": stage["name"], "error": f"{type(exc).__name__}: {exc}",
-            "traceback": traceback.format_exc(),
-            "command": config.command or sys.argv,
-        })
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(staging, final)
-        raise
+        write_result(config.leaderboard, result.metrics)
+    return result
 
 
-def seed_everything(seed: int) -> None:
-    """Seed numpy's global generator and torch (if installed) the way every run does."""
-    np.random.seed(seed % (2**32))
-    try:
-        import torch
-
-        torch.manual_seed(seed)
-    except ImportError:
-        pass
-
-
-def check_writable(folder: Path, flag: str) -> None:
-    """Create ``folder`` if needed and prove it writable, or raise naming the flag that chose it."""
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / f".probe-{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise EmpbenchError(f"{flag} folder {str(folder)!r} is not writable ({exc.strerror}); pass {flag} with a "
-                            "folder you can write to") from exc
-
-
-def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scene, slug: str, run_id: str,
-                staging: Path, recording: Any, started: float, stage: dict[str, str]) -> RunResult:
-    seed_everything(config.seed)
-    stage["name"] = "build"
+def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scene, grid: Grid, reference_estimator: Any,
+                staged: runs.StagedRun, started: float) -> RunResult:
+    staging, recording = staged.dir, staged.recording
+    runs.seed_everything(config.seed)
+    staged.stage = "build"
     estimator = info.build(scene, preset=preset, seed=config.seed, device=config.device)
     context = FitContext(scene=scene, seed=config.seed, device=config.device, work_dir=staging / "work",
                          recorder=recording, progress=config.progress)
     context.work_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    stage["name"] = "fit"
+    staged.stage = "fit"
     with deadline(config.timeout, f"fit of estimator {info.name!r} on {config.env!r}"):
         estimator.fit(context)
     recording.flush()  # the training curves survive whatever happens next
     fit_seconds = time.perf_counter() - t0
-    grid = scene.grid()
 
     t0 = time.perf_counter()
-    stage["name"] = "evaluate"
+    staged.stage = "evaluate"
     # the timeout covers the estimator's own work: fit above, and here what is left of it for evaluation
     left = None if config.timeout is None else max(config.timeout - fit_seconds, 1e-3)
     what = (f"evaluation of estimator {info.name!r} on {config.env!r} (--timeout {config.timeout:g} s in all)"
             if config.timeout is not None else "")
-    if hasattr(estimator, "landscape"):  # the reference scores itself from its own (cached) landscape
+    if isinstance(estimator, ScoresItself):  # the reference scores itself from its own (cached) landscape
         with deadline(left, what):
             land = estimator.landscape(grid, progress=config.progress)
         estimate = land.value
@@ -336,11 +208,11 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
     else:
         with deadline(left, what):
             estimate, timing = evaluate_grid(estimator, info, scene, grid, progress=config.progress)
-        stage["name"] = "reference"
-        _, land = reference_for(scene, grid, preset=config.reference_preset, progress=config.progress)
+        staged.stage = "reference"
+        land = reference_estimator.landscape(grid, progress=config.progress)
     reference = land.value
     stage_eval = time.perf_counter() - t0
-    stage["name"] = "score"
+    staged.stage = "score"
 
     # states the simulator could not roll out faithfully (NaN in the estimate or the reference) are dropped
     valid = grid.mask & np.isfinite(estimate).reshape(grid.shape) & np.isfinite(reference).reshape(grid.shape)
@@ -350,11 +222,12 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
                             f"({scene.faults.unstable} unstable rollouts); check the scene's timestep and contacts")
     scored_grid = dataclasses.replace(grid, mask=valid)
     scores = score(estimate, reference, scored_grid, scene)
-    report = {k: v for k, v in getattr(estimator, "report", {}).items()}
+    report = report_of(estimator)
     transitions = context.transitions + int(report.pop("eval_transitions", 0))
     metrics: dict[str, Any] = {
-        "run_id": run_id, "estimator": info.name, "plugin": info.plugin, "observation": info.observation,
-        "needs_simulator": info.needs_simulator, "env": config.env, "env_slug": slug, "scene_hash": scene.content_hash,
+        "run_id": staged.run_id, "estimator": info.name, "plugin": info.plugin, "observation": info.observation,
+        "needs_simulator": info.needs_simulator, "env": config.env, "env_slug": runs.env_slug(config.env),
+        "scene_hash": scene.content_hash,
         "seed": config.seed, "preset": preset, "device": config.device, "units": "nats",
         "metrics": scores,
         "region_means": {"estimate": region_means(estimate, scored_grid, scene),
@@ -367,15 +240,13 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
                       "mean_bound_gap": float(np.nanmean(land.upper - land.lower)),
                       "value_range": [float(np.nanmin(reference)), float(np.nanmax(reference))]},
         "estimate_range": [float(np.nanmin(estimate)), float(np.nanmax(estimate))],
-        "cost": {"fit_seconds": fit_seconds, "env_transitions": transitions, "peak_rss_mb": peak_rss_mb(),
+        "cost": {"fit_seconds": fit_seconds, "env_transitions": transitions, "peak_rss_mb": runs.peak_rss_mb(),
                  **timing, "evaluate_and_reference_seconds": stage_eval},
         "estimator_report": report,
         "grid": {"shape": list(grid.shape), "labels": list(grid.labels), "states": int(grid.mask.sum())},
         "channel": scene.spec.as_dict(),
         "channel_overrides": config.channel_overrides,
-        "provenance": {"command": config.command or sys.argv, "git_commit": git_commit(),
-                       "versions": package_versions(), "hardware": hardware(),
-                       "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")},
+        "provenance": runs.provenance(config.command or sys.argv),
     }
     metrics["cost"]["wall_seconds"] = time.perf_counter() - started
 

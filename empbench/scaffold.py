@@ -42,7 +42,7 @@ class PluginNames:
     class_name: str
 
     @classmethod
-    def from_name(cls, name: str) -> "PluginNames":
+    def from_name(cls, name: str) -> PluginNames:
         """Validate NAME (lower-case letters, digits, single '-' or '_' between them) and derive the others."""
         estimator = name.removeprefix("empbench-").removeprefix("empbench_")
         if not isinstance(name, str) or not NAME_RE.match(estimator) or len(estimator) > 40:

@@ -7,6 +7,7 @@ import collections
 import dataclasses
 import hashlib
 import logging
+import math
 import os
 from collections.abc import Mapping
 from functools import cached_property
@@ -17,8 +18,15 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from empbench.spec import (FIELDS, OPTIONAL_FIELDS, ChannelSpec, ChannelSpecError, raw_fields_from_model,
-                           spec_from_mapping)
+from empbench.errors import EmpbenchError
+from empbench.spec import (
+    FIELDS,
+    OPTIONAL_FIELDS,
+    ChannelSpec,
+    ChannelSpecError,
+    raw_fields_from_model,
+    spec_from_mapping,
+)
 
 FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 log = logging.getLogger("empbench.mujoco")
@@ -39,7 +47,9 @@ if mujoco.get_mju_user_warning() is None:  # never replace a handler the user in
     mujoco.set_mju_user_warning(_mujoco_warning)
 
 
-class SceneError(ValueError):
+MAX_GRID_STATES = 250_000  # every grid state is evaluated and gets a reference channel
+
+class SceneError(EmpbenchError, ValueError):
     """A scene file could not be read or compiled; the message names the file and the fix."""
 
 
@@ -107,7 +117,7 @@ class Scene:
     # ----------------------------------------------------------------------------------------- construction
     @classmethod
     def from_xml_path(cls, path: str | os.PathLike[str], *, name: str | None = None,
-                      channel: Mapping[str, Any] | None = None) -> "Scene":
+                      channel: Mapping[str, Any] | None = None) -> Scene:
         path = Path(path)
         if not path.is_file():
             raise SceneError(f"scene file {str(path)!r} does not exist; pass the path of an MJCF .xml file")
@@ -120,12 +130,12 @@ class Scene:
 
     @classmethod
     def from_xml_string(cls, xml: str, *, name: str, assets: Mapping[str, bytes] | None = None,
-                        channel: Mapping[str, Any] | None = None, source: str | None = None) -> "Scene":
+                        channel: Mapping[str, Any] | None = None, source: str | None = None) -> Scene:
         return cls._compile(xml, name=name, source=source or name, channel=channel, assets=assets)
 
     @classmethod
     def _compile(cls, xml: str, *, name: str, source: str, channel: Mapping[str, Any] | None,
-                 assets: Mapping[str, bytes] | None = None, compile_from: Path | None = None) -> "Scene":
+                 assets: Mapping[str, bytes] | None = None, compile_from: Path | None = None) -> Scene:
         if not xml.strip():
             raise SceneError(f"scene {source!r} is empty; it must be an MJCF <mujoco> document")
         try:
@@ -141,7 +151,7 @@ class Scene:
         scene.channel_fields = raw
         return scene
 
-    def with_channel(self, **overrides: Any) -> "Scene":
+    def with_channel(self, **overrides: Any) -> Scene:
         """The same physics with some channel fields replaced (e.g. ``horizon=3, noise_std=0.05``), validated
         like the scene's own block. The result has its own content hash, so caches never mix the two."""
         unknown = sorted(set(overrides) - set(FIELDS) - set(OPTIONAL_FIELDS))
@@ -290,6 +300,12 @@ class Scene:
         """The declared landscape grid (or the same box at another resolution), with its mask."""
         spec = self.spec
         shape = tuple(shape) if shape is not None else spec.grid_shape
+        states = math.prod(shape)
+        if states > MAX_GRID_STATES:  # refused before any point is allocated
+            smaller = tuple(max(1, int(n * (MAX_GRID_STATES / states) ** (1 / len(shape)))) for n in shape)
+            raise SceneError(f"{self.name}: empbench:grid_shape {' '.join(map(str, shape))} holds {states} grid "
+                             f"states, over the limit of {MAX_GRID_STATES}; declare a smaller grid, e.g. "
+                             f"empbench:grid_shape {' '.join(map(str, smaller))}")
         axes = tuple(np.linspace(lo, hi, n) if n > 1 else np.array([lo])
                      for lo, hi, n in zip(spec.grid_low, spec.grid_high, shape))
         grid = Grid(axes=axes, labels=spec.state_labels, mask=np.ones(shape, dtype=bool))
@@ -299,7 +315,7 @@ class Scene:
 
     def collision_free(self, raw: np.ndarray) -> np.ndarray:
         """Boolean (n,) mask of states at which no two geoms of the scene penetrate."""
-        m, d = self.model, self._data
+        _m, d = self.model, self._data
         ok = np.empty(len(raw), dtype=bool)
         for i, s in enumerate(np.atleast_2d(raw)):
             self.write_state(d, s)

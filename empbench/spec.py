@@ -16,6 +16,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from empbench.errors import EmpbenchError
+
 PREFIX = "empbench:"
 REGION_PREFIX = PREFIX + "region:"
 MASK_KINDS = ("none", "collision-free")
@@ -47,7 +49,7 @@ OPTIONAL_FIELDS: dict[str, tuple[str, str]] = {
 }
 
 
-class ChannelSpecError(ValueError):
+class ChannelSpecError(EmpbenchError, ValueError):
     """A scene's channel block is missing fields or has inconsistent ones; the message lists every problem."""
 
 
@@ -268,7 +270,7 @@ def spec_from_mapping(model: mujoco.MjModel, raw: Mapping[str, Any], *, source: 
         g = num("goal", 2 * d)
         goal = Box(g[:d], g[d:])
     regions: dict[str, Box] = {}
-    for key, value in raw.items():
+    for key, _value in raw.items():
         if key.startswith("region:"):
             r = num(key, 2 * d)
             regions[key[len("region:"):]] = Box(r[:d], r[d:])

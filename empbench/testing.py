@@ -52,7 +52,7 @@ NEGATIVE_TOLERANCE = 1e-9  # the runner clips round-off this small (empbench.run
 class ConformanceError(EmpbenchError, AssertionError):
     """An estimator broke one or more rules of the contract; the message names each rule and its fix."""
 
-    def __init__(self, report: "ConformanceReport") -> None:
+    def __init__(self, report: ConformanceReport) -> None:
         self.report = report
         super().__init__(report.failure_text())
 
@@ -124,7 +124,7 @@ class ConformanceReport:
                 f"{len(self.failures)} of {len(self.results)} conformance rules:")
         return "\n".join([head] + [f"  - {r}" for r in self.failures])
 
-    def raise_for_failures(self) -> "ConformanceReport":
+    def raise_for_failures(self) -> ConformanceReport:
         """Raise :class:`ConformanceError` if any rule broke; else return the report."""
         if self.failures:
             raise ConformanceError(self)
@@ -150,9 +150,9 @@ class _SpyBatch(StateBatch):
 
 def _batch(scene: Any, observation: str, states: np.ndarray, pixels: np.ndarray | None) -> _SpyBatch:
     if observation == "pixels":
-        batch = _SpyBatch(scene, "pixels", _pixels=np.ascontiguousarray(pixels))
+        batch = _SpyBatch.from_pixels(scene, np.ascontiguousarray(pixels))
     else:
-        batch = _SpyBatch(scene, "state", _states=np.array(states, dtype=np.float64))
+        batch = _SpyBatch.from_states(scene, np.array(states, dtype=np.float64))
     batch.reads = set()
     return batch
 
@@ -166,7 +166,7 @@ class _SimulatorSpy:
         self.scene = scene
         self.calls: dict[str, int] = {}
 
-    def __enter__(self) -> "_SimulatorSpy":
+    def __enter__(self) -> _SimulatorSpy:
         for name in self.METHODS:
             original = getattr(self.scene, name)
 
@@ -223,7 +223,7 @@ def sample_grid_states(scene: Any, n: int, seed: int) -> np.ndarray:
 
 
 def _seed_globals(seed: int) -> None:
-    from empbench.runner import seed_everything  # the runner seeds numpy's and torch's globals this way
+    from empbench.runs import seed_everything  # every run seeds numpy's and torch's globals this way
 
     seed_everything(seed)
 
@@ -261,11 +261,8 @@ def check_estimator(estimator: str | EstimatorInfo, env: Any = "pendulum", *, pr
     if info.observation == "pixels":
         from empbench.envs import PixelRenderer
 
-        renderer = PixelRenderer(scene)
-        try:
+        with PixelRenderer(scene) as renderer:
             pixels = renderer.render(states)
-        finally:
-            renderer.close()
     started = time.perf_counter()
     own_dir = work_dir is None
     root = Path(tempfile.mkdtemp(prefix="empbench-check-")) if own_dir else Path(work_dir)
@@ -498,8 +495,9 @@ class _Checker:
 
     def _rejects_bad_input(self, est: Any) -> None:
         if self.info.observation == "pixels":
-            bad = self.batch(pixels=np.ascontiguousarray(self.pixels[:, ::2, ::2]))  # type: ignore[index]
-            what = f"pixels of shape {bad._pixels.shape} (expected {self.pixels.shape})"  # type: ignore[union-attr]
+            half = np.ascontiguousarray(self.pixels[:, ::2, ::2])  # type: ignore[index]
+            bad = self.batch(pixels=half)
+            what = f"pixels of shape {half.shape} (expected {self.pixels.shape})"  # type: ignore[union-attr]
             fix = "check batch.pixels.shape[1:] against the frames you trained on and raise ValueError naming both"
         else:
             wide = np.concatenate([self.states, np.zeros((self.n, 1))], axis=1)
@@ -558,7 +556,7 @@ class Score:
     run_dir: Path
 
     @classmethod
-    def from_result(cls, result: Any, env: str) -> "Score":
+    def from_result(cls, result: Any, env: str) -> Score:
         """The score of a :class:`empbench.runner.RunResult`."""
         m = result.metrics
         return cls(m["estimator"], str(env), m["preset"], int(m["seed"]), dict(m["metrics"]), dict(m["cost"]),

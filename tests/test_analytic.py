@@ -35,7 +35,7 @@ def test_free_point_mass_gives_a_flat_landscape_equal_to_the_closed_form(data_di
     scene = load_scene(str(data_dir / "point_mass.xml"))
     grid = scene.grid()
     est = get_plugins().estimator("analytic").build(scene)
-    values = est.evaluate(StateBatch(scene, "state", _states=grid.points))
+    values = est.evaluate(StateBatch.from_states(scene, grid.points))
     expected = gaussian_capacity(exact_point_mass_jacobian(scene), scene.spec.power, noise=scene.spec.noise_variance)
     assert np.ptp(values) < 1e-6
     assert values == pytest.approx(np.full(len(values), expected), rel=1e-5)
@@ -51,5 +51,5 @@ def test_jacobian_of_the_tunnel_in_open_space_is_a_row_of_identity_blocks(tunnel
 
 def test_analytic_pendulum_ranks_upright_rest_above_hanging_rest(pendulum):
     est = get_plugins().estimator("analytic").build(pendulum)
-    up, down = est.evaluate(StateBatch(pendulum, "state", _states=np.array([[0.0, 0.0], [np.pi, 0.0]])))
+    up, down = est.evaluate(StateBatch.from_states(pendulum, np.array([[0.0, 0.0], [np.pi, 0.0]])))
     assert up > down > 0

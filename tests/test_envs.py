@@ -52,33 +52,24 @@ def test_pixel_observation_shapes():
 
 def test_frames_are_not_blank_and_depend_on_the_state(pendulum, tunnel):
     for scene, a, b in ((pendulum, [0.0, 0.0], [2.0, 0.0]), (tunnel, [-5.0, 8.0], [5.0, -8.0])):
-        view = PixelRenderer(scene)
-        try:
+        with PixelRenderer(scene) as view:
             frames = view.render(np.array([a, b]))
-        finally:
-            view.close()
         for f in frames:
             assert not is_blank(f)
         assert np.abs(frames[0].astype(int) - frames[1].astype(int)).sum() > 1000
 
 
 def test_pendulum_stacked_frames_encode_velocity(pendulum):
-    view = PixelRenderer(pendulum)
-    try:
+    with PixelRenderer(pendulum) as view:
         still, moving = view.render(np.array([[1.0, 0.0], [1.0, 5.0]]))
-    finally:
-        view.close()
     assert np.array_equal(still[..., :3], still[..., 3:])  # at rest both frames agree
     assert not np.array_equal(moving[..., :3], moving[..., 3:])
     assert np.array_equal(still[..., 3:], moving[..., 3:])  # the current frame shows the same pose
 
 
 def test_pendulum_rendering_lights_enough_pixels(pendulum):
-    view = PixelRenderer(pendulum)
-    try:
+    with PixelRenderer(pendulum) as view:
         frame = view.render(np.array([[0.5, 0.0]]))[0, ..., :3].astype(int)
-    finally:
-        view.close()
     background = frame[0, 0]
     lit = np.abs(frame - background).sum(-1) > 60
     assert lit.mean() > 0.04  # a thick pole and bob, not a 1-px rod

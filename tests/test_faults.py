@@ -171,7 +171,6 @@ def test_a_hostile_pickle_checkpoint_is_refused_and_never_runs(tmp_path, pendulu
     with pytest.raises(CheckpointError, match="hostile.safetensors"):
         read_tensors(tmp_path / "hostile.safetensors")
     from empbench_latent.estimator import LatentEstimator
-
     from empbench_variational.estimator import VariationalEstimator
 
     learned = (LatentEstimator(pendulum, preset="tiny", seed=0, observation="state"),

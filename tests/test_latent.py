@@ -32,15 +32,12 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 @pytest.fixture(scope="module")
 def grid_pixels(pendulum):
-    r = PixelRenderer(pendulum)
-    try:
+    with PixelRenderer(pendulum) as r:
         return r.render(pendulum.grid((7, 7)).points)
-    finally:
-        r.close()
 
 
 def pixel_batch(scene, pixels):
-    return StateBatch(scene=scene, observation="pixels", _pixels=pixels)
+    return StateBatch.from_pixels(scene, pixels)
 
 
 def fit(scene, *, seed=0, work_dir=None, observation="pixels", recorder=None, **overrides):
@@ -175,7 +172,7 @@ def test_state_variant(pendulum):
     est = get_plugins().estimator("latent-state").build(pendulum, preset="tiny", seed=0)
     est.fit(FitContext(scene=pendulum, seed=0, progress=False))
     states = pendulum.grid((5, 5)).points
-    v = est.evaluate(StateBatch(scene=pendulum, observation="state", _states=states))
+    v = est.evaluate(StateBatch.from_states(pendulum, states))
     assert v.shape == (25,) and np.all(np.isfinite(v)) and np.all(v >= 0)
     assert "heldout_state_mse" in est.report
 
@@ -217,11 +214,8 @@ def test_pca_code_losses_equal_the_pixel_losses(pendulum):
     # training on precomputed codes must optimise exactly the seed's loss on the frames
     est = LatentEstimator(pendulum, preset="tiny", seed=0, **PCA_TINY)
     rng = np.random.default_rng(0)
-    r = PixelRenderer(pendulum)
-    try:
+    with PixelRenderer(pendulum) as r:
         frames = r.render(np.column_stack([rng.uniform(-np.pi, np.pi, 64), rng.uniform(-8, 8, 64)]))
-    finally:
-        r.close()
     m = est.model
     kept = m.encoder.fit(m.prep(torch.from_numpy(frames)))
     assert 0 < kept <= 1

@@ -32,8 +32,14 @@ def make_plugin(**hooks):
     return mod
 
 
-def test_builtins_load_through_the_entry_point_group():
+def test_builtins_load_by_import_path_through_the_same_hooks():
+    import importlib.metadata as md
+
+    from empbench.plugins import DEFAULT_PLUGINS
+
+    assert not [ep for ep in md.distribution("empbench").entry_points if ep.group == "empbench"]
     system = get_plugins()
+    assert set(DEFAULT_PLUGINS) <= set(system.records)
     for name in ("scenes", "metrics", "reference", "analytic"):
         record = system.records[name]
         assert record.error is None and record.distribution == "empbench" and record.version

@@ -4,7 +4,6 @@ the downstream leaderboard. Tiny configurations only (a few hundred PPO steps)."
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -45,7 +44,7 @@ def test_lookup_matches_the_estimator_on_its_grid_and_wraps_angles(small_pendulu
     lookup = LookupSource.build(est, info, small_pendulum, refine=2)
     assert lookup.grid.shape == (17, 17)
     pts = lookup.grid.points[::7]
-    direct = est.evaluate(StateBatch(small_pendulum, "state", _states=pts.copy()))
+    direct = est.evaluate(StateBatch.from_states(small_pendulum, pts.copy()))
     np.testing.assert_allclose(lookup.values(states=pts), direct, rtol=1e-9, atol=1e-12)
     # between grid points: bounded by the neighbouring values (multilinear)
     mid = (lookup.grid.points[0] + lookup.grid.points[18]) / 2
@@ -88,8 +87,8 @@ def test_terminal_step_is_rewarded_for_the_terminal_state_not_the_reset_one(smal
     assert dones.all()
     np.testing.assert_allclose(obs, obs0)  # the envs were reset: obs is the new episode's hanging start
     terminal = np.stack([i["terminal_observation"] for i in infos]).astype(np.float64) * small_pendulum.spec.state_scale
-    e_terminal = est.evaluate(StateBatch(small_pendulum, "state", _states=terminal))
-    e_reset = est.evaluate(StateBatch(small_pendulum, "state", _states=np.array([small_pendulum.spec.start] * 2)))
+    e_terminal = est.evaluate(StateBatch.from_states(small_pendulum, terminal))
+    e_reset = est.evaluate(StateBatch.from_states(small_pendulum, np.array([small_pendulum.spec.start] * 2)))
     assert np.all(np.abs(e_terminal - e_reset) > 1e-3)  # the case where using the reset state would be wrong
     got = np.array([i["empowerment"] for i in infos])
     np.testing.assert_allclose(got, e_terminal, rtol=1e-5)
@@ -116,14 +115,11 @@ def test_pixel_estimator_gets_the_terminal_frames(small_pendulum):
         _, rewards, dones, infos = venv.step(np.array([[1.0], [0.5]], dtype=np.float32))
     assert dones.all()
     frames = np.stack([i["terminal_observation"] for i in infos])
-    expected = est.evaluate(StateBatch(small_pendulum, "pixels", _pixels=frames))
+    expected = est.evaluate(StateBatch.from_pixels(small_pendulum, frames))
     np.testing.assert_allclose(rewards, expected, rtol=1e-5)
     # and the frames are those of the terminal state (info["state"] of the terminal step)
-    renderer = PixelRenderer(small_pendulum)
-    try:
+    with PixelRenderer(small_pendulum) as renderer:
         np.testing.assert_array_equal(frames, renderer.render(np.stack([i["state"] for i in infos])))
-    finally:
-        renderer.close()
     venv.close()
 
 

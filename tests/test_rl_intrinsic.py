@@ -69,7 +69,7 @@ def test_penalty_is_beta_times_e_minus_e_max_and_never_positive(tunnel, tunnel_l
     penalty = _roll(tunnel, source, beta=beta, offset=e_max)
     raw = _roll(tunnel, source, beta=beta, offset=0.0)
     ints, ep_sums, ends = [], [np.zeros(3)], 0
-    for (r_pen, i_pen, d_pen), (r_raw, i_raw, _) in zip(penalty, raw):
+    for (r_pen, i_pen, d_pen), (_r_raw, i_raw, _) in zip(penalty, raw):
         for k in range(3):
             e = i_pen[k]["empowerment"]
             assert e == i_raw[k]["empowerment"] > 0  # same seeded run, same states, E in nats unchanged

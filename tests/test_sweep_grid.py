@@ -11,8 +11,19 @@ from empbench.errors import EmpbenchError, UnknownNameError
 from empbench.leaderboard import load_results
 from empbench.sweep.driver import SweepConfig, run_sweep
 from empbench.sweep.engines import make_engine
-from empbench.sweep.grid import (Cell, GridError, GridSpec, Resources, build_grid, format_seeds, load_grid_file,
-                                 parse_estimator, parse_memory, parse_seeds, sweep_command)
+from empbench.sweep.grid import (
+    Cell,
+    GridError,
+    GridSpec,
+    Resources,
+    build_grid,
+    format_seeds,
+    load_grid_file,
+    parse_estimator,
+    parse_memory,
+    parse_seeds,
+    sweep_command,
+)
 from empbench.sweep.manifest import Manifest, ManifestError, cell_states, read_events
 
 REPO = Path(__file__).resolve().parents[1]

@@ -44,11 +44,8 @@ def point_mass(data_dir):
 
 @pytest.fixture(scope="module")
 def grid_pixels(pendulum):
-    r = PixelRenderer(pendulum)
-    try:
+    with PixelRenderer(pendulum) as r:
         return r.render(pendulum.grid((5, 5)).points)
-    finally:
-        r.close()
 
 
 def fit(scene, *, seed=0, observation="pixels", work_dir=None, recorder=None, **overrides):
@@ -112,7 +109,7 @@ def test_bound_is_finite_and_below_the_closed_form_capacity(point_mass_fit, poin
     assert math.isfinite(r["heldout_bound_mc"]) and math.isfinite(r["heldout_bound_amortised"])
     assert r["heldout_bound_mc"] > 0.5  # it learned a real bound, so "below" is not trivially true
     assert r["heldout_bound_mc"] + 3 * r["heldout_bound_mc_sem"] < capacity
-    values = est.evaluate(StateBatch(point_mass, "state", _states=point_mass.grid().points))
+    values = est.evaluate(StateBatch.from_states(point_mass, point_mass.grid().points))
     assert np.all(np.isfinite(values)) and np.all(values >= 0) and np.all(values < capacity)
 
 
@@ -131,7 +128,7 @@ def test_fit_reports_logs_and_counts_transitions(fitted):
     assert ctx.transitions == (p.steps * p.envs + p.heldout) * k  # training plus the held-out bound
     logged = {name for _, prefix, vals in rec.scalars for name in vals if prefix == "train"}
     assert {"variational/entropy", "variational/e_log_q", "variational/bound"} <= logged
-    for step, _, vals in rec.scalars:
+    for _step, _, vals in rec.scalars:
         assert vals["variational/bound"] == pytest.approx(vals["variational/entropy"] + vals["variational/e_log_q"],
                                                           abs=1e-4)
     assert (work / CHECKPOINT).is_file()
@@ -139,7 +136,7 @@ def test_fit_reports_logs_and_counts_transitions(fitted):
 
 def test_pixel_estimator_reads_only_pixels(fitted, pendulum, grid_pixels):
     est = fitted[0]
-    batch = StateBatch(pendulum, "pixels", _pixels=grid_pixels)
+    batch = StateBatch.from_pixels(pendulum, grid_pixels)
     with pytest.raises(ObservationNotGranted):
         batch.states
     values = est.evaluate(batch)
@@ -149,7 +146,7 @@ def test_pixel_estimator_reads_only_pixels(fitted, pendulum, grid_pixels):
 
 
 def test_same_seed_same_result_other_seed_differs(fitted, pendulum, grid_pixels):
-    batch = StateBatch(pendulum, "pixels", _pixels=grid_pixels)
+    batch = StateBatch.from_pixels(pendulum, grid_pixels)
     again, _ = fit(pendulum)
     assert again.loss_history == fitted[0].loss_history
     assert np.array_equal(again.terms(batch)[0], fitted[0].terms(batch)[0])
@@ -159,7 +156,7 @@ def test_same_seed_same_result_other_seed_differs(fitted, pendulum, grid_pixels)
 
 def test_checkpoint_is_safetensors_and_resume_is_exact(pendulum, tmp_path):
     states = pendulum.grid((4, 4)).points
-    batch = StateBatch(pendulum, "state", _states=states)
+    batch = StateBatch.from_states(pendulum, states)
     straight, _ = fit(pendulum, observation="state", steps_state=12)
     fit(pendulum, observation="state", steps_state=6, work_dir=tmp_path)
     raw = (tmp_path / CHECKPOINT).read_bytes()
@@ -193,7 +190,7 @@ PCA_TINY = dict(encoder="pca", pool=4, blur=1.0, pca_frames=256)
 def test_pca_variant_fits_a_fixed_embedding_and_resumes_exactly(pendulum, grid_pixels, tmp_path):
     # the latent estimator's fixed embedding in front of omega, q and the critic (preset cpu-pca)
     assert PRESETS["cpu-pca"].encoder == "pca" and PRESETS["cpu-pca"].blur > 0
-    batch = StateBatch(pendulum, "pixels", _pixels=grid_pixels)
+    batch = StateBatch.from_pixels(pendulum, grid_pixels)
     straight, _ = fit(pendulum, steps=12, **PCA_TINY)
     enc = straight.model.encoder
     assert bool(enc.fitted) and 0 < straight.report["pca_variance_kept"] <= 1

@@ -64,28 +64,24 @@ def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, preset
            double_tunnel = reach the goal, R = 1[goal] + beta * E(s) (seed Fig. 5).
     Writes OUT/<run-id>/ with metrics.json, rl.png, trajectories.npz and run.rrd.
     """
-    from empbench.cli import _user_errors
     from empbench.rl.train import RLConfig, train
 
-    @_user_errors
-    def go() -> None:
-        result = train(RLConfig(
-            estimator=estimator, env=env, beta=_beta(beta), steps=steps, seed=seed, preset=preset,
-            reward_source=reward_source, intrinsic=intrinsic, lookup_refine=lookup_refine,
-            eval_episodes=eval_episodes, evals=evals,
-            train_reset=train_reset, gamma=gamma, n_envs=n_envs, threads=threads, out=out, leaderboard=leaderboard,
-            progress=not no_progress, command=["empbench", *sys.argv[1:]]))
-        m = result.metrics
-        click.echo(f"run folder: {result.run_dir}")
-        click.echo(f"  task {m['task']}, beta {m['beta_label']} ({m['intrinsic']}), {m['estimator']} "
-                   f"({m['reward_source']}), {m['ppo']['total_timesteps']} PPO steps in "
-                   f"{m['cost']['train_seconds']:.0f} s")
-        if m["empowerment_max"] is not None:
-            click.echo(f"  E_max                {m['empowerment_max']:.4g} nats (offset "
-                       f"{m['empowerment_offset']:.4g})")
-        for key in m["headline"]:
-            click.echo(f"  {key:<20} {m['metrics'].get(key, float('nan')):.4g}  "
-                       f"(deterministic: {m['deterministic'].get(key, float('nan')):.4g})")
-        click.echo(f"  mean_empowerment     {m['metrics']['mean_empowerment']:.4g} nats")
+    result = train(RLConfig(
+        estimator=estimator, env=env, beta=_beta(beta), steps=steps, seed=seed, preset=preset,
+        reward_source=reward_source, intrinsic=intrinsic, lookup_refine=lookup_refine,
+        eval_episodes=eval_episodes, evals=evals,
+        train_reset=train_reset, gamma=gamma, n_envs=n_envs, threads=threads, out=out, leaderboard=leaderboard,
+        progress=not no_progress, command=["empbench", *sys.argv[1:]]))
+    m = result.metrics
+    click.echo(f"run folder: {result.run_dir}")
+    click.echo(f"  task {m['task']}, beta {m['beta_label']} ({m['intrinsic']}), {m['estimator']} "
+               f"({m['reward_source']}), {m['ppo']['total_timesteps']} PPO steps in "
+               f"{m['cost']['train_seconds']:.0f} s")
+    if m["empowerment_max"] is not None:
+        click.echo(f"  E_max                {m['empowerment_max']:.4g} nats (offset "
+                   f"{m['empowerment_offset']:.4g})")
+    for key in m["headline"]:
+        click.echo(f"  {key:<20} {m['metrics'].get(key, float('nan')):.4g}  "
+                   f"(deterministic: {m['deterministic'].get(key, float('nan')):.4g})")
+    click.echo(f"  mean_empowerment     {m['metrics']['mean_empowerment']:.4g} nats")
 
-    go()

@@ -16,11 +16,8 @@ def source_values(source: Any, scene: Scene, states: np.ndarray) -> np.ndarray:
     """Empowerment (nats) from a reward source at raw states, rendering pixels when the source needs them."""
     states = np.atleast_2d(states)
     if source.needs == "pixels":
-        renderer = PixelRenderer(scene)
-        try:
+        with PixelRenderer(scene) as renderer:
             return source.values(pixels=renderer.render(states))
-        finally:
-            renderer.close()
     return source.values(states=states)
 
 

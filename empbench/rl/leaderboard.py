@@ -10,10 +10,9 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from empbench import atomic
-from empbench.leaderboard import _fmt, read_result_files
+from empbench.leaderboard import mean_std
+from empbench.runs import read_result_files, result_path
 
 RESULT_KEYS = ("run_id", "kind", "task", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug",
                "scene_hash", "seed", "preset", "beta", "beta_label", "reward_source", "intrinsic",
@@ -38,15 +37,6 @@ def intrinsic_form(result: dict[str, Any]) -> str:
     return result.get("intrinsic") or "raw"
 
 
-def result_path(root: Path, metrics: dict[str, Any]) -> Path:
-    """Where the result file of an RL run goes under ``root`` (a leaderboards/ folder)."""
-    from empbench.rl.train import beta_slug, intrinsic_slug
-
-    name = (f"{metrics['reward_source']}-{metrics['preset']}{intrinsic_slug(intrinsic_form(metrics))}"
-            f"-beta{beta_slug(metrics['beta'])}-seed{metrics['seed']}")
-    return Path(root) / "results" / "rl" / metrics["env_slug"] / metrics["estimator"] / f"{name}.json"
-
-
 def write_result(root: Path, metrics: dict[str, Any]) -> Path:
     """Write (atomically) the downstream result file of one finished RL run."""
     return atomic.write_json(result_path(root, metrics), {k: metrics[k] for k in RESULT_KEYS if k in metrics})
@@ -58,7 +48,7 @@ def load_results(root: Path) -> list[dict[str, Any]]:
 
 
 def _cell(values: list[float]) -> str:
-    return _fmt([float(v) for v in values])
+    return mean_std([float(v) for v in values])
 
 
 def _first_above(group: list[dict[str, Any]], key: str, level: float = 0.5) -> str:
@@ -87,7 +77,7 @@ def render(results: list[dict[str, Any]]) -> str:
     by_env: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in results:
         by_env[r["env_slug"]].append(r)
-    for slug, rs in sorted(by_env.items()):
+    for _slug, rs in sorted(by_env.items()):
         task = rs[0]["task"]
         headline = list(rs[0]["headline"])
         groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
@@ -102,7 +92,7 @@ def render(results: list[dict[str, Any]]) -> str:
                   " | det. " + headline[0] + f" | first step {headline[0]} > 0.5 | train s | steps/s |",
                   f"|---|---|---|{form_rule}---|---|---|" + "---|" * len(headline) + "---|---|---|---|"]
         order = sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][3], kv[0][4]))
-        for (est, src, preset, form, beta), g in order:
+        for (est, src, preset, form, _beta), g in order:
             g = sorted(g, key=lambda r: r["seed"])
             seeds = ",".join(str(r["seed"]) for r in g)
             steps = ",".join(sorted({str(r["ppo"]["total_timesteps"]) for r in g}))
@@ -117,7 +107,7 @@ def render(results: list[dict[str, Any]]) -> str:
         lines += ["", "Provenance:", "", f"| estimator | source | {form_head}beta | seed | command | git commit | "
                   f"lookup grid | {e_max_head}wall s | versions | hardware |",
                   f"|---|---|{form_rule}---|---|---|---|---|{e_max_rule}---|---|---|"]
-        for (est, src, preset, form, beta), g in order:
+        for (est, src, _preset, form, _beta), g in order:
             for r in sorted(g, key=lambda r: r["seed"]):
                 p = r["provenance"]
                 v = p["versions"]

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from empbench.errors import EmpbenchError
-from empbench.estimator import EstimatorInfo, StateBatch
+from empbench.estimator import EstimatorInfo, ScoresItself, StateBatch
 from empbench.runner import check_output, evaluate_grid
 from empbench.scene import Grid, Scene
 
@@ -46,7 +46,7 @@ def landscape_on(estimator: Any, info: EstimatorInfo, scene: Scene, grid: Grid, 
     An estimator with a ``landscape(grid)`` method (the reference) is asked for it, so its disk cache is used;
     every other estimator goes through :func:`empbench.runner.evaluate_grid`.
     """
-    if hasattr(estimator, "landscape"):
+    if isinstance(estimator, ScoresItself):
         t0 = time.perf_counter()
         land = estimator.landscape(grid, progress=progress)
         seconds = time.perf_counter() - t0
@@ -86,11 +86,11 @@ class DirectSource:
         if self.needs == "pixels":
             if pixels is None:
                 raise ValueError(f"estimator {self.info.name!r} sees pixels; pass pixels=")
-            batch = StateBatch(self.scene, "pixels", _pixels=np.asarray(pixels))
+            batch = StateBatch.from_pixels(self.scene, np.asarray(pixels))
         else:
             if states is None:
                 raise ValueError(f"estimator {self.info.name!r} sees states; pass states=")
-            batch = StateBatch(self.scene, "state", _states=np.array(states, dtype=np.float64))
+            batch = StateBatch.from_states(self.scene, np.array(states, dtype=np.float64))
         t0 = time.perf_counter()
         out = check_output(self.estimator.evaluate(batch), len(batch), self.info.name)
         self.seconds += time.perf_counter() - t0
@@ -121,7 +121,7 @@ class LookupSource:
 
     @classmethod
     def build(cls, estimator: Any, info: EstimatorInfo, scene: Scene, *, refine: int = DEFAULT_REFINE,
-              grid: Grid | None = None, progress: bool = False) -> "LookupSource":
+              grid: Grid | None = None, progress: bool = False) -> LookupSource:
         """Evaluate ``estimator`` on the lookup grid (``refine`` x the declared resolution, or ``grid``)."""
         grid = grid if grid is not None else lookup_grid(scene, refine)
         t0 = time.perf_counter()

@@ -21,24 +21,20 @@ torch thread (the default here) a run is reproducible on CPU.
 from __future__ import annotations
 
 import dataclasses
-import datetime as _dt
 import json
-import os
 import shutil
 import sys
 import time
-import traceback
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from empbench import atomic
+from empbench import atomic, runs
 from empbench.errors import EmpbenchError
 from empbench.estimator import FitContext
 from empbench.plugins import get_plugins
-from empbench.runner import (DEFAULT_OUT, check_writable, env_slug, git_commit, hardware, package_versions,
-                             peak_rss_mb, seed_everything)
+from empbench.runs import DEFAULT_OUT, beta_label, env_slug, intrinsic_slug, peak_rss_mb, provenance, seed_everything
 from empbench.scenes import load_scene
 
 DEFAULT_STEPS = 200_000
@@ -80,7 +76,7 @@ class RLConfig:
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
                 raise EmpbenchError(f"--{name} must be a whole number >= {lo}, got {v!r}")
 
-        whole("seed", self.seed, 0)
+        runs.check_seed(self.seed)
         whole("steps", self.steps, 1)
         whole("eval-episodes", self.eval_episodes, 1)
         whole("evals", self.evals, 0)
@@ -110,27 +106,6 @@ class RLResult:
     metrics: dict[str, Any]
 
 
-def beta_label(beta: float) -> str:
-    """``0``, ``1/800`` (when 1/beta is a whole number) or the number itself."""
-    if beta == 0:
-        return "0"
-    inv = 1.0 / beta
-    if abs(inv - round(inv)) < 1e-6 * inv and round(inv) > 1:
-        return f"1/{int(round(inv))}"
-    return f"{beta:g}"
-
-
-def beta_slug(beta: float) -> str:
-    """A file-name-safe beta (``1/800`` -> ``1over800``)."""
-    return beta_label(beta).replace("/", "over")
-
-
-def intrinsic_slug(form: str) -> str:
-    """The file-name part of an intrinsic-reward form: empty for ``raw`` (existing names stay valid), else
-    ``-<form>`` (``-penalty``)."""
-    return "" if form == "raw" else f"-{form}"
-
-
 def reward_label(beta: float, form: str) -> str:
     """How the intrinsic reward reads in titles: ``1/800 x E`` or ``1/800 x (E - E_max)``."""
     return f"{beta_label(beta)} x " + ("E" if form == "raw" else "(E - E_max)")
@@ -149,46 +124,24 @@ def train(config: RLConfig) -> RLResult:
     scene = load_scene(config.env)
     task = task_for(scene)
     beta = task.default_beta if config.beta is None else float(config.beta)
-    slug = env_slug(config.env)
-    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S")
-    run_id = (f"{stamp}-rl-{info.name}-{slug}-{config.reward_source}-{preset}{intrinsic_slug(config.intrinsic)}"
-              f"-beta{beta_slug(beta)}-seed{config.seed}")
-    out = Path(config.out)
-    check_writable(out, "--out")
-    staging, final = out / f".{run_id}.partial", out / run_id
-    staging.mkdir(parents=True)
-    from empbench.recording import Recording
+    name = (f"rl-{info.name}-{env_slug(config.env)}-{config.reward_source}-{preset}{intrinsic_slug(config.intrinsic)}"
+            f"-beta{beta_label(beta).replace('/', 'over')}-seed{config.seed}")
+    with runs.staged(config.out, name, command=config.command or sys.argv,
+                     description=f"PPO on {config.env} ({task.name}) with intrinsic reward "
+                                 f"{reward_label(beta, config.intrinsic)}, E = {info.name} empowerment "
+                                 f"({config.reward_source}), seed {config.seed}",
+                     error_fields={"kind": "rl", "estimator": info.name, "plugin": info.plugin, "env": config.env,
+                                   "seed": config.seed, "preset": preset, "beta": beta,
+                                   "reward_source": config.reward_source, "intrinsic": config.intrinsic}) as staged:
+        metrics = _stages(config, info, preset, scene, task, beta, staged, time.perf_counter())
+    if config.leaderboard is not None:
+        from empbench.rl.leaderboard import write_result
 
-    recording = Recording(staging / "run.rrd", run_id=run_id,
-                          description=f"PPO on {config.env} ({task.name}) with intrinsic reward "
-                                      f"{reward_label(beta, config.intrinsic)}, E = {info.name} empowerment "
-                                      f"({config.reward_source}), seed {config.seed}")
-    started = time.perf_counter()
-    try:
-        metrics = _stages(config, info, preset, scene, task, beta, slug, run_id, staging, recording, started)
-        recording.close()
-        os.replace(staging, final)
-        if config.leaderboard is not None:
-            from empbench.rl.leaderboard import write_result
-
-            write_result(config.leaderboard, metrics)
-        return RLResult(final, metrics)
-    except BaseException as exc:
-        recording.log_text(f"run failed: {type(exc).__name__}: {exc}", level="ERROR")
-        recording.close()
-        atomic.write_json(staging / "error.json", {
-            "run_id": run_id, "kind": "rl", "estimator": info.name, "plugin": info.plugin, "env": config.env,
-            "seed": config.seed, "preset": preset, "beta": beta, "reward_source": config.reward_source,
-            "intrinsic": config.intrinsic, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
-            "command": config.command or sys.argv,
-        })
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(staging, final)
-        raise
+        write_result(config.leaderboard, metrics)
+    return RLResult(staged.dir, metrics)
 
 
-def _make_venv(scene: Any, settings: Any, seed: int):
+def make_venv(scene: Any, settings: Any, seed: int):
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -202,8 +155,8 @@ def _make_venv(scene: Any, settings: Any, seed: int):
     return venv
 
 
-def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, beta: float, slug: str, run_id: str,
-            staging: Path, recording: Any, started: float) -> dict[str, Any]:
+def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, beta: float, staged: runs.StagedRun,
+            started: float) -> dict[str, Any]:
     from stable_baselines3 import PPO
 
     from empbench.rl.callback import TrainingLog
@@ -211,6 +164,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     from empbench.rl.sources import landscape_max, landscape_on, make_source
     from empbench.rl.wrapper import EmpowermentReward
 
+    staging, recording = staged.dir, staged.recording
     seed_everything(config.seed)
     # 1. the estimator (fitted as in `empbench run`) and the reward source built on it
     estimator = info.build(scene, preset=preset, seed=config.seed)
@@ -242,7 +196,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     settings = dataclasses.replace(settings, **overrides)
     if settings.batch_size > settings.n_steps * settings.n_envs:
         settings = dataclasses.replace(settings, batch_size=settings.n_steps * settings.n_envs)
-    venv = EmpowermentReward(_make_venv(scene, settings, config.seed), source, beta=beta, scene=scene,
+    venv = EmpowermentReward(make_venv(scene, settings, config.seed), source, beta=beta, scene=scene,
                              offset=offset)
     model = PPO("MlpPolicy", venv, seed=config.seed, device="cpu", verbose=0, **settings.ppo_kwargs())
     every = max(1, config.steps // config.evals) if config.evals else 0
@@ -264,9 +218,9 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     log.add_point(env_steps, scores)
 
     metrics: dict[str, Any] = {
-        "run_id": run_id, "kind": "rl", "task": task.name, "estimator": info.name, "plugin": info.plugin,
+        "run_id": staged.run_id, "kind": "rl", "task": task.name, "estimator": info.name, "plugin": info.plugin,
         "observation": info.observation, "needs_simulator": info.needs_simulator, "env": config.env,
-        "env_slug": slug, "scene_hash": scene.content_hash, "seed": config.seed, "preset": preset,
+        "env_slug": env_slug(config.env), "scene_hash": scene.content_hash, "seed": config.seed, "preset": preset,
         "beta": beta, "beta_label": beta_label(beta), "reward_source": config.reward_source,
         "intrinsic": config.intrinsic, "empowerment_max": e_max, "empowerment_offset": offset,
         "units": "nats", "headline": list(task.headline),
@@ -284,9 +238,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
                  "reward_seconds": float(source.seconds), "eval_seconds": eval_seconds + log.eval_seconds,
                  "peak_rss_mb": peak_rss_mb()},
         "channel": scene.spec.as_dict(),
-        "provenance": {"command": config.command or sys.argv, "git_commit": git_commit(),
-                       "versions": package_versions(), "hardware": hardware(), "torch_threads": config.threads,
-                       "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")},
+        "provenance": provenance(config.command or sys.argv, torch_threads=config.threads),
     }
     metrics["cost"]["wall_seconds"] = time.perf_counter() - started
 

@@ -48,10 +48,7 @@ def sweep(**options: Any) -> None:
     Every cell is recorded in OUT/manifest.jsonl; a failed cell is recorded and the sweep goes on; Ctrl-C
     cancels cleanly and --resume continues. Exit status 1 when a cell failed, 130/143 when cancelled.
     """
-    from empbench.cli import _user_errors
-
-    code = _user_errors(_sweep)(**options)
-    sys.exit(code)
+    sys.exit(_sweep(**options))
 
 
 def _sweep(grid_file: Path | None, estimators: str | None, envs: str | None, seeds: str | None, preset: str | None,

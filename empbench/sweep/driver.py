@@ -32,7 +32,7 @@ from empbench.errors import EmpbenchError
 from empbench.sweep.engines import make_engine
 from empbench.sweep.grid import Cell, GridSpec, Resources
 from empbench.sweep.manifest import Manifest, cell_states, read_events
-from empbench.sweep.report import HEADLINE_METRIC, CellReport, Progress, summary_table
+from empbench.sweep.report import CellReport, Progress, primary_metric, summary_table
 from empbench.sweep.worker import FORWARDED_ENV
 
 DEFAULT_OUT = Path("empbench-sweep")
@@ -165,10 +165,12 @@ def _load_definition(config: SweepConfig, out: Path, events: list[dict[str, Any]
 
 def run_sweep(config: SweepConfig) -> SweepSummary:
     """Run (or resume) a sweep to the end, or until SIGINT / SIGTERM; see the module docstring."""
-    from empbench.leaderboard import HEADLINE, regenerate, result_path, write_result
-    from empbench.runner import git_commit, hardware, package_versions
+    from empbench.leaderboard import regenerate, write_result
+    from empbench.plugins import get_plugins
+    from empbench.runs import git_commit, hardware, package_versions, result_path
 
     started = time.monotonic()
+    primary = primary_metric()
     out = Path(config.out).resolve()
     manifest_path = out / "manifest.jsonl"
     events = read_events(manifest_path)
@@ -184,7 +186,7 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
         run_dir = Path(last["run_dir"]) if last and last.get("run_dir") else None
         if last and last["event"] == "done" and run_dir and (run_dir / "metrics.json").is_file():
             rows[cell.key] = CellReport(cell.key, "done", last.get("wall_seconds"),
-                                        (last.get("headline") or {}).get(HEADLINE_METRIC), str(run_dir),
+                                        (last.get("headline") or {}).get(primary), str(run_dir),
                                         earlier=True)
             if board is not None:
                 metrics = json.loads((run_dir / "metrics.json").read_text())
@@ -223,11 +225,11 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
             if outcome.get("status") == "done":
                 metrics = outcome["metrics"]
                 result = str(write_result(board, metrics)) if board is not None else None
-                headline = {k: metrics["metrics"].get(k) for k in HEADLINE}
+                headline = {m.name: metrics["metrics"].get(m.name) for m in get_plugins().headline()}
                 manifest.append("done", result=result, run_id=metrics.get("run_id"), headline=headline, **common)
                 progress.walls.append(float(outcome.get("wall_seconds") or 0.0))
                 rows[cell.key] = CellReport(cell.key, "done", outcome.get("wall_seconds"),
-                                            headline.get(HEADLINE_METRIC), run_dir)
+                                            headline.get(primary), run_dir)
             else:
                 error = outcome.get("error") or "unknown error"
                 manifest.append("failed", error=error, traceback=outcome.get("traceback"), **common)
@@ -276,7 +278,7 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
     if board is not None and any(r.status == "done" for r in rows.values()):
         try:
             tables = regenerate(board)
-        except ValueError as exc:
+        except EmpbenchError as exc:
             raise EmpbenchError(f"the sweep finished but the leaderboard tables could not be regenerated: {exc}") \
                 from exc
     return SweepSummary([rows[c.key] for c in cells], time.monotonic() - started, out, manifest_path, tables,

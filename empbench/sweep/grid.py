@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from empbench.errors import EmpbenchError
+from empbench.runs import cell_key
 
 _SEED_ITEM = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
 _MEMORY = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*([kmgt]i?b?|b)?\s*$", re.IGNORECASE)
@@ -155,7 +156,7 @@ def _split(text: str | Sequence[str] | None) -> list[str]:
 
 @dataclasses.dataclass(frozen=True)
 class Cell:
-    """One run of the grid. ``key`` is unique in a sweep and mirrors the leaderboard result path."""
+    """One run of the grid. ``key`` is unique in a sweep and names its leaderboard result file."""
 
     estimator: str
     env: str
@@ -164,9 +165,7 @@ class Cell:
 
     @property
     def key(self) -> str:
-        from empbench.runner import env_slug
-
-        return f"{env_slug(self.env)}/{self.estimator}/{self.preset}-seed{self.seed}"
+        return cell_key(self.env, self.estimator, self.preset, self.seed)
 
     @property
     def file_key(self) -> str:

@@ -28,7 +28,7 @@ class ManifestError(EmpbenchError):
 
 def now_utc() -> str:
     """The current UTC time, ISO 8601 to the millisecond."""
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds")
 
 
 def _complete_length(data: bytes) -> int:

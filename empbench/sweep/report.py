@@ -7,7 +7,12 @@ import sys
 import time
 from typing import IO, Any
 
-HEADLINE_METRIC = "spearman"
+
+def primary_metric() -> str:
+    """The metric a sweep's progress and summary show: the first registered one with a direction."""
+    from empbench.plugins import get_plugins
+
+    return get_plugins().headline(directed=True)[0].name
 
 
 def _duration(seconds: float | None) -> str:
@@ -82,7 +87,7 @@ class Progress:
 def summary_table(rows: list[CellReport], *, wall_seconds: float, extra: dict[str, Any] | None = None) -> str:
     """The end-of-sweep table: every cell with its status, wall time and headline metric, then the totals."""
     width = max([len("cell")] + [len(r.key) for r in rows])
-    lines = [f"{'cell':<{width}}  {'status':<9}  {'wall s':>8}  {HEADLINE_METRIC:>8}",
+    lines = [f"{'cell':<{width}}  {'status':<9}  {'wall s':>8}  {primary_metric():>8}",
              f"{'-' * width}  {'-' * 9}  {'-' * 8}  {'-' * 8}"]
     for r in rows:
         status = r.status + ("*" if r.earlier else "")

@@ -270,13 +270,10 @@ class LatentEstimator:
         if self.observation == "pixels":
             from empbench.envs import PixelRenderer
 
-            r = PixelRenderer(self.scene)
-            try:
+            with PixelRenderer(self.scene) as r:
                 px = r.render(raw_states)
-            finally:
-                r.close()
-            return self.evaluate(StateBatch(scene=self.scene, observation="pixels", _pixels=px), **kwargs)
-        return self.evaluate(StateBatch(scene=self.scene, observation="state", _states=np.asarray(raw_states)),
+            return self.evaluate(StateBatch.from_pixels(self.scene, px), **kwargs)
+        return self.evaluate(StateBatch.from_states(self.scene, np.asarray(raw_states)),
                              **kwargs)
 
     # -------------------------------------------------------------------------------------- diagnostics
@@ -304,12 +301,9 @@ class LatentEstimator:
         action_sequences = np.asarray(action_sequences, dtype=np.float64).reshape(-1, k, nu)
         m = len(action_sequences)
         finals = scene.rollout(np.repeat(start[None], m, 0), action_sequences)
-        r = PixelRenderer(scene)
-        try:
+        with PixelRenderer(scene) as r:
             px_start = r.render(start[None])
             px_true = r.render(finals)
-        finally:
-            r.close()
         self.model.eval()
         if self.observation == "pixels":
             x0 = self.model.prep(torch.from_numpy(px_start).to(self.device))
@@ -324,11 +318,8 @@ class LatentEstimator:
             pred_img = pred[:, -3:].permute(0, 2, 3, 1).cpu().numpy()
             true_img = x_true[:, -3:].permute(0, 2, 3, 1).cpu().numpy()
         else:  # decode to a state and render it
-            r = PixelRenderer(scene)
-            try:
+            with PixelRenderer(scene) as r:
                 pred_img = r.render(self.model.features.inverse(pred).double().cpu().numpy())[..., -3:] / 255.0
-            finally:
-                r.close()
             true_img = px_true[..., -3:] / 255.0
         fig, axes = plt.subplots(2, m + 1, figsize=(2.2 * (m + 1), 4.6), dpi=80)
         axes[0, 0].imshow(px_start[0, ..., -3:])

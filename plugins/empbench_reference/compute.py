@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import os
 import time
 
 import numpy as np
@@ -12,10 +13,12 @@ from tqdm.auto import tqdm
 import empbench
 from empbench.cache import ArrayCache, make_key
 from empbench.channel import gaussian_mixture_capacity
+from empbench.errors import EmpbenchError
 from empbench.estimator import FitContext, StateBatch
 from empbench.scene import Grid, Scene
 
 MAX_SEQUENCES = 1024  # default alphabet size cap per state
+MAX_ALPHABET = 16_384  # sequences per state at most: Blahut-Arimoto holds M x M matrices (2 GiB each at this M)
 ALGORITHM = "kt-ba-gh/3"  # bump when the computation changes: it is part of the cache key
 TOL = 1e-4
 QUADRATURE_NODES = 256  # Gauss-Hermite nodes per input for I(q): n per output dimension, n**d <= this
@@ -35,10 +38,31 @@ def default_levels(scene: Scene, cap: int = MAX_SEQUENCES) -> int:
     return 2
 
 
+def check_alphabet(scene: Scene, levels: int, chunk: int = 16) -> None:
+    """Refuse, before anything is allocated, an alphabet over :data:`MAX_ALPHABET` sequences per state or one whose
+    matrices for a chunk of states would not fit in the memory available now."""
+    n = scene.action_dim
+    m = levels**n
+    fit = max((lv for lv in range(2, levels) if lv**n <= MAX_ALPHABET), default=None)
+    fix = (f"pass --levels {fit} (or fewer)" if fit else
+           f"shorten the horizon: {scene.horizon} steps x {scene.nu} actuator(s) give 2^{n} sequences even at 2 "
+           "levels (--horizon, or empbench:horizon in the scene)")
+    if m > MAX_ALPHABET:
+        raise EmpbenchError(f"reference levels {levels}: {levels}^{n} = {m} action sequences per state, over the "
+                            f"limit of {MAX_ALPHABET}; {fix}")
+    need = 3 * min(chunk, 4) * m * m * 8  # distance, kernel and log-kernel matrices of a few states at once
+    avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    if need > avail:
+        raise EmpbenchError(f"reference levels {levels}: {m} action sequences per state need about "
+                            f"{need / 2**30:.1f} GiB, more than the {avail / 2**30:.1f} GiB of memory available; "
+                            + (f"pass --levels {levels - 1} (or fewer)" if levels > 2 else fix))
+
+
 def action_alphabet(scene: Scene, levels: int) -> np.ndarray:
     """Every k-step sequence over ``levels`` evenly spaced values per actuator: (levels**(k*nu), k, nu)."""
     if levels < 2:
         raise ValueError(f"levels must be >= 2, got {levels}")
+    check_alphabet(scene, levels)
     per_dim = [np.linspace(lo, hi, levels) for lo, hi in zip(scene.spec.action_low, scene.spec.action_high)]
     steps = list(itertools.product(*per_dim))  # one control step: levels**nu choices
     seqs = np.array(list(itertools.product(steps, repeat=scene.horizon)), dtype=np.float64)
@@ -198,6 +222,7 @@ class ReferenceEstimator:
         self.scene = scene
         base = default_levels(scene)
         self.levels = {"default": base, "coarse": 2, "fine": base + 1}[preset]
+        check_alphabet(scene, self.levels)  # at build time, before an estimator under test is fitted
         self.report: dict[str, float] = {"levels": self.levels}
 
     def fit(self, context: FitContext) -> None:
@@ -210,6 +235,10 @@ class ReferenceEstimator:
         self.report.update(sequences=land.sequences, reference_seconds=land.seconds, cached=float(land.cached),
                            eval_transitions=states * land.sequences * self.scene.horizon)
         return land
+
+    def refinement_report(self, *, progress: bool = True) -> str:
+        """:func:`refinement_report` at this estimator's levels."""
+        return refinement_report(self.scene, self.levels, progress=progress)
 
     def evaluate(self, batch: StateBatch) -> np.ndarray:
         return reference_landscape(self.scene, batch.states, levels=self.levels, progress=False).value

@@ -34,8 +34,8 @@ import numpy as np
 import torch
 
 from empbench.estimator import FitContext, NullRecorder, StateBatch
+from empbench.nn import StateFeatures
 from empbench.scene import Scene
-from empbench_latent.model import StateFeatures
 from empbench_variational.model import VariationalModel
 from empbench_variational.presets import Preset, get_preset
 from empbench_variational.sampler import ChannelSampler
@@ -222,7 +222,7 @@ class VariationalEstimator:
         """Fit the fixed embedding (``encoder="pca"``) to ``pca_frames`` frames of reset states, drawn by their own
         seeded sampler, once: a resumed model already carries it. Returns the fraction of the frames' variance kept
         (None when there is nothing to fit)."""
-        from empbench_latent.model import PCAEncoder
+        from empbench.nn import PCAEncoder
 
         enc = self.model.encoder
         if not isinstance(enc, PCAEncoder) or bool(enc.fitted):
@@ -242,7 +242,7 @@ class VariationalEstimator:
         self.model.eval()
         sampler = ChannelSampler(self.scene, min(n, self.preset.eval_chunk), windows_per_reset=1,
                                  pixels=self.observation == "pixels", seed=self.seed + 7919)
-        mc, am, ent = [], [], []
+        mc, am, _ent = [], [], []
         try:
             while sum(len(x) for x in mc) < n:
                 t = self._terms(sampler, train=False)
@@ -279,13 +279,10 @@ class VariationalEstimator:
         if self.observation == "pixels":
             from empbench.envs import PixelRenderer
 
-            r = PixelRenderer(self.scene)
-            try:
+            with PixelRenderer(self.scene) as r:
                 px = r.render(raw_states)
-            finally:
-                r.close()
-            return self.evaluate(StateBatch(scene=self.scene, observation="pixels", _pixels=px))
-        return self.evaluate(StateBatch(scene=self.scene, observation="state", _states=np.asarray(raw_states)))
+            return self.evaluate(StateBatch.from_pixels(self.scene, px))
+        return self.evaluate(StateBatch.from_states(self.scene, np.asarray(raw_states)))
 
     # -------------------------------------------------------------------------------------- checkpoints
     def _tensors(self, optimizer: bool) -> dict[str, torch.Tensor]:

@@ -7,8 +7,8 @@ holds by construction. omega and q are full-covariance Gaussians (mean and Chole
 full-covariance Gaussian is an autoregressive linear-Gaussian model over the k*nu components conditioned on
 the exact sampled values, never on an argmax: there is no autoregressive sampling step to get wrong.
 
-The pixel encoders are the latent estimator's (:class:`empbench_latent.model.PixelEncoder`, or the fixed
-:class:`empbench_latent.model.PCAEncoder` with ``encoder="pca"``), imported, not copied.
+The pixel encoders are the latent estimator's, shared through the core (:class:`empbench.nn.PixelEncoder`, or
+the fixed :class:`empbench.nn.PCAEncoder` with ``encoder="pca"``).
 """
 
 from __future__ import annotations
@@ -19,8 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from empbench_latent.model import PCAEncoder, PixelEncoder, StateFeatures, mlp
-from empbench_latent.presets import Preset as LatentPreset
+from empbench.nn import PCAEncoder, PixelEncoder, StateFeatures, mlp
 from empbench_variational.presets import Preset
 
 LOG_2PI = math.log(2 * math.pi)
@@ -102,13 +101,12 @@ class VariationalModel(nn.Module):
             h, w, c = obs_shape  # type: ignore[misc]
             if h != w:
                 raise ValueError(f"square frames expected, got {obs_shape}")
-            enc_p = LatentPreset(name=f"variational-{p.name}", pool=p.pool, conv=p.conv, d_z=p.d_z, blur=p.blur)
             if p.encoder == "cnn":
-                self.encoder: nn.Module = PixelEncoder(enc_p, c, h)
+                self.encoder: nn.Module = PixelEncoder(p, c, h)
                 # q is an inverse model: one CNN sees S and the difference S' - S stacked along the channels
-                self.end_encoder: nn.Module = PixelEncoder(enc_p, 2 * c, h)
+                self.end_encoder: nn.Module = PixelEncoder(p, 2 * c, h)
             elif p.encoder == "pca":
-                self.encoder = PCAEncoder(enc_p, c, h)
+                self.encoder = PCAEncoder(p, c, h)
                 # q sees the displacement of the fixed code, standardised, as the state variant sees the state's
                 self.end_encoder = mlp([p.d_z, *p.state_hidden, p.d_z])
                 self.register_buffer("end_scale", torch.ones(p.d_z))

@@ -30,20 +30,20 @@ def test_log_count_is_bounded_by_the_number_of_sequences(empbench_scene, empbenc
     est = ReachableEstimator(scene, preset="fast", seed=0)
     grid = scene.grid()
     states = grid.points[grid.mask.ravel()][:5]
-    values = est.evaluate(StateBatch(scene, "state", _states=states))
+    values = est.evaluate(StateBatch.from_states(scene, states))
     # at least one cell is reached, at most one per sequence
     assert np.all(values >= 0.0) and np.all(values <= np.log(PRESETS["fast"].sequences) + 1e-12)
     # coarser cells can only merge end points: the count never grows
     coarse = ReachableEstimator(scene, preset="fast", seed=0)
     coarse.cell *= 8
-    assert np.all(coarse.evaluate(StateBatch(scene, "state", _states=states)) <= values + 1e-12)
+    assert np.all(coarse.evaluate(StateBatch.from_states(scene, states)) <= values + 1e-12)
 
 
 def test_rejects_states_of_the_wrong_width(empbench_scene, empbench_env):
     scene = empbench_scene(empbench_env)
     est = ReachableEstimator(scene, preset="fast")
     with pytest.raises(ValueError, match="must have shape"):
-        est.evaluate(StateBatch(scene, "state", _states=np.zeros((2, scene.state_dim + 1))))
+        est.evaluate(StateBatch.from_states(scene, np.zeros((2, scene.state_dim + 1))))
 
 
 def test_ranks_states_like_the_reference(empbench_env, score):

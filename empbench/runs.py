@@ -1,0 +1,248 @@
+"""The life cycle of a run folder, shared by ``empbench run``, ``empbench rl`` and every sweep cell.
+
+A run stages into ``OUT/.<run-id>.partial`` and renames it to ``OUT/<run-id>`` when it is complete, so a run
+folder with a ``metrics.json`` is always a whole result; a run that fails still leaves ``OUT/<run-id>/error.json``
+(and whatever its recording had flushed). Run ids are unique across concurrent processes: the staging folder is
+claimed with an exclusive ``mkdir``, and a name already taken gets ``.2``, ``.3`` ... after its time stamp.
+
+Also here: the slugs that name run folders and leaderboard result files, where a result file goes, and the
+provenance every result records (a command anyone can rerun, the git commit, versions, hardware).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import itertools
+import json
+import os
+import platform
+import resource
+import subprocess
+import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from empbench import atomic
+from empbench.errors import EmpbenchError
+
+DEFAULT_OUT = Path("empbench-runs")
+SEED_LIMIT = 2**32 - 1  # numpy's legacy seeding, which stable-baselines3 and gymnasium use, stops here
+VERSION_PACKAGES = ("empbench", "numpy", "scipy", "torch", "mujoco", "gymnasium", "dm-control", "rerun-sdk",
+                    "pluggy", "stable-baselines3")
+
+
+def check_seed(seed: Any, flag: str = "--seed") -> None:
+    """A seed is a whole number in [0, SEED_LIMIT]; anything else is refused naming the flag."""
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed <= SEED_LIMIT:
+        raise EmpbenchError(f"{flag} must be a whole number from 0 to {SEED_LIMIT} (2**32 - 1), got {seed!r}; "
+                            "pass a smaller seed, e.g. 0")
+
+
+# ---------------------------------------------------------------------------------------------- slugs
+def env_slug(env: str) -> str:
+    """A file-system-safe name for an env (``dmc:pendulum-swingup`` -> ``dmc-pendulum-swingup``)."""
+    from empbench.scenes import is_path
+
+    if is_path(env):
+        return Path(env).stem
+    return "".join(c if c.isalnum() or c in "-_" else "-" for c in env)
+
+
+def beta_label(beta: float) -> str:
+    """``0``, ``1/800`` (when 1/beta is a whole number) or the number itself."""
+    if beta == 0:
+        return "0"
+    inv = 1.0 / beta
+    if abs(inv - round(inv)) < 1e-6 * inv and round(inv) > 1:
+        return f"1/{int(round(inv))}"
+    return f"{beta:g}"
+
+
+def intrinsic_slug(form: str) -> str:
+    """The file-name part of an intrinsic-reward form: empty for ``raw`` (older names stay valid), else ``-form``."""
+    return "" if form == "raw" else f"-{form}"
+
+
+def cell_key(env: str, estimator: str, preset: str, seed: int) -> str:
+    """``<env-slug>/<estimator>/<preset>-seed<N>``: a sweep cell and the accuracy result file it writes."""
+    return f"{env_slug(env)}/{estimator}/{preset}-seed{seed}"
+
+
+def result_path(root: Path, metrics: dict[str, Any]) -> Path:
+    """Where the leaderboard result file of a finished run goes under ``root`` (a leaderboards/ folder)."""
+    if metrics.get("kind") != "rl":
+        key = cell_key(metrics["env_slug"], metrics["estimator"], metrics["preset"], metrics["seed"])
+        return Path(root) / "results" / f"{key}.json"
+    name = (f"{metrics['reward_source']}-{metrics['preset']}{intrinsic_slug(metrics.get('intrinsic') or 'raw')}"
+            f"-beta{beta_label(metrics['beta']).replace('/', 'over')}-seed{metrics['seed']}")
+    return Path(root) / "results" / "rl" / metrics["env_slug"] / metrics["estimator"] / f"{name}.json"
+
+
+def read_result_files(paths: list[Path], what: str) -> list[dict[str, Any]]:
+    """The parsed JSON of each result file; an unreadable one raises naming it (``what`` says which kind)."""
+    results = []
+    for path in paths:
+        try:
+            results.append(json.loads(path.read_text()))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise EmpbenchError(f"{what} {path} is unreadable ({exc}); delete it or re-run that run") from exc
+    return results
+
+
+# ---------------------------------------------------------------------------------------------- provenance
+def rerunnable(command: list[str]) -> list[str]:
+    """A recorded command without what only one machine has: no ``--out`` (it changes no result) and a
+    ``--leaderboard`` folder by its name alone."""
+    out: list[str] = []
+    args = iter(command)
+    for arg in args:
+        flag, eq, value = arg.partition("=")
+        if flag in ("--out", "--leaderboard"):
+            value = value if eq else next(args, "")
+            out += ["--leaderboard", Path(value).name] if flag == "--leaderboard" else []
+            continue
+        out.append(arg)
+    return out
+
+
+def package_versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {}
+    for name in VERSION_PACKAGES + extra:
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:
+            out[name] = "not installed"
+    out["python"] = platform.python_version()
+    return out
+
+
+def git_commit() -> str | None:
+    src = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(["git", "-C", str(src), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5)
+        # result files written by runs (leaderboards/) do not make the code dirty
+        dirty = subprocess.run(["git", "-C", str(src), "status", "--porcelain", "--untracked-files=no", "--",
+                                ":/", ":(exclude,top)leaderboards"],
+                               capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if out.returncode != 0:
+        return None
+    return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
+def hardware() -> dict[str, Any]:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    gpu = None
+    try:
+        import torch
+
+        if torch.cuda.is_available():
+            gpu = torch.cuda.get_device_name(0)
+    except Exception:  # noqa: BLE001 - provenance only
+        pass
+    return {"cpu": cpu, "cpu_count": os.cpu_count(), "gpu": gpu, "platform": platform.platform()}
+
+
+def provenance(command: list[str], **extra: Any) -> dict[str, Any]:
+    """The provenance block of a result: the rerunnable command, git commit, versions, hardware, time."""
+    return {"command": rerunnable(command), "git_commit": git_commit(), "versions": package_versions(),
+            "hardware": hardware(), **extra, "created_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds")}
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process so far, MiB."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def seed_everything(seed: int) -> None:
+    """Seed numpy's global generator and torch (if installed) the way every run does."""
+    np.random.seed(seed % (2**32))
+    try:
+        import torch
+
+        torch.manual_seed(seed)
+    except ImportError:
+        pass
+
+
+def check_writable(folder: Path, flag: str) -> None:
+    """Create ``folder`` if needed and prove it writable, or raise naming the flag that chose it."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".probe-{os.getpid()}-{id(folder)}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise EmpbenchError(f"{flag} folder {str(folder)!r} is not writable ({exc.strerror}); pass {flag} with a "
+                            "folder you can write to") from exc
+
+
+# ---------------------------------------------------------------------------------------------- staging
+@dataclasses.dataclass
+class StagedRun:
+    """A run in progress: ``dir`` is the staging folder until the run ends, then the final one."""
+
+    run_id: str
+    dir: Path
+    recording: Any
+    stage: str = "setup"  # what the run is doing; error.json records it
+
+
+def _claim(out: Path, name: str) -> tuple[str, Path]:
+    """A run id no other process holds, and its staging folder, created exclusively."""
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S")
+    for n in itertools.count(1):
+        run_id = f"{stamp}{'' if n == 1 else f'.{n}'}-{name}"
+        staging = out / f".{run_id}.partial"
+        try:
+            staging.mkdir()
+        except FileExistsError:
+            continue
+        if not (out / run_id).exists():  # a finished run of the same name renamed its staging folder away
+            return run_id, staging
+        staging.rmdir()
+    raise AssertionError("unreachable")
+
+
+@contextmanager
+def staged(out: Path, name: str, *, description: str, error_fields: dict[str, Any],
+           command: list[str]) -> Iterator[StagedRun]:
+    """Stage a run folder ``OUT/<stamp>-<name>`` with a recording; rename it on success, else write error.json.
+
+    The body writes its files into ``run.dir``; after a clean exit ``run.dir`` is the final folder."""
+    from empbench.recording import Recording  # the only module that imports rerun
+
+    out = Path(out)
+    check_writable(out, "--out")
+    run_id, staging = _claim(out, name)
+    run = StagedRun(run_id, staging, Recording(staging / "run.rrd", run_id=run_id, description=description))
+    try:
+        yield run
+        run.recording.close()
+    except BaseException as exc:
+        run.recording.log_text(f"run failed: {type(exc).__name__}: {exc}", level="ERROR")
+        run.recording.close()
+        atomic.write_json(staging / "error.json", {
+            "run_id": run_id, **error_fields, "stage": run.stage, "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(), "command": command})
+        os.replace(staging, out / run_id)
+        run.dir = out / run_id
+        raise
+    os.replace(staging, out / run_id)
+    run.dir = out / run_id
