@@ -52,7 +52,7 @@ def write_json(path: str | os.PathLike[str], obj: Any) -> Path:
 
 def npz_bytes(**arrays: np.ndarray) -> bytes:
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]  # numpy's stub types allow_pickle here
     return buf.getvalue()
 
 

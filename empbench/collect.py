@@ -94,7 +94,7 @@ class Windows:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return tuple(self.states_t.shape[:2])  # type: ignore[return-value]
+        return (self.states_t.shape[0], self.states_t.shape[1])
 
     def index(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flat window indices -> (trajectory, start) index arrays."""
@@ -112,7 +112,7 @@ class Windows:
             "states_t": torch.from_numpy(np.ascontiguousarray(self.states_t[i, t])).to(device),
             "states_tk": torch.from_numpy(np.ascontiguousarray(self.states_tk[i, t])).to(device),
         }
-        if pixels and self.frames_t is not None:
+        if pixels and self.frames_t is not None and self.frames_tk is not None:
             out["frames_t"] = torch.from_numpy(self.frames_t[i, t]).to(device)
             out["frames_tk"] = torch.from_numpy(self.frames_tk[i, t]).to(device)
         return out

@@ -133,8 +133,9 @@ class EmpowermentEnv(gymnasium.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         mujoco.mj_resetData(self.scene.model, self._data)
-        mode = (options or {}).get("reset", self.reset_mode)
-        if "state" in (options or {}):
+        options = options or {}
+        mode = options.get("reset", self.reset_mode)
+        if "state" in options:
             start = np.asarray(options["state"], dtype=np.float64)
         elif mode == "start":
             start = self.scene.spec.start

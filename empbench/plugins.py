@@ -105,9 +105,10 @@ class PluginSystem:
         timeout = plugin_timeout()
         from empbench import __version__
 
-        sources = [(name, path, _import_builtin, "empbench", __version__) for name, path in DEFAULT_PLUGINS.items()]
+        sources: list[tuple[str, str, Callable[[str], Any], str | None, str | None]] = [
+            (name, path, _import_builtin, "empbench", __version__) for name, path in DEFAULT_PLUGINS.items()]
         if not builtins_only:
-            sources += [(ep.name, ep.value, lambda _, ep=ep: ep.load(), ep.dist.name if ep.dist else None,
+            sources += [(ep.name, ep.value, lambda _, ep=ep: ep.load(), ep.dist.name if ep.dist else None,  # type: ignore[misc]
                          ep.dist.version if ep.dist else None)
                         for ep in sorted(importlib.metadata.entry_points(group=GROUP), key=lambda e: e.name)
                         if ep.dist is None or ep.dist.name != "empbench"]

@@ -41,7 +41,7 @@ import warnings
 from collections.abc import Mapping
 from numbers import Real
 from types import TracebackType
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import rerun as rr
@@ -191,7 +191,7 @@ class Recording:
     def log_image(self, path: str, image: np.ndarray) -> None:
         """Log an image (uint8 HxWx3, HxWx4, HxWx1 or HxW; floats in [0, 1] are converted) at ``path``, static."""
         arr = _as_uint8_image(image)
-        color_model = "L" if arr.ndim == 2 else ("RGB" if arr.shape[2] == 3 else "RGBA")
+        color_model: Literal["L", "RGB", "RGBA"] = "L" if arr.ndim == 2 else ("RGB" if arr.shape[2] == 3 else "RGBA")
         self._stream().log(_entity(path), rr.Image(arr, color_model=color_model), static=True)
 
     # -- landscapes ----------------------------------------------------------------------------------

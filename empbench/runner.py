@@ -148,7 +148,7 @@ def check_output(result: Any, n: int, name: str, *, allow_nan: bool = False) -> 
 
 def reference_for(scene: Scene, grid: Grid, *, preset: str = "default", progress: bool = False):
     """The reference landscape (values with bounds) from the registered ``reference`` estimator."""
-    ref = get_plugins().estimator("reference").build(scene, preset=preset, seed=0)
+    ref: Any = get_plugins().estimator("reference").build(scene, preset=preset, seed=0)
     return ref, ref.landscape(grid, progress=progress)
 
 
@@ -183,9 +183,10 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
     runs.seed_everything(config.seed)
     staged.stage = "build"
     estimator = info.build(scene, preset=preset, seed=config.seed, device=config.device)
-    context = FitContext(scene=scene, seed=config.seed, device=config.device, work_dir=staging / "work",
+    work_dir = staging / "work"
+    context = FitContext(scene=scene, seed=config.seed, device=config.device, work_dir=work_dir,
                          recorder=recording, progress=config.progress)
-    context.work_dir.mkdir(parents=True, exist_ok=True)
+    work_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     staged.stage = "fit"
     with deadline(config.timeout, f"fit of estimator {info.name!r} on {config.env!r}"):

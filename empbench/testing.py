@@ -138,12 +138,12 @@ class _SpyBatch(StateBatch):
     reads: set[str]
 
     @property
-    def states(self) -> np.ndarray:  # type: ignore[override]
+    def states(self) -> np.ndarray:
         self.reads.add("states")
         return StateBatch.states.fget(self)  # type: ignore[attr-defined]
 
     @property
-    def pixels(self) -> np.ndarray:  # type: ignore[override]
+    def pixels(self) -> np.ndarray:
         self.reads.add("pixels")
         return StateBatch.pixels.fget(self)  # type: ignore[attr-defined]
 
@@ -265,7 +265,7 @@ def check_estimator(estimator: str | EstimatorInfo, env: Any = "pendulum", *, pr
             pixels = renderer.render(states)
     started = time.perf_counter()
     own_dir = work_dir is None
-    root = Path(tempfile.mkdtemp(prefix="empbench-check-")) if own_dir else Path(work_dir)
+    root = Path(tempfile.mkdtemp(prefix="empbench-check-") if work_dir is None else work_dir)
     try:
         results = _Checker(info, preset, seed, device, scene, states, pixels, rtol, atol, root).run()
     finally:

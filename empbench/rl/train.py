@@ -161,16 +161,17 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
 
     from empbench.rl.callback import TrainingLog
     from empbench.rl.evaluate import evaluate_policy
-    from empbench.rl.sources import landscape_max, landscape_on, make_source
+    from empbench.rl.sources import LookupSource, landscape_max, landscape_on, make_source
     from empbench.rl.wrapper import EmpowermentReward
 
     staging, recording = staged.dir, staged.recording
     seed_everything(config.seed)
     # 1. the estimator (fitted as in `empbench run`) and the reward source built on it
     estimator = info.build(scene, preset=preset, seed=config.seed)
-    context = FitContext(scene=scene, seed=config.seed, work_dir=staging / "work", recorder=recording,
+    work_dir = staging / "work"
+    context = FitContext(scene=scene, seed=config.seed, work_dir=work_dir, recorder=recording,
                          progress=config.progress)
-    context.work_dir.mkdir(parents=True, exist_ok=True)
+    work_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     estimator.fit(context)
     fit_seconds = time.perf_counter() - t0
@@ -180,14 +181,14 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     # E_max over the lookup grid: free for the lookup source, one grid evaluation for the direct one (penalty only)
     e_max = (landscape_max(source, estimator, info, scene, refine=config.lookup_refine, progress=config.progress)
              if config.reward_source == "lookup" or config.intrinsic == "penalty" else None)
-    offset = e_max if config.intrinsic == "penalty" else 0.0
+    offset = e_max if config.intrinsic == "penalty" and e_max is not None else 0.0
     source_seconds = time.perf_counter() - t0
-    if config.reward_source == "lookup":
+    if isinstance(source, LookupSource):
         land_grid, land_values = source.grid, source.raw.ravel()
     else:
         land_grid = scene.grid()
         land_values, _ = landscape_on(estimator, info, scene, land_grid, progress=config.progress)
-    shutil.rmtree(context.work_dir, ignore_errors=True)  # checkpoints of the estimator are not part of the result
+    shutil.rmtree(work_dir, ignore_errors=True)  # checkpoints of the estimator are not part of the result
 
     # 2. PPO on the wrapped vector env
     settings = task.ppo()

@@ -67,7 +67,7 @@ class EmpowermentReward(VecEnvWrapper):
         self.offset = float(offset)
         self.scene = scene
         self.obs_mode = obs
-        self._renderer = None
+        self._renderer: Any = None
         self._ep_int = np.zeros(self.num_envs)
         self._ep_emp = np.zeros(self.num_envs)
         self._ep_len = np.zeros(self.num_envs, dtype=int)
@@ -77,7 +77,7 @@ class EmpowermentReward(VecEnvWrapper):
         self._ep_int[:] = 0.0
         self._ep_emp[:] = 0.0
         self._ep_len[:] = 0
-        return self.venv.reset()
+        return self.venv.reset()  # type: ignore[return-value]  # a Box observation space: one array
 
     # ------------------------------------------------------------------------------------------ reached
     def reached_observations(self, obs: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]]) -> np.ndarray:

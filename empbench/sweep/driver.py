@@ -73,7 +73,7 @@ class SweepSummary:
 
     def table(self) -> str:
         """The printed summary table."""
-        extra = {"manifest": self.manifest}
+        extra: dict[str, Any] = {"manifest": self.manifest}
         if self.tables:
             extra["leaderboard tables"] = ", ".join(str(t) for t in self.tables)
         if self.cancelled_by:

@@ -103,7 +103,7 @@ def execute_packed(spec: dict[str, Any]) -> dict[str, Any]:
 
         node_id = ray.get_runtime_context().get_node_id()
         # the node's Ray session folder: a killed cell's leftovers stay with the instance, not in /tmp
-        root = Path(ray._private.worker._global_node.get_session_dir_path()) / "empbench-cells"
+        root = Path(ray._private.worker._global_node.get_session_dir_path()) / "empbench-cells"  # type: ignore[attr-defined]
         root.mkdir(parents=True, exist_ok=True)
     except Exception:  # noqa: BLE001 - provenance and tidiness only
         root = None

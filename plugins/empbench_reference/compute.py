@@ -177,10 +177,9 @@ def grid_reference(scene: Scene, grid: Grid | None = None, *, levels: int | None
                                       int(hit["sequences"]), 0, float(hit["seconds"]), cached=True)
     mask = grid.mask.ravel()
     part = reference_landscape(scene, grid.points[mask], levels=levels, progress=progress)
-    full = {name: np.full(mask.size, np.nan) for name in ("value", "lower", "upper")}
-    for name, arr in full.items():
-        arr[mask] = getattr(part, name)
-    land = dataclasses.replace(part, **full)
+    value, lower, upper = (np.full(mask.size, np.nan) for _ in range(3))
+    value[mask], lower[mask], upper[mask] = part.value, part.lower, part.upper
+    land = dataclasses.replace(part, value=value, lower=lower, upper=upper)
     cache.put(key, {"value": land.value, "lower": land.lower, "upper": land.upper,
                     "sequences": np.array(land.sequences), "seconds": np.array(land.seconds)},
               {"scene": scene.name, "levels": levels, "algorithm": ALGORITHM, "version": empbench.__version__})
