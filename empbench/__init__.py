@@ -11,14 +11,9 @@ GL_BACKEND = choose_gl_backend()  # must run before the first `import mujoco`
 
 from empbench.envs import register_gymnasium_envs  # noqa: E402
 from empbench.hookspecs import hookimpl  # noqa: E402
+from empbench.plugins import empbench_version  # noqa: E402
 
 register_gymnasium_envs()
-
-try:
-    from importlib.metadata import version as _version
-
-    __version__ = _version("empbench")
-except Exception:  # running from a source tree that is not installed
-    __version__ = "0+unknown"
+__version__ = empbench_version()
 
 __all__ = ["hookimpl", "__version__", "GL_BACKEND"]

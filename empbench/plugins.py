@@ -103,10 +103,8 @@ class PluginSystem:
         if builtins_only is None:
             builtins_only = os.environ.get(DISABLE_ENV, "").strip() not in ("", "0", "false", "no")
         timeout = plugin_timeout()
-        from empbench import __version__
-
         sources: list[tuple[str, str, Callable[[str], Any], str | None, str | None]] = [
-            (name, path, _import_builtin, "empbench", __version__) for name, path in DEFAULT_PLUGINS.items()]
+            (name, path, _import_builtin, "empbench", empbench_version()) for name, path in DEFAULT_PLUGINS.items()]
         if not builtins_only:
             sources += [(ep.name, ep.value, lambda _, ep=ep: ep.load(), ep.dist.name if ep.dist else None,  # type: ignore[misc]
                          ep.dist.version if ep.dist else None)
@@ -234,6 +232,14 @@ class PluginSystem:
     @property
     def failures(self) -> dict[str, PluginRecord]:
         return {k: r for k, r in self.records.items() if r.error}
+
+
+def empbench_version() -> str:
+    """empbench's installed version ("0+unknown" in a source tree that is not installed)."""
+    try:
+        return importlib.metadata.version("empbench")
+    except importlib.metadata.PackageNotFoundError:
+        return "0+unknown"
 
 
 def _import_builtin(path: str) -> ModuleType:
