@@ -102,3 +102,52 @@ def load_training_tensors(tensors: Mapping[str, Any], model: Any, optimizers: Ma
             opt.load_state_dict(full)
     if "torch_rng" in tensors:
         torch.set_rng_state(tensors["torch_rng"])
+
+
+class CheckpointMixin:
+    """``save_checkpoint`` / ``load_checkpoint`` for a torch estimator: safetensors only, identity metadata checked.
+
+    The class sets ``checkpoint_name``, ``checkpoint_format`` and ``arch_fields`` and has ``model``, ``preset``,
+    ``scene``, ``seed``, ``observation``, ``device`` and ``optimizer``; it may override :meth:`_optimizers` and
+    add state with :meth:`_extra_tensors` / :meth:`_load_extra`."""
+
+    checkpoint_name: str
+    checkpoint_format: str
+    arch_fields: tuple[str, ...]
+    model: Any
+    optimizer: Any
+    preset: Any
+    scene: Any
+    seed: int
+    observation: str
+    device: Any
+
+    def _optimizers(self) -> dict[str, Any]:
+        return {"opt": self.optimizer}
+
+    def _extra_tensors(self) -> dict[str, Any]:
+        return {}
+
+    def _load_extra(self, tensors: dict[str, Any], meta: dict[str, str], **options: Any) -> None:
+        pass
+
+    def save_checkpoint(self, path: str | Path, *, optimizer: bool = True, extra: dict[str, str] | None = None,
+                        tensors: dict[str, Any] | None = None) -> Path:
+        """Write the model (and optimizer) state atomically as safetensors (no pickle)."""
+        meta = identity_metadata(estimator=self.checkpoint_name, observation=self.observation, preset=self.preset,
+                                 scene=self.scene, seed=self.seed, format_version=self.checkpoint_format)
+        meta.update(extra or {})
+        out = training_tensors(self.model, self._optimizers() if optimizer else None)
+        out.update(self._extra_tensors())
+        out.update(tensors or {})
+        return write_tensors(path, out, meta)
+
+    def load_checkpoint(self, path: str | Path, *, optimizer: bool = False, **options: Any) -> dict[str, str]:
+        """Load a checkpoint written by :meth:`save_checkpoint` (safetensors only); returns its metadata."""
+        tensors, meta = read_tensors(path)
+        check_identity(path, meta, estimator=self.checkpoint_name, observation=self.observation,
+                       preset=self.preset, arch_fields=self.arch_fields)
+        load_training_tensors(tensors, self.model, self._optimizers() if optimizer else None, device=self.device)
+        self._load_extra(tensors, meta, **options)
+        self.model.eval()
+        return meta

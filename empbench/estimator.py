@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Protocol, Self, runtime_checkable
@@ -168,6 +168,27 @@ class EstimatorInfo:
 
     def build(self, scene: Scene, *, preset: str | None = None, seed: int = 0, device: str = "cpu") -> Estimator:
         return self.factory(scene, preset=self.resolve_preset(preset), seed=seed, device=device)
+
+
+def preset_named(presets: Mapping[str, Any], name: str, estimator: str, **overrides: Any) -> Any:
+    """``presets[name]`` with optional field overrides (a dataclass); an unknown name raises with suggestions."""
+    from empbench.errors import UnknownNameError
+
+    if name not in presets:
+        raise UnknownNameError(f"preset of estimator {estimator!r}", name, presets)
+    return dataclasses.replace(presets[name], **overrides) if overrides else presets[name]
+
+
+def evaluate_raw(estimator: Any, raw_states: np.ndarray, **options: Any) -> np.ndarray:
+    """Evaluate an estimator (with ``scene`` and ``observation`` members) at raw states, rendering frames first
+    for a pixel estimator; for development and diagnostics."""
+    scene = estimator.scene
+    if estimator.observation == "pixels":
+        from empbench.envs import PixelRenderer
+
+        with PixelRenderer(scene) as renderer:
+            return estimator.evaluate(StateBatch.from_pixels(scene, renderer.render(raw_states)), **options)
+    return estimator.evaluate(StateBatch.from_states(scene, raw_states), **options)
 
 
 @contextmanager

@@ -4,7 +4,7 @@ The built-in providers are named by import path in :data:`DEFAULT_PLUGINS` (as l
 source tree works without being installed; third-party plugins are entry points in the ``empbench`` group. Both
 go through the same hooks, one plugin at a time: a plugin that fails to import, fails pluggy's signature validation or
 raises inside a hook is recorded in :attr:`PluginSystem.failures` under its name, and the others still load.
-An import or hook that hangs is cut off after ``EMPBENCH_PLUGIN_TIMEOUT`` seconds (default 60; see
+A third-party import or any hook that hangs is cut off after ``EMPBENCH_PLUGIN_TIMEOUT`` seconds (default 60; see
 :mod:`empbench.deadline`) and recorded the same way.
 Set ``EMPBENCH_DISABLE_PLUGIN_AUTOLOAD=1`` to load only the built-ins.
 """
@@ -113,8 +113,8 @@ class PluginSystem:
         for name, path, load, dist, version in sources:
             if name in self.records:
                 continue
-            try:
-                with deadline(timeout, f"importing plugin {name!r} ({path})"):
+            try:  # the deadline guards against third-party imports that hang; the built-ins' own are only slow
+                with deadline(None if dist == "empbench" else timeout, f"importing plugin {name!r} ({path})"):
                     plugin = load(path)
             except BaseException as exc:  # noqa: BLE001 - a broken plugin must not break the others
                 if isinstance(exc, KeyboardInterrupt):
@@ -232,6 +232,30 @@ class PluginSystem:
     @property
     def failures(self) -> dict[str, PluginRecord]:
         return {k: r for k, r in self.records.items() if r.error}
+
+
+def deferred(path: str, **fixed: Any) -> Callable[..., Any]:
+    """A factory for ``module:Class`` that imports the module only when an estimator is built, so listing plugins
+    imports no torch: ``register("latent", deferred("empbench_latent.estimator:LatentEstimator", observation=...))``."""
+    module, _, name = path.partition(":")
+
+    def factory(scene: Any, **options: Any) -> Any:
+        return getattr(importlib.import_module(module), name)(scene, **fixed, **options)
+
+    factory.__name__ = f"{name}_factory"
+    return factory
+
+
+def lazy_exports(exports: dict[str, str]) -> Callable[[str], Any]:
+    """A module ``__getattr__`` that imports ``exports[name]`` (``module:attribute``) on first use."""
+
+    def getattr_(name: str) -> Any:
+        if name not in exports:
+            raise AttributeError(name)
+        module, _, attribute = exports[name].partition(":")
+        return getattr(importlib.import_module(module), attribute)
+
+    return getattr_
 
 
 def empbench_version() -> str:

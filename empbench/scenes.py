@@ -42,8 +42,11 @@ DMC_CHANNELS: dict[str, dict[str, object]] = {
 
 def builtin_xml_path(name: str) -> Path:
     """Path of a built-in MJCF shipped inside the package (``empbench/envs_xml`` in the wheel)."""
-    resource = importlib.resources.files("empbench.envs_xml").joinpath(f"{name}.xml")
-    return Path(str(resource))
+    try:
+        folder = importlib.resources.files("empbench.envs_xml")
+    except ModuleNotFoundError:  # a source tree that is not installed keeps its scenes at the top level
+        folder = Path(__file__).resolve().parent.parent / "envs_xml"
+    return Path(str(folder.joinpath(f"{name}.xml")))
 
 
 def _xml_loader(name: str) -> Callable[[], Scene]:

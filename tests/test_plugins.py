@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import types
@@ -143,3 +144,30 @@ def test_cli_lists_envs_estimators_and_suggests_names():
     assert out.returncode == 2 and "Did you mean 'pendulum'" in out.stderr
     out = _cli("--help")
     assert out.returncode == 0 and "empbench run analytic pendulum" in out.stdout
+
+
+def test_a_source_tree_works_without_being_installed(tmp_path):
+    """A copy of the source tree, on a path without site processing (so no editable install): the built-ins load by
+    import path from its plugins/ folder and the built-in scenes from its envs_xml/."""
+    import ast
+    import shutil
+    import site
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    for folder in ("empbench", "plugins", "envs_xml"):
+        shutil.copytree(root / folder, tmp_path / folder, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+    deps = site.getsitepackages()
+    for pth in (p for d in list(deps) for p in Path(d).glob("*.pth")):  # venvs chained by a plain-path .pth line
+        deps += [line for line in pth.read_text().splitlines() if line.startswith("/")]
+    code = ("import empbench; from empbench.plugins import get_plugins; from empbench.scenes import load_scene; "
+            "s = get_plugins(); print(empbench.__file__); print(sorted(s.estimators)); "
+            "print(load_scene('pendulum').name)")
+    out = subprocess.run([sys.executable, "-S", "-c", code], capture_output=True, text=True, timeout=600, cwd=tmp_path,
+                         env={**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *deps]),
+                              "EMPBENCH_DISABLE_PLUGIN_AUTOLOAD": "1"})
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0] == str(tmp_path / "empbench" / "__init__.py")
+    assert {"reference", "analytic", "latent", "variational"} <= set(ast.literal_eval(lines[1]))
+    assert lines[2] == "pendulum"

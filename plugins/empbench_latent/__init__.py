@@ -15,35 +15,20 @@ does not yet rank pendulum states), ``latent-state`` to ``cpu``.
 from __future__ import annotations
 
 import empbench
+from empbench.plugins import deferred, lazy_exports
 from empbench_latent.presets import DEFAULT_PRESETS, PRESETS
 
 __all__ = ["register_estimators", "LatentEstimator"]
-
-
-def __getattr__(name: str):  # lazy: importing the plugin for listing does not import torch
-    if name == "LatentEstimator":
-        from empbench_latent.estimator import LatentEstimator
-
-        return LatentEstimator
-    raise AttributeError(name)
-
-
-def _factory(observation: str):
-    def factory(scene, *, preset: str = DEFAULT_PRESETS[observation], seed: int = 0, device: str = "cpu"):
-        from empbench_latent.estimator import LatentEstimator
-
-        return LatentEstimator(scene, preset=preset, seed=seed, device=device, observation=observation)
-
-    factory.__name__ = f"latent_{observation}_factory"
-    return factory
+ESTIMATOR = "empbench_latent.estimator:LatentEstimator"
+__getattr__ = lazy_exports({"LatentEstimator": ESTIMATOR})  # listing the plugin imports no torch
 
 
 @empbench.hookimpl
 def register_estimators(register) -> None:
-    register("latent", _factory("pixels"), observation="pixels", needs_simulator=False, presets=tuple(PRESETS),
-             default_preset=DEFAULT_PRESETS["pixels"],
+    register("latent", deferred(ESTIMATOR, observation="pixels"), observation="pixels", needs_simulator=False,
+             presets=tuple(PRESETS), default_preset=DEFAULT_PRESETS["pixels"],
              description="latent water-filling from pixels (Zhao, Tiomkin & Abbeel 2019): CNN or PCA z, "
                          "linear-in-action latent dynamics A(z) b, Gaussian channel capacity of A(z), nats")
-    register("latent-state", _factory("state"), observation="state", needs_simulator=False, presets=tuple(PRESETS),
-             default_preset=DEFAULT_PRESETS["state"],
+    register("latent-state", deferred(ESTIMATOR, observation="state"), observation="state", needs_simulator=False,
+             presets=tuple(PRESETS), default_preset=DEFAULT_PRESETS["state"],
              description="latent water-filling from the raw state (MLP encoder), same model and loss as 'latent'")

@@ -13,7 +13,8 @@ import numpy as np
 import torch
 
 from empbench.channel import gaussian_capacity
-from empbench.estimator import FitContext, NullRecorder, StateBatch
+from empbench.checkpoints import CheckpointMixin
+from empbench.estimator import FitContext, NullRecorder, StateBatch, evaluate_raw
 from empbench.scene import Scene
 from empbench_latent.model import LatentModel, StateFeatures
 from empbench_latent.presets import DEFAULT_PRESETS, Preset, get_preset
@@ -28,13 +29,15 @@ ARCH_FIELDS = ("pool", "conv", "seed_conv", "d_z", "d_b", "act_enc", "act_dec", 
 torch.set_flush_denormal(True)  # denormals slowed CPU training 3x (GUIDE section 4)
 
 
-class LatentEstimator:
+class LatentEstimator(CheckpointMixin):
     """Latent empowerment: E(s) = Gaussian water-filling capacity of the learned A(z(s)) (nats).
 
     ``observation`` "pixels" (default, the seed) or "state"; ``preset`` defaults to that observation's entry in
     :data:`~empbench_latent.presets.DEFAULT_PRESETS`. After :meth:`fit`, :attr:`report` holds held-out
     prediction errors and training statistics (for metrics.json).
     """
+
+    checkpoint_name, checkpoint_format, arch_fields = "latent", FORMAT_VERSION, ARCH_FIELDS
 
     def __init__(self, scene: Scene, *, preset: str | Preset | None = None, seed: int = 0, device: str = "cpu",
                  observation: str = "pixels", **overrides: Any) -> None:
@@ -265,16 +268,9 @@ class LatentEstimator:
     def evaluate_states(self, raw_states: np.ndarray, **kwargs: Any) -> np.ndarray:
         """Convenience for development: render (if pixels) and evaluate raw states.
 
-        (Not called ``landscape``: the runner treats an estimator with a ``landscape`` attribute as one that scores
-        itself from its own grid landscape, as the reference does.)"""
-        if self.observation == "pixels":
-            from empbench.envs import PixelRenderer
-
-            with PixelRenderer(self.scene) as r:
-                px = r.render(raw_states)
-            return self.evaluate(StateBatch.from_pixels(self.scene, px), **kwargs)
-        return self.evaluate(StateBatch.from_states(self.scene, np.asarray(raw_states)),
-                             **kwargs)
+        (Not called ``landscape``: that name is the optional member of :class:`empbench.estimator.ScoresItself`, which
+        the runner treats as an estimator scoring itself from its own grid landscape.)"""
+        return evaluate_raw(self, raw_states, **kwargs)
 
     # -------------------------------------------------------------------------------------- diagnostics
     @torch.no_grad()
@@ -350,40 +346,8 @@ class LatentEstimator:
         return img
 
     # -------------------------------------------------------------------------------------- checkpoints
-    def _tensors(self, optimizer: bool) -> dict[str, torch.Tensor]:
-        from empbench.checkpoints import training_tensors
-
-        return training_tensors(self.model, {"opt": self.optimizer} if optimizer else None)
-
-    def _metadata(self) -> dict[str, str]:
-        from empbench.checkpoints import identity_metadata
-
-        return identity_metadata(estimator="latent", observation=self.observation, preset=self.preset,
-                                 scene=self.scene, seed=self.seed, format_version=FORMAT_VERSION)
-
-    def save_checkpoint(self, path: str | Path, *, optimizer: bool = True, extra: dict[str, str] | None = None
-                        ) -> Path:
-        """Write model (and optimizer) state atomically as safetensors (no pickle)."""
-        from empbench.checkpoints import write_tensors
-
-        meta = self._metadata()
-        meta.update(extra or {})
-        return write_tensors(path, self._tensors(optimizer), meta)
-
     def _save_training(self, path: Path, rng: np.random.Generator, seconds: float) -> None:
         self.save_checkpoint(path, extra={"numpy_rng": json.dumps(rng.bit_generator.state),
                                           "train_seconds": repr(seconds),
                                           "loss_history": json.dumps(self.loss_history)})
-
-    def load_checkpoint(self, path: str | Path, *, optimizer: bool = False) -> dict[str, str]:
-        """Load a checkpoint written by :meth:`save_checkpoint` (safetensors only). Returns its metadata."""
-        from empbench.checkpoints import check_identity, load_training_tensors, read_tensors
-
-        tensors, meta = read_tensors(path)
-        check_identity(path, meta, estimator="latent", observation=self.observation, preset=self.preset,
-                       arch_fields=ARCH_FIELDS)
-        load_training_tensors(tensors, self.model, {"opt": self.optimizer} if optimizer else None,
-                              device=self.device)
-        self.model.eval()
-        return meta
 

@@ -61,6 +61,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from empbench.estimator import preset_named
+
 
 @dataclasses.dataclass(frozen=True)
 class Preset:
@@ -137,8 +139,5 @@ DEFAULT_PRESETS: dict[str, str] = {"pixels": "cpu-pca", "state": "cpu"}
 
 
 def get_preset(name: str, **overrides: object) -> Preset:
-    from empbench.errors import UnknownNameError
-
-    if name not in PRESETS:
-        raise UnknownNameError("preset of estimator 'latent'", name, PRESETS)
-    return dataclasses.replace(PRESETS[name], **overrides) if overrides else PRESETS[name]
+    """The named preset with optional field overrides; an unknown name raises with suggestions."""
+    return preset_named(PRESETS, name, "latent", **overrides)

@@ -17,37 +17,22 @@ Presets: ``cpu`` (default) and ``tiny`` (:mod:`empbench_variational.presets`).
 from __future__ import annotations
 
 import empbench
+from empbench.plugins import deferred, lazy_exports
 from empbench_variational.presets import DEFAULT_PRESET, PRESETS
 
 __all__ = ["register_estimators", "VariationalEstimator"]
-
-
-def __getattr__(name: str):  # lazy: importing the plugin for listing does not import torch
-    if name == "VariationalEstimator":
-        from empbench_variational.estimator import VariationalEstimator
-
-        return VariationalEstimator
-    raise AttributeError(name)
-
-
-def _factory(observation: str):
-    def factory(scene, *, preset: str = DEFAULT_PRESET, seed: int = 0, device: str = "cpu"):
-        from empbench_variational.estimator import VariationalEstimator
-
-        return VariationalEstimator(scene, preset=preset, seed=seed, device=device, observation=observation)
-
-    factory.__name__ = f"variational_{observation}_factory"
-    return factory
+ESTIMATOR = "empbench_variational.estimator:VariationalEstimator"
+__getattr__ = lazy_exports({"VariationalEstimator": ESTIMATOR})  # listing the plugin imports no torch
 
 
 @empbench.hookimpl
 def register_estimators(register) -> None:
     """Register ``variational`` (pixels) and ``variational-state`` (state)."""
-    register("variational", _factory("pixels"), observation="pixels", needs_simulator=False,
+    register("variational", deferred(ESTIMATOR, observation="pixels"), observation="pixels", needs_simulator=False,
              presets=tuple(PRESETS), default_preset=DEFAULT_PRESET,
              description="variational lower bound from pixels (Mohamed & Rezende 2015): H(omega) + E log q, "
                          "source and planning networks trained on sampled sequences; amortised critic at "
                          "evaluation, nats")
-    register("variational-state", _factory("state"), observation="state", needs_simulator=False,
+    register("variational-state", deferred(ESTIMATOR, observation="state"), observation="state", needs_simulator=False,
              presets=tuple(PRESETS), default_preset=DEFAULT_PRESET,
              description="variational lower bound from the raw state (MLP encoders), same bound as 'variational'")

@@ -33,7 +33,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from empbench.estimator import FitContext, NullRecorder, StateBatch
+from empbench.checkpoints import CheckpointMixin
+from empbench.estimator import FitContext, NullRecorder, StateBatch, evaluate_raw
 from empbench.nn import StateFeatures
 from empbench.scene import Scene
 from empbench_variational.model import VariationalModel
@@ -47,13 +48,15 @@ ARCH_FIELDS = ("pool", "conv", "d_z", "state_hidden", "hidden", "encoder", "blur
 torch.set_flush_denormal(True)  # denormals slow CPU training (GUIDE section 4)
 
 
-class VariationalEstimator:
+class VariationalEstimator(CheckpointMixin):
     """Variational empowerment: E(s) = max(0, H(omega(.|s)) + c(s)) in nats (see module docstring).
 
     ``observation`` "pixels" (default) or "state". After :meth:`fit`, :attr:`report` holds the held-out bound
     and training statistics (for metrics.json), :attr:`loss_history` the negative bound per step and
     :attr:`term_history` the (entropy, E log q) pair per step.
     """
+
+    checkpoint_name, checkpoint_format, arch_fields = "variational", FORMAT_VERSION, ARCH_FIELDS
 
     def __init__(self, scene: Scene, *, preset: str | Preset = "cpu", seed: int = 0, device: str = "cpu",
                  observation: str = "pixels", **overrides: Any) -> None:
@@ -276,60 +279,27 @@ class VariationalEstimator:
 
     def evaluate_states(self, raw_states: np.ndarray) -> np.ndarray:
         """Convenience for development: render (if pixels) and evaluate raw states."""
-        if self.observation == "pixels":
-            from empbench.envs import PixelRenderer
-
-            with PixelRenderer(self.scene) as r:
-                px = r.render(raw_states)
-            return self.evaluate(StateBatch.from_pixels(self.scene, px))
-        return self.evaluate(StateBatch.from_states(self.scene, np.asarray(raw_states)))
+        return evaluate_raw(self, raw_states)
 
     # -------------------------------------------------------------------------------------- checkpoints
-    def _tensors(self, optimizer: bool) -> dict[str, torch.Tensor]:
-        from empbench.checkpoints import training_tensors
-
-        t = training_tensors(self.model, self._optimizers() if optimizer else None)
-        t["generator"] = self.generator.get_state()
-        return t
-
     def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {"opt": self.optimizer, "opt_omega": self.omega_optimizer}
 
-    def _metadata(self) -> dict[str, str]:
-        from empbench.checkpoints import identity_metadata
-
-        return identity_metadata(estimator="variational", observation=self.observation, preset=self.preset,
-                                 scene=self.scene, seed=self.seed, format_version=FORMAT_VERSION)
-
-    def save_checkpoint(self, path: str | Path, *, optimizer: bool = True, extra: dict[str, str] | None = None,
-                        arrays: dict[str, np.ndarray] | None = None) -> Path:
-        """Write the networks (and optimizer state) atomically as safetensors (no pickle)."""
-        from empbench.checkpoints import write_tensors
-
-        meta = self._metadata()
-        meta.update(extra or {})
-        tensors = self._tensors(optimizer)
-        for k, v in (arrays or {}).items():
-            tensors[f"sampler/{k}"] = torch.from_numpy(np.ascontiguousarray(v))
-        return write_tensors(path, tensors, meta)
+    def _extra_tensors(self) -> dict[str, torch.Tensor]:
+        return {"generator": self.generator.get_state()}
 
     def _save_training(self, path: Path, sampler: ChannelSampler, seconds: float) -> None:
         arrays, smeta = sampler.state_dict()
         extra = {f"sampler_{k}": v for k, v in smeta.items()}
         extra.update(train_seconds=repr(seconds), loss_history=json.dumps(self.loss_history),
                      term_history=json.dumps(self.term_history))
-        self.save_checkpoint(path, extra=extra, arrays=arrays)
+        self.save_checkpoint(path, extra=extra, tensors={f"sampler/{k}": torch.from_numpy(np.ascontiguousarray(v))
+                                                         for k, v in arrays.items()})
 
-    def load_checkpoint(self, path: str | Path, *, optimizer: bool = False,
-                        sampler: ChannelSampler | None = None) -> dict[str, str]:
-        """Load a checkpoint written by :meth:`save_checkpoint` (safetensors only); with ``sampler`` (and a
-        training checkpoint) also the envs' states and random stream, so training resumes exactly."""
-        from empbench.checkpoints import check_identity, load_training_tensors, read_tensors
-
-        tensors, meta = read_tensors(path)
-        check_identity(path, meta, estimator="variational", observation=self.observation, preset=self.preset,
-                       arch_fields=ARCH_FIELDS)
-        load_training_tensors(tensors, self.model, self._optimizers() if optimizer else None, device=self.device)
+    def _load_extra(self, tensors: dict[str, Any], meta: dict[str, str], *,
+                    sampler: ChannelSampler | None = None) -> None:
+        """The generator; with ``sampler`` (and a training checkpoint) also the envs' states and random stream, so
+        training resumes exactly."""
         if "generator" in tensors:
             self.generator.set_state(tensors["generator"])
         if sampler is not None and "sampler_rng" in meta:
@@ -338,5 +308,3 @@ class VariationalEstimator:
                                              if k.startswith("sampler_")})
             self.loss_history = json.loads(meta.get("loss_history", "[]"))
             self.term_history = [tuple(x) for x in json.loads(meta.get("term_history", "[]"))]
-        self.model.eval()
-        return meta

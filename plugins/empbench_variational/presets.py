@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from empbench.estimator import preset_named
+
 
 @dataclasses.dataclass(frozen=True)
 class Preset:
@@ -76,8 +78,4 @@ DEFAULT_PRESET = "cpu"
 
 def get_preset(name: str, **overrides: object) -> Preset:
     """The named preset with optional field overrides; an unknown name raises with suggestions."""
-    from empbench.errors import UnknownNameError
-
-    if name not in PRESETS:
-        raise UnknownNameError("preset of estimator 'variational'", name, PRESETS)
-    return dataclasses.replace(PRESETS[name], **overrides) if overrides else PRESETS[name]
+    return preset_named(PRESETS, name, "variational", **overrides)
