@@ -584,3 +584,34 @@ def test_public_names() -> None:
     )
     for name in channel.__all__:
         assert getattr(channel, name).__doc__
+
+
+def _one_over_sigma_capacity(a: np.ndarray, power: float) -> float:
+    """The water-filling of the authors' follow-up code (PhilipZRH/latent-gce), written out as a foil: noise
+    levels 1/sigma_i and gains sigma_i, where the Gaussian channel needs 1/sigma_i^2 and sigma_i^2 (unit noise)."""
+    sigma = np.linalg.svd(a, compute_uv=False)
+    sigma = sigma[sigma > 1e-12]
+    levels = np.sort(1.0 / sigma)
+    for m in range(len(levels), 0, -1):  # the active set: the m lowest noise levels under the water level
+        nu = (power + levels[:m].sum()) / m
+        if nu > levels[m - 1]:
+            break
+    p = np.maximum(nu - 1.0 / sigma, 0.0)
+    return float(0.5 * np.log1p(sigma * p).sum())
+
+
+@pytest.mark.parametrize("gain", [0.3, 2.0, 5.0])
+@pytest.mark.parametrize("power", [0.5, 1.0, 8.0])
+def test_one_over_sigma_water_filling_is_caught(gain: float, power: float) -> None:
+    """The follow-up code's 1/sigma mistake gives another number for any gain but 1, and our maths does not make it:
+    for A = g I_n with unit noise the capacity is (n/2) ln(1 + g^2 P / n), and for the kinematic ball ln(1 + kP/2)."""
+    n = 3
+    a = gain * np.eye(n)
+    truth = 0.5 * n * np.log1p(gain ** 2 * power / n)
+    assert gaussian_capacity(a, power, 1.0) == pytest.approx(truth, rel=1e-12)
+    wrong = _one_over_sigma_capacity(a, power)
+    assert wrong == pytest.approx(0.5 * n * np.log1p(gain * power / n), rel=1e-12)  # the foil is what it claims
+    assert abs(wrong - truth) > 1e-2
+    ball = np.hstack([np.eye(2)] * 4)  # unit singular values sqrt(k) = 2: the mistake shows here too
+    assert gaussian_capacity(ball, power, 1.0) == pytest.approx(np.log1p(4 * power / 2), rel=1e-12)
+    assert abs(_one_over_sigma_capacity(ball, power) - np.log1p(4 * power / 2)) > 1e-2

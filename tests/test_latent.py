@@ -255,3 +255,91 @@ def test_bad_encoder_and_action_code_are_named(pendulum):
         LatentEstimator(pendulum, preset="tiny", action_code="fourier")
     with pytest.raises(ValueError, match="lr_schedule"):
         LatentEstimator(pendulum, preset="tiny", lr_schedule="warmup")
+
+
+# ----------------------------------------------------------------------------------- the `learned` preset's terms
+def test_isometry_penalty_is_zero_for_an_isometric_map_and_not_otherwise():
+    from empbench_latent.model import ISO_STEP, isometry_penalty
+
+    g = torch.Generator().manual_seed(0)
+    q, _ = torch.linalg.qr(torch.randn(40, 6, generator=g, dtype=torch.float64))  # orthonormal columns
+    z = torch.randn(64, 6, generator=g, dtype=torch.float64)
+    v = torch.randn(64, 6, generator=g, dtype=torch.float64)
+    v = v / v.norm(dim=1, keepdim=True)
+    for c in (1.0, 0.25, 9.0):
+        iso = lambda x: x @ (c ** 0.5 * q).T  # noqa: E731  J^T J = c I
+        assert float(isometry_penalty(iso(z), iso(z + ISO_STEP * v), c)) < 1e-20
+        doubled = lambda x: 2 * iso(x)  # noqa: E731  J^T J = 4c I: (4c - c)^2 / c^2 = 9 along every direction
+        assert float(isometry_penalty(doubled(z), doubled(z + ISO_STEP * v), c)) == pytest.approx(9.0, rel=1e-9)
+    squash = torch.diag(torch.tensor([1.0, 1.0, 1.0, 1.0, 1.0, 0.1], dtype=torch.float64))
+    aniso = lambda x: x @ squash @ q.T  # noqa: E731  one direction shrunk: not an isometry
+    assert float(isometry_penalty(aniso(z), aniso(z + ISO_STEP * v), 1.0)) > 1e-3
+
+
+def test_isometry_term_decreases_when_trained(pendulum):
+    torch.manual_seed(0)
+    est = LatentEstimator(pendulum, preset="tiny", iso_weight=1.0)
+    model = est.model
+    z = torch.randn(256, model.d_z)
+    opt = torch.optim.Adam(model.decoder.parameters(), lr=3e-3)
+
+    def penalty() -> float:
+        torch.manual_seed(1)  # the same probe directions before and after
+        with torch.no_grad():
+            return float(model.isometry_loss(z))
+
+    before = penalty()
+    for _ in range(60):
+        opt.zero_grad()
+        model.isometry_loss(z).backward()
+        opt.step()
+    assert penalty() < 0.5 * before
+
+
+def test_learned_preset_terms_and_staged_training(pendulum, grid_pixels):
+    """The `learned` form at tiny sizes: the isometry term is in the loss, z's norm regulariser is not, and after
+    ``joint_steps`` the encoder and decoder are frozen while the A-network keeps training on their codes."""
+    rec = ListRecorder()
+    snapshots = {}
+    est = LatentEstimator(pendulum, preset="tiny", iso_weight=10.0, reg_z=False, joint_steps=10, blur=1.0,
+                          action_code="identity")
+    enc = lambda: torch.cat([p.detach().flatten().clone() for p in est.model.encoder.parameters()])  # noqa: E731
+    a_net = lambda: torch.cat([p.detach().flatten().clone() for p in est.model.a_net.parameters()])  # noqa: E731
+    est.on_step = lambda step: snapshots.setdefault(step, (enc(), a_net()))
+    ctx = FitContext(scene=pendulum, seed=0, progress=False, recorder=rec)
+    est.fit(ctx)
+    steps = PRESETS["tiny"].steps
+    assert len(est.loss_history) == steps and set(snapshots) == set(range(1, steps + 1))
+    assert not torch.equal(snapshots[1][0], snapshots[10][0])            # trained end to end first
+    assert torch.equal(snapshots[10][0], snapshots[steps][0])            # then frozen
+    assert not torch.equal(snapshots[10][1], snapshots[steps][1])        # while the A-network goes on
+    joint = [vals for step, prefix, vals in rec.scalars if step <= 10 and "latent/iso" in vals]
+    assert joint and all(np.isfinite(v["latent/iso"]) for v in joint)
+    for vals in joint:  # the loss has the isometry term and no reg_z
+        total = (100 * vals["latent/obs"] + 10 * vals["latent/act"] + vals["latent/lat"] + 100 * vals["latent/org"]
+                 + vals["latent/reg_b"] + 10.0 * vals["latent/iso"])
+        assert vals["latent/loss"] == pytest.approx(total, rel=1e-5)
+    values = est.evaluate(pixel_batch(pendulum, grid_pixels))
+    assert values.shape == (49,) and np.all(np.isfinite(values)) and np.all(values >= 0)
+
+
+def test_joint_steps_beyond_the_budget_is_refused(pendulum):
+    with pytest.raises(ValueError, match="joint_steps"):
+        LatentEstimator(pendulum, preset="tiny", joint_steps=10_000)
+
+
+def test_pca_init_starts_at_the_fixed_embedding_as_an_isometry(pendulum, grid_pixels):
+    """encoder="pca-init" starts exactly where the fixed PCA embedding is (codes and reconstructions), and its
+    decoder starts as an isometry with c = scale^2, so the isometry term starts at zero; training then moves it."""
+    learned = LatentEstimator(pendulum, preset="tiny", encoder="pca-init", d_z=4, iso_weight=1.0)
+    fixed = LatentEstimator(pendulum, preset="tiny", encoder="pca", d_z=4)
+    frames = torch.from_numpy(grid_pixels)
+    x = learned.model.prep(frames)
+    assert learned.model.encoder.fit(x, learned.model.decoder) == pytest.approx(fixed.model.encoder.fit(x), rel=1e-9)
+    with torch.no_grad():
+        z = learned.model.encode(x)
+        torch.testing.assert_close(z, fixed.model.encode(x), rtol=1e-4, atol=1e-4)
+        torch.testing.assert_close(learned.model.decode(z), fixed.model.decode(z), rtol=1e-4, atol=1e-5)
+        assert learned.model.iso_target() == pytest.approx(float(fixed.model.encoder.scale) ** 2)
+        assert float(learned.model.isometry_loss(z)) < 1e-6
+    assert sum(t.numel() for t in learned.model.encoder.parameters()) > 0  # learned, not fixed

@@ -247,3 +247,25 @@ def test_a_failed_run_leaves_error_json(tmp_path, monkeypatch, data_dir):
     err = json.loads((run_dir / "error.json").read_text())
     assert "reward source exploded" in err["error"] and err["kind"] == "rl"
     assert not (run_dir / "metrics.json").exists()
+
+
+def test_estimator_from_reuses_a_fitted_run_instead_of_training_again(tmp_path, data_dir):
+    """`--estimator-from RUN` resumes the estimator from that run's checkpoint: the reward landscape on the run's
+    own grid is the run's landscape, bit for bit; a run of another seed or estimator is refused by name."""
+    from empbench.errors import EmpbenchError
+    from empbench.runner import RunConfig, run
+
+    env = str(data_dir / "pendulum_9x9.xml")
+    fitted = run(RunConfig(estimator="latent-state", env=env, preset="tiny", seed=2, out=tmp_path / "runs",
+                           progress=False))
+    cfg = dict(estimator="latent-state", env=env, preset="tiny", beta=1.0, steps=256, seed=2, n_envs=1, n_steps=128,
+               batch_size=128, eval_episodes=1, evals=0, lookup_refine=1, out=tmp_path / "rl", progress=False)
+    reused = train(RLConfig(**cfg, estimator_from=fitted.run_dir))
+    with np.load(fitted.run_dir / "landscape.npz") as ran, np.load(reused.run_dir / "trajectories.npz") as rl:
+        assert np.array_equal(np.nan_to_num(ran["estimate"]), np.nan_to_num(rl["landscape"]))
+    assert reused.metrics["provenance"]["estimator_from"] == str(fitted.run_dir)
+    assert reused.metrics["cost"]["fit_seconds"] < fitted.metrics["cost"]["fit_seconds"]
+    with pytest.raises(EmpbenchError, match="seed is 2, this one's 3"):
+        train(RLConfig(**{**cfg, "seed": 3}, estimator_from=fitted.run_dir))
+    with pytest.raises(EmpbenchError, match="not a finished `empbench run` folder"):
+        train(RLConfig(**cfg, estimator_from=tmp_path))

@@ -48,6 +48,9 @@ def _beta(value: str | None) -> float | None:
 @click.option("--gamma", type=float, default=None, help="PPO discount (default: the task's).")
 @click.option("--n-envs", type=int, default=None, help="Parallel envs (default: the task's).")
 @click.option("--threads", type=int, default=1, show_default=True, help="torch threads.")
+@click.option("--estimator-from", type=click.Path(path_type=Path), default=None,
+              help="Reuse the estimator fitted by this finished `empbench run` folder (same estimator, env, preset "
+                   "and seed): it resumes from that run's checkpoint instead of training again.")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("empbench-runs"), show_default=True,
               help="Folder that receives the run folder <run-id>/.")
 @click.option("--leaderboard", type=click.Path(path_type=Path), default=None,
@@ -55,7 +58,8 @@ def _beta(value: str | None) -> float | None:
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, preset: str | None, reward_source: str,
        intrinsic: str, lookup_refine: int, eval_episodes: int, evals: int, train_reset: str | None, gamma: float | None,
-       n_envs: int | None, threads: int, out: Path, leaderboard: Path | None, no_progress: bool) -> None:
+       n_envs: int | None, threads: int, estimator_from: Path | None, out: Path, leaderboard: Path | None,
+       no_progress: bool) -> None:
     """Train PPO on ENV with reward r_ext + BETA * E(s) (or BETA * (E(s) - E_max), --intrinsic penalty) from
     ESTIMATOR, and evaluate it on the env's task.
 
@@ -73,7 +77,8 @@ def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, preset
             estimator=estimator, env=env, beta=_beta(beta), steps=steps, seed=seed, preset=preset,
             reward_source=reward_source, intrinsic=intrinsic, lookup_refine=lookup_refine,
             eval_episodes=eval_episodes, evals=evals,
-            train_reset=train_reset, gamma=gamma, n_envs=n_envs, threads=threads, out=out, leaderboard=leaderboard,
+            train_reset=train_reset, gamma=gamma, n_envs=n_envs, threads=threads, estimator_from=estimator_from,
+            out=out, leaderboard=leaderboard,
             progress=not no_progress, command=["empbench", *sys.argv[1:]]))
         m = result.metrics
         click.echo(f"run folder: {result.run_dir}")

@@ -66,6 +66,7 @@ class RLConfig:
     n_steps: int | None = None
     batch_size: int | None = None
     threads: int = 1
+    estimator_from: Path | None = None  # a finished `empbench run` folder whose fitted estimator to reuse
     out: Path = DEFAULT_OUT
     leaderboard: Path | None = None
     progress: bool = True
@@ -100,6 +101,27 @@ class RLConfig:
             raise EmpbenchError(f"--train-reset must be 'start' or 'random', got {self.train_reset!r}")
         if self.gamma is not None and not 0 < self.gamma <= 1:
             raise EmpbenchError(f"--gamma must lie in (0, 1], got {self.gamma!r}")
+        if self.estimator_from is not None:
+            fitted_run_work(self)
+
+
+def fitted_run_work(config: RLConfig) -> Path:
+    """The ``work/`` folder of the finished run named by ``--estimator-from``, checked to be a fit of the same
+    estimator, env and seed (and preset, when one is given): its checkpoint is what the estimator resumes from."""
+    run = Path(config.estimator_from)  # type: ignore[arg-type]
+    metrics_file, work = run / "metrics.json", run / "work"
+    if not metrics_file.is_file() or not work.is_dir():
+        raise EmpbenchError(f"--estimator-from {run}: not a finished `empbench run` folder (it needs metrics.json "
+                            "and work/); pass the folder that `empbench run` printed")
+    ran = json.loads(metrics_file.read_text())
+    wanted = {"estimator": config.estimator, "env": config.env, "seed": config.seed}
+    if config.preset is not None:
+        wanted["preset"] = config.preset
+    for key, value in wanted.items():
+        if ran.get(key) != value:
+            raise EmpbenchError(f"--estimator-from {run}: that run's {key} is {ran.get(key)!r}, this one's "
+                                f"{value!r}; reuse a run of the same estimator, env, preset and seed")
+    return work
 
 
 @dataclasses.dataclass
@@ -216,6 +238,8 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     estimator = info.build(scene, preset=preset, seed=config.seed)
     context = FitContext(scene=scene, seed=config.seed, work_dir=staging / "work", recorder=recording,
                          progress=config.progress)
+    if config.estimator_from is not None:  # the estimator resumes from that run's finished checkpoint
+        shutil.copytree(fitted_run_work(config), context.work_dir, dirs_exist_ok=True)
     context.work_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     estimator.fit(context)
@@ -286,6 +310,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
         "channel": scene.spec.as_dict(),
         "provenance": {"command": config.command or sys.argv, "git_commit": git_commit(),
                        "versions": package_versions(), "hardware": hardware(), "torch_threads": config.threads,
+                       "estimator_from": None if config.estimator_from is None else str(config.estimator_from),
                        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")},
     }
     metrics["cost"]["wall_seconds"] = time.perf_counter() - started

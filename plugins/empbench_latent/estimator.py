@@ -48,6 +48,9 @@ class LatentEstimator:
             self.preset = dataclasses.replace(self.preset, d_b=scene.action_dim)
         if self.preset.lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"lr_schedule must be 'constant' or 'cosine'; got {self.preset.lr_schedule!r}")
+        if self.preset.joint_steps is not None and not 0 <= self.preset.joint_steps <= self.preset.steps:
+            raise ValueError(f"joint_steps must be in [0, steps = {self.preset.steps}] (or None: end to end "
+                             f"throughout); got {self.preset.joint_steps}")
         self.seed = int(seed)
         self.device = torch.device(device)
         self.observation = observation
@@ -67,7 +70,18 @@ class LatentEstimator:
         if observation == "state":
             self.model.features.scale = self.model.features.scale.to(self.device)
             self.model.features.wrap = self.model.features.wrap.to(self.device)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.preset.lr)
+        self.optimizer = torch.optim.Adam(self._param_groups(), lr=self.preset.lr)
+
+    def _param_groups(self) -> list[dict[str, Any]]:
+        """One group, or two when the preset gives the pixel encoder and decoder their own ``encoder_lr`` (each
+        group keeps its ``base_lr`` for the learning-rate schedule)."""
+        p, m = self.preset, self.model
+        if p.encoder_lr is None or self.observation != "pixels":
+            return [{"params": list(m.parameters()), "base_lr": p.lr}]
+        own = {id(t) for part in (m.encoder, m.decoder) for t in part.parameters()}
+        return [{"params": [t for t in m.parameters() if id(t) not in own], "base_lr": p.lr},
+                {"params": [t for part in (m.encoder, m.decoder) for t in part.parameters()], "lr": p.encoder_lr,
+                 "base_lr": p.encoder_lr}]
 
     # -------------------------------------------------------------------------------------------- info
     @property
@@ -122,11 +136,17 @@ class LatentEstimator:
             train_seconds = float(meta.get("train_seconds", 0.0))
             self.loss_history = json.loads(meta.get("loss_history", "[]"))
         pca_kept = self._fit_pca(train)
-        if pca_kept is not None:  # the embedding is fixed from here on: train on the codes of every frame once
-            codes = self._pca_codes(data)
-            coded = dataclasses.replace(data, states=codes, frames=None)
-            train = coded.windows(k, slice(0, n_train))
         step = int(self.model.steps_done)
+        # the fixed PCA embedding is frozen from the start; a learned pixel encoder after its ``joint_steps``
+        freeze_at = 0 if p.encoder == "pca" and self.observation == "pixels" else self._freeze_step()
+        on_codes = False
+
+        def to_codes() -> Any:  # the encoder is fixed from here on: train on the codes of every frame, once
+            coded = dataclasses.replace(data, states=self._frame_codes(data), frames=None)
+            return coded.windows(k, slice(0, n_train))
+
+        if freeze_at is not None and step >= freeze_at:
+            train, on_codes = to_codes(), True
         recorder = context.recorder or NullRecorder()
         self.model.train()
         start = time.perf_counter() - train_seconds
@@ -137,9 +157,11 @@ class LatentEstimator:
             while step < p.steps and (p.seconds is None or time.perf_counter() - start < p.seconds):
                 if p.lr_schedule == "cosine":
                     for group in self.optimizer.param_groups:
-                        group["lr"] = p.lr * 0.5 * (1.0 + math.cos(math.pi * step / p.steps))
-                if pca_kept is not None:
-                    b = train.sample(rng, p.batch_size, device=self.device, pixels=False)
+                        group["lr"] = group["base_lr"] * 0.5 * (1.0 + math.cos(math.pi * step / p.steps))
+                if freeze_at is not None and not on_codes and step >= freeze_at:
+                    train, on_codes = to_codes(), True
+                if on_codes:
+                    b = train.sample(rng, p.code_batch_size or p.batch_size, device=self.device, pixels=False)
                     terms = self.model.losses_from_codes(b["states_t"], b["actions"], b["states_tk"])
                 else:
                     obs_t, actions, obs_tk = self._batch(train, rng)
@@ -194,16 +216,24 @@ class LatentEstimator:
         random draws, so the training stream is the same with or without it). Skipped when a resumed checkpoint
         already carries it. Returns the fraction of the frames' variance kept (None for a learned encoder)."""
         enc = self.model.encoder
-        if self.observation != "pixels" or self.preset.encoder != "pca":
+        if self.observation != "pixels" or self.preset.encoder not in ("pca", "pca-init"):
             return None
         idx = np.linspace(0, len(train) - 1, min(len(train), n_max)).astype(np.int64)
         frames = train.gather(idx, device=self.device)["frames_t"]
         x = enc.prep(frames)
         # resumed: report what the stored embedding keeps of these frames
-        return enc.variance_kept(x) if bool(enc.fitted) else enc.fit(x)
+        if self.preset.encoder == "pca":
+            return enc.variance_kept(x) if bool(enc.fitted) else enc.fit(x)
+        # "pca-init": the start of a learned encoder; resumed, it has moved on and the figure no longer applies
+        return None if bool(enc.fitted) else enc.fit(x, self.model.decoder)
+
+    def _freeze_step(self) -> int | None:
+        """The step at which a learned pixel encoder is frozen (``joint_steps``), or None (end to end throughout)."""
+        p = self.preset
+        return None if self.observation != "pixels" or p.joint_steps is None else int(p.joint_steps)
 
     @torch.no_grad()
-    def _pca_codes(self, data: Any, chunk: int = 2048) -> np.ndarray:
+    def _frame_codes(self, data: Any, chunk: int = 2048) -> np.ndarray:
         """(n, T+1, d_z + 1) float32 :meth:`LatentModel.codes` of every collected frame."""
         frames = data.frames.reshape(-1, *data.frames.shape[2:])
         out = np.empty((len(frames), self.preset.d_z + 1), dtype=np.float32)

@@ -38,12 +38,36 @@ def pool_frames(frames: torch.Tensor, p: int) -> torch.Tensor:
     return x.permute(0, 3, 1, 2).float().mul_(1.0 / (255.0 * p * p))
 
 
+def gaussian_taps(std: float) -> torch.Tensor | None:
+    """Normalised 1-D Gaussian taps of standard deviation ``std`` (pooled pixels), radius ceil(4 std); None for 0."""
+    if std <= 0:
+        return None
+    r = max(1, int(math.ceil(4 * std)))
+    t = torch.arange(-r, r + 1, dtype=torch.float32)
+    g = torch.exp(-0.5 * (t / std) ** 2)
+    return g / g.sum()
+
+
+def blur_frames(x: torch.Tensor, taps: torch.Tensor | None) -> torch.Tensor:
+    """Separable Gaussian blur of float (B, C, H, W) images with reflected borders (identity when taps is None)."""
+    if taps is None:
+        return x
+    r = taps.shape[-1] // 2
+    x = nn.functional.pad(x, (r, r, r, r), mode="reflect")
+    k = taps.to(x.dtype)
+    c = x.shape[1]
+    x = nn.functional.conv2d(x, k.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)   # along width
+    x = nn.functional.conv2d(x, k.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)   # along height
+    return x
+
+
 class PixelEncoder(nn.Module):
     """uint8 (B, H, W, C) frames -> z (B, d_z). Seed layout: 4x4 stride-2 convs, no padding, z = flattened output."""
 
     def __init__(self, p: Preset, channels: int, size: int) -> None:
         super().__init__()
         self.pool = p.pool
+        self.kernel = gaussian_taps(p.blur)  # optional fixed smoothing of the input (a constant, not state)
         layers: list[nn.Module] = []
         c, s = channels, size // p.pool
         for w in p.conv:
@@ -58,11 +82,24 @@ class PixelEncoder(nn.Module):
             self.head = nn.Linear(flat, p.d_z)
 
     def prep(self, frames: torch.Tensor) -> torch.Tensor:
-        """uint8 (B, H, W, C) -> float (B, C, H/pool, W/pool) in [0, 1]; also the reconstruction target."""
-        return pool_frames(frames, self.pool)
+        """uint8 (B, H, W, C) -> float (B, C, H/pool, W/pool) in [0, 1], blurred when ``blur`` > 0; also the
+        reconstruction target."""
+        return blur_frames(pool_frames(frames, self.pool), self.kernel)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.convs(x).flatten(1))
+
+
+@torch.no_grad()
+def principal_directions(x: torch.Tensor, d: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, float]:
+    """PCA of prepped frames (n, C, H, W): the mean, the top-``d`` directions V (columns), the codes' scale (mean
+    std of V^T (x - mean)) and the fraction of the variance they keep (float32 results, float64 maths)."""
+    flat = x.flatten(1).double()
+    mean = flat.mean(0)
+    _, sv, vt = torch.linalg.svd(flat - mean, full_matrices=False)
+    comps = vt[:d].T
+    scale = ((flat - mean) @ comps).std(0).mean()
+    return mean.float(), comps.float(), scale.float(), float((sv[:d] ** 2).sum() / (sv ** 2).sum())
 
 
 class PCAEncoder(nn.Module):
@@ -79,40 +116,22 @@ class PCAEncoder(nn.Module):
         self.register_buffer("components", torch.zeros(dim, p.d_z))
         self.register_buffer("scale", torch.tensor(1.0))
         self.register_buffer("fitted", torch.tensor(False))
-        self.kernel: torch.Tensor | None = None  # 1-D Gaussian taps (a constant of the preset, not state)
-        if p.blur > 0:
-            r = max(1, int(math.ceil(4 * p.blur)))
-            t = torch.arange(-r, r + 1, dtype=torch.float32)
-            g = torch.exp(-0.5 * (t / p.blur) ** 2)
-            self.kernel = g / g.sum()
+        self.kernel = gaussian_taps(p.blur)  # 1-D Gaussian taps (a constant of the preset, not state)
 
     def prep(self, frames: torch.Tensor) -> torch.Tensor:
         """The same pooling as the CNN encoder, then the fixed Gaussian blur (``blur`` > 0, a std in pooled pixels):
         a smoother pixel metric, which the leading principal directions capture far better (GUIDE section 4)."""
-        x = pool_frames(frames, self.pool)
-        if self.kernel is None:
-            return x
-        r = self.kernel.shape[-1] // 2
-        x = nn.functional.pad(x, (r, r, r, r), mode="reflect")
-        k = self.kernel.to(x.dtype)
-        c = x.shape[1]
-        x = nn.functional.conv2d(x, k.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)   # along width
-        x = nn.functional.conv2d(x, k.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)   # along height
-        return x
+        return blur_frames(pool_frames(frames, self.pool), self.kernel)
 
     @torch.no_grad()
     def fit(self, x: torch.Tensor) -> float:
         """Fit the principal directions to prepped frames (n, C, H, W); returns the variance fraction kept."""
-        flat = x.flatten(1).double()
-        mean = flat.mean(0)
-        _, sv, vt = torch.linalg.svd(flat - mean, full_matrices=False)
-        d = self.components.shape[1]
-        comps = vt[:d].T
-        self.mean.copy_(mean.float())
-        self.components.copy_(comps.float())
-        self.scale.copy_(((flat - mean) @ comps).std(0).mean().float())
+        mean, comps, scale, kept = principal_directions(x, self.components.shape[1])
+        self.mean.copy_(mean)
+        self.components.copy_(comps)
+        self.scale.copy_(scale)
         self.fitted.fill_(True)
-        return float((sv[:d] ** 2).sum() / (sv ** 2).sum())
+        return kept
 
     @torch.no_grad()
     def variance_kept(self, x: torch.Tensor) -> float:
@@ -135,6 +154,62 @@ class PCADecoder(nn.Module):
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         e = self.encoder[0]
         return (e.mean + e.scale * z @ e.components.T).view(-1, *self.shape)
+
+
+class PCAInitEncoder(nn.Module):
+    """A *learned* encoder started at the PCA solution: z = u + g(u), u = W x + w0, where W, w0 are initialised by
+    :meth:`fit` to the fixed embedding's projection (:class:`PCAEncoder`'s z) and the residual MLP g starts at zero.
+    Every weight is then trained from frames with the seed's loss (plus the decoder's isometry term, which keeps the
+    latent metric pinned while the encoder moves). ``scale`` (a buffer) is the PCA codes' scale at the start."""
+
+    def __init__(self, p: Preset, channels: int, size: int) -> None:
+        super().__init__()
+        self.pool = p.pool
+        self.kernel = gaussian_taps(p.blur)
+        dim = channels * (size // p.pool) ** 2
+        self.proj = nn.Linear(dim, p.d_z)
+        self.residual = mlp([p.d_z, *p.residual_hidden, p.d_z])
+        nn.init.zeros_(self.residual[-1].weight)
+        nn.init.zeros_(self.residual[-1].bias)
+        self.register_buffer("scale", torch.tensor(1.0))
+        self.register_buffer("fitted", torch.tensor(False))
+
+    def prep(self, frames: torch.Tensor) -> torch.Tensor:
+        return blur_frames(pool_frames(frames, self.pool), self.kernel)
+
+    @torch.no_grad()
+    def fit(self, x: torch.Tensor, decoder: "PCAInitDecoder") -> float:
+        """Start encoder and ``decoder`` at the PCA of prepped frames (n, C, H, W): z = V^T (x - mean) / scale and
+        x = mean + scale V z. Returns the variance fraction the start keeps."""
+        mean, comps, scale, kept = principal_directions(x, self.proj.out_features)
+        self.proj.weight.copy_((comps / scale).T)
+        self.proj.bias.copy_(-(mean @ comps) / scale)
+        decoder.linear.weight.copy_(comps * scale)
+        decoder.linear.bias.copy_(mean)
+        self.scale.copy_(scale)
+        self.fitted.fill_(True)
+        return kept
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        u = self.proj(x.flatten(1))
+        return u + self.residual(u)
+
+
+class PCAInitDecoder(nn.Module):
+    """The learned decoder paired with :class:`PCAInitEncoder`: x = L z + h(z), L started at the PCA inverse and the
+    residual MLP h at zero."""
+
+    def __init__(self, p: Preset, channels: int, size: int) -> None:
+        super().__init__()
+        self.shape = (channels, size // p.pool, size // p.pool)
+        dim = int(np.prod(self.shape))
+        self.linear = nn.Linear(p.d_z, dim)
+        self.residual = mlp([p.d_z, *p.residual_hidden, dim])
+        nn.init.zeros_(self.residual[-1].weight)
+        nn.init.zeros_(self.residual[-1].bias)
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return (self.linear(z) + self.residual(z)).view(-1, *self.shape)
 
 
 class PixelDecoder(nn.Module):
@@ -172,6 +247,19 @@ class PixelDecoder(nn.Module):
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(self.deconvs(self.fc(z).view(-1, *self.base)))
+
+
+ISO_STEP = 0.05  # latent step of the finite-difference Jacobian-vector products of the isometry penalty
+
+
+def isometry_penalty(base: torch.Tensor, moved: torch.Tensor, c: float) -> torch.Tensor:
+    """E_v (||J_dec(z) v||^2 - c)^2 / c^2 from decoded rows ``base`` = dec(z) and ``moved`` = dec(z + h v) (unit v,
+    h = :data:`ISO_STEP`, so J v ~ (moved - base) / h). Zero exactly when J^T J = c I along every direction: unit
+    latent noise is then the output noise c pulled back, so the decoder fixes the latent metric that the capacity
+    is computed in, which nothing else in the seed's loss does (its norm regulariser fixes only the mean norm;
+    GUIDE section 4). A random direction per row estimates the deviation of J^T J from c I without forming J."""
+    jv2 = ((moved - base) / ISO_STEP).flatten(1).pow(2).sum(1)
+    return ((jv2 - c) / c).pow(2).mean()
 
 
 class StateFeatures:
@@ -224,8 +312,11 @@ class LatentModel(nn.Module):
             elif p.encoder == "pca":
                 self.encoder = PCAEncoder(p, c, h)
                 self.decoder = PCADecoder(self.encoder, c, h)
+            elif p.encoder == "pca-init":
+                self.encoder = PCAInitEncoder(p, c, h)
+                self.decoder = PCAInitDecoder(p, c, h)
             else:
-                raise ValueError(f"encoder must be 'cnn' or 'pca'; got {p.encoder!r}")
+                raise ValueError(f"encoder must be 'cnn', 'pca' or 'pca-init'; got {p.encoder!r}")
         else:
             assert state_features is not None
             self.features = state_features
@@ -314,8 +405,11 @@ class LatentModel(nn.Module):
     def _total(self, out: dict[str, torch.Tensor], b: torch.Tensor) -> dict[str, torch.Tensor]:
         """Add the seed's weighted sum of the terms (``loss``) and the batch's power E||b||^2 (``b2``)."""
         p = self.p
+        reg = out["reg_b"] + (out["reg_z"] if p.reg_z else 0.0)
         out["loss"] = (p.alpha_obs * out["obs"] + p.alpha_act * out["act"] + p.alpha_lat * out["lat"]
-                       + p.alpha_org * out["org"] + p.alpha_reg * (out["reg_z"] + out["reg_b"]))
+                       + p.alpha_org * out["org"] + p.alpha_reg * reg)
+        if "iso" in out:
+            out["loss"] = out["loss"] + p.iso_weight * out["iso"]
         with torch.no_grad():
             out["b2"] = b.pow(2).sum(1).mean()
         return out
@@ -331,8 +425,9 @@ class LatentModel(nn.Module):
         A, c, L = self.transition(z_t)
         pred = self.predict(A, b, c)
         target = z_tk.detach() if p.stop_grad_target else z_tk
-        dec = self.decode(torch.cat([z_t, pred]))
-        rec_t, rec_tk = dec[:B], dec[B:]
+        iso = p.iso_weight > 0  # one more decoded row per sample, at z_t + ISO_STEP v
+        dec = self.decode(torch.cat([z_t, pred, z_t + ISO_STEP * self._iso_directions(z_t)] if iso else [z_t, pred]))
+        rec_t, rec_tk = dec[:B], dec[B:2 * B]
         sq = lambda u: u.pow(2).flatten(1).sum(1).mean()  # noqa: E731
         out = {
             "obs": sq(x_t - rec_t),
@@ -341,6 +436,8 @@ class LatentModel(nn.Module):
             "reg_z": (1 - z_t.pow(2).sum(1) / p.d_z).abs().mean(),
             "reg_b": (1 - b.pow(2).sum(1) / p.d_b).abs().mean(),
         }
+        if iso:
+            out["iso"] = isometry_penalty(rec_t, dec[2 * B:], self.iso_target())
         r = target - pred
         out["lat_sq"] = r.pow(2).sum(1).mean()
         if L is None:
@@ -351,13 +448,35 @@ class LatentModel(nn.Module):
             out["lat"] = (0.5 * (w.pow(2).sum(1) + logdet) + 0.5 * p.d_z * math.log(2 * math.pi)).mean()
         return self._total(out, b)
 
+    def isometry_loss(self, z: torch.Tensor) -> torch.Tensor:
+        """Local-isometry penalty on the decoder at latents ``z`` (B, d_z), see :func:`isometry_penalty`."""
+        v = self._iso_directions(z)
+        out = self.decode(torch.cat([z, z + ISO_STEP * v]))
+        return isometry_penalty(out[:len(z)], out[len(z):], self.iso_target())
+
+    def iso_target(self) -> float:
+        """c in J_dec^T J_dec = c I: ``iso_scale``, in units of the PCA start's scale^2 for ``encoder="pca-init"``
+        (whose decoder starts as scale * V, an isometry with c = scale^2)."""
+        anchor = float(self.encoder.scale) ** 2 if isinstance(self.encoder, PCAInitEncoder) else 1.0
+        return float(self.p.iso_scale) * anchor
+
+    @staticmethod
+    def _iso_directions(z: torch.Tensor) -> torch.Tensor:
+        v = torch.randn_like(z)
+        return v / v.norm(dim=1, keepdim=True).clamp_min(1e-12)
+
     def codes(self, frames: torch.Tensor) -> torch.Tensor:
-        """``encoder="pca"`` only: uint8 frames (B, H, W, C) -> (B, d_z + 1): z, and the squared norm of the frame's
-        part off the embedding's subspace (what the exact decoder cannot reconstruct)."""
-        if not isinstance(self.encoder, PCAEncoder):
-            raise ValueError("codes() needs the fixed PCA embedding (encoder='pca'); a learned encoder has none")
+        """uint8 frames (B, H, W, C) -> (B, d_z + 1): z, and the squared reconstruction error ||x - dec(z)||^2 (for
+        the fixed PCA embedding the squared norm of the frame's part off its subspace, computed in closed form).
+        For training the A-network on a frozen encoder (``encoder="pca"``, or a learned pixel encoder after its
+        ``joint_steps``)."""
+        if self.observation != "pixels":
+            raise ValueError("codes() encodes frames; the state variant trains end to end on states")
         x = self.prep(frames)
         z = self.encoder(x)
+        if not isinstance(self.encoder, PCAEncoder):
+            err2 = (x - self.decoder(z)).pow(2).flatten(1).sum(1)
+            return torch.cat([z, err2.unsqueeze(1)], dim=1)
         # V is orthonormal: ||x - mean||^2 = ||V^T (x - mean)||^2 + perp^2, and V^T (x - mean) = scale * z
         perp2 = (x.flatten(1) - self.encoder.mean).pow(2).sum(1) - (self.encoder.scale * z).pow(2).sum(1)
         return torch.cat([z, perp2.clamp_min(0).unsqueeze(1)], dim=1)
@@ -366,16 +485,18 @@ class LatentModel(nn.Module):
                           ) -> dict[str, torch.Tensor]:
         """:meth:`losses` for the fixed PCA embedding, from precomputed :meth:`codes`; the same values as
         :meth:`losses` on the frames (the exact decoder makes ||S - dec(z')||^2 = perp^2 + scale^2 ||z - z'||^2),
-        at a fraction of the cost (no frame is touched during training)."""
+        at a fraction of the cost (no frame is touched during training). For a frozen *learned* encoder trained with
+        the isometry term, ``scale^2`` is its target ``iso_scale`` and the predicted-image term is the first-order
+        approximation recon^2 + c ||z - z'||^2 (the held-out report decodes the real frames)."""
         p = self.p
         if p.cov != "none":
-            raise ValueError("encoder='pca' does not learn a residual covariance; use cov='none'")
+            raise ValueError("training on frozen codes does not learn a residual covariance; use cov='none'")
         z_t, perp_t = codes_t[:, :-1].float(), codes_t[:, -1].float()
         z_tk, perp_tk = codes_tk[:, :-1].float(), codes_tk[:, -1].float()
         b = self.encode_actions(actions)
         A, c, _ = self.transition(z_t)
         pred = self.predict(A, b, c)
-        s2 = self.encoder.scale.pow(2)
+        s2 = self.encoder.scale.pow(2) if isinstance(self.encoder, PCAEncoder) else torch.tensor(self.iso_target())
         out = {
             "obs": perp_t.mean(),
             "act": (actions - self.decode_actions(b)).pow(2).sum(1).mean(),

@@ -40,6 +40,15 @@
   trajectories (this preset) +0.846, 436 s of training and 127 s of collection on one loaded core. Committed rows
   (seeds 0-2 at 2fd239a, leaderboards/pendulum.md and double_tunnel.md): pendulum +0.844 +- 0.002, fit 450 +- 5 s;
   double_tunnel +0.504 +- 0.007, narrow tunnel 2.80 nats below open space 3.55; 17,700 states/s in those runs.
+* ``learned`` (issue 15): a *learned* pixel encoder and decoder, trained end to end from the frames with the seed's
+  loss plus a local-isometry term on the decoder (``iso_weight``: E_v (||J_dec v||^2 - c)^2 / c^2 over random unit v,
+  :func:`~empbench_latent.model.isometry_penalty`), started at the PCA solution of the ``cpu-pca`` embedding
+  (``encoder="pca-init"``: a linear projection plus a residual MLP that starts at zero, and the matching decoder;
+  :class:`~empbench_latent.model.PCAInitEncoder`). The same 16x16 frames blurred 1 px, d_z = 64, b = the action
+  sequence, the seed's A-network (512-512); no norm regulariser on z (the isometry term fixes the latent's scale,
+  c = the PCA start's scale^2). 3,000 end-to-end steps of batch 256 (encoder and decoder at lr 1e-4, the rest 1e-3,
+  cosine decay), then the encoder is frozen (``joint_steps``) and the A-network trains on its codes for the rest of
+  the 20,000 steps (batch 512). Development runs and the committed rows: docs/latent.md.
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
@@ -80,6 +89,7 @@ class Preset:
     act_dec: tuple[int, ...] = (64, 64)
     a_net: tuple[int, ...] = (128, 128)             # z -> A(z) hidden widths
     state_hidden: tuple[int, ...] = (128, 128)      # state-observation encoder/decoder widths (obs=state)
+    residual_hidden: tuple[int, ...] = (64,)        # encoder="pca-init": widths of the residual MLPs (zero start)
     offset: bool = True                             # z' = A(z) b + c(z) (False: the seed's z' = A(z) b)
     stop_grad_target: bool = True                   # detach enc(S_{t+k}) in the latent loss
     cov: str = "none"                               # residual covariance: "none" | "diag" | "full"
@@ -90,6 +100,10 @@ class Preset:
     alpha_lat: float = 1.0
     alpha_org: float = 100.0
     alpha_reg: float = 1.0
+    reg_z: bool = True                              # the seed's norm regulariser on z (off when the isometry term
+                                                    # fixes the latent scale; the one on b stays)
+    iso_weight: float = 0.0                         # local-isometry penalty on the decoder (0: off; model.isometry_loss)
+    iso_scale: float = 1.0                          # its target: J_dec^T J_dec = iso_scale * I
     # --- channel used for the capacity
     power: str | float = "mean_b2"                  # "scene" (declared P), "mean_b2" (E||b||^2 over data) or a number
     noise: float = 1.0                              # latent noise variance (unit noise, the seed's choice)
@@ -103,9 +117,14 @@ class Preset:
     heldout_fraction: float = 0.1
     # --- training
     batch_size: int = 32
+    code_batch_size: int | None = None              # batch size once training runs on frozen codes (None: batch_size)
     lr: float = 1e-3
+    encoder_lr: float | None = None                 # learning rate of the pixel encoder and decoder (None: lr)
     lr_schedule: str = "constant"                   # "constant" or "cosine" (decays to 0 over ``steps``)
     steps: int = 9_000                              # the training budget: a fixed number of steps (deterministic)
+    joint_steps: int | None = None                  # learned pixel encoder: train end to end for this many steps,
+                                                    # then freeze the encoder and train the A-network on its codes
+                                                    # for the rest of ``steps`` (None: end to end throughout)
     seconds: float | None = None                    # optional wall-clock cap (machine-dependent; None: steps only)
     threads: int | None = None                      # torch.set_num_threads during fit (None: leave torch's default)
     log_every: int = 10
@@ -126,6 +145,10 @@ PRESETS: dict[str, Preset] = {
     "cpu-pca": Preset(name="cpu-pca", encoder="pca", pool=4, blur=1.0, d_z=64, action_code="identity", d_b=5,
                       a_net=(512, 512), n_trajectories=3200, batch_size=512, lr_schedule="cosine", steps=20_000,
                       threads=1, space="latent"),
+    "learned": Preset(name="learned", encoder="pca-init", pool=4, blur=1.0, d_z=64, action_code="identity", d_b=5,
+                      a_net=(512, 512), residual_hidden=(64,), reg_z=False, iso_weight=100.0, iso_scale=1.0,
+                      n_trajectories=3200, batch_size=256, code_batch_size=512, lr=1e-3, encoder_lr=1e-4,
+                      lr_schedule="cosine", steps=20_000, joint_steps=3_000, threads=1, space="latent"),
     "tiny": Preset(
         name="tiny", pool=4, conv=(4, 8), d_z=4, d_b=3, act_enc=(16,), act_dec=(16,), a_net=(16,),
         state_hidden=(16,), n_trajectories=12, steps_per_trajectory=8, batch_size=16, lr=3e-3, steps=20,
