@@ -29,7 +29,7 @@ class EncoderSpec(Protocol):
     def seed_conv(self) -> bool: ...  # the seed's unpadded convs, z = the flattened conv output
 
     @property
-    def blur(self) -> float: ...  # Gaussian blur std of the PCA embedding, in pooled pixels
+    def blur(self) -> float: ...  # Gaussian blur std of the frames before the encoder, in pooled pixels
 
 
 def mlp(sizes: list[int], *, last_act: bool = False) -> nn.Sequential:
@@ -54,12 +54,48 @@ def pool_frames(frames: torch.Tensor, p: int) -> torch.Tensor:
     return x.permute(0, 3, 1, 2).float().mul_(1.0 / (255.0 * p * p))
 
 
+def gaussian_taps(std: float) -> torch.Tensor | None:
+    """Normalised 1-D Gaussian taps of standard deviation ``std`` (pooled pixels), radius ceil(4 std); None for 0."""
+    if std <= 0:
+        return None
+    r = max(1, int(math.ceil(4 * std)))
+    t = torch.arange(-r, r + 1, dtype=torch.float32)
+    g = torch.exp(-0.5 * (t / std) ** 2)
+    return g / g.sum()
+
+
+def blur_frames(x: torch.Tensor, taps: torch.Tensor | None) -> torch.Tensor:
+    """Separable Gaussian blur of float (B, C, H, W) images with reflected borders (identity when taps is None)."""
+    if taps is None:
+        return x
+    r = taps.shape[-1] // 2
+    x = nn.functional.pad(x, (r, r, r, r), mode="reflect")
+    k = taps.to(x.dtype)
+    c = x.shape[1]
+    x = nn.functional.conv2d(x, k.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)   # along width
+    x = nn.functional.conv2d(x, k.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)   # along height
+    return x
+
+
+@torch.no_grad()
+def principal_directions(x: torch.Tensor, d: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, float]:
+    """PCA of prepped frames (n, C, H, W): the mean, the top-``d`` directions V (columns), the codes' scale (mean
+    std of V^T (x - mean)) and the fraction of the variance they keep (float32 results, float64 maths)."""
+    flat = x.flatten(1).double()
+    mean = flat.mean(0)
+    _, sv, vt = torch.linalg.svd(flat - mean, full_matrices=False)
+    comps = vt[:d].T
+    scale = ((flat - mean) @ comps).std(0).mean()
+    return mean.float(), comps.float(), scale.float(), float((sv[:d] ** 2).sum() / (sv ** 2).sum())
+
+
 class PixelEncoder(nn.Module):
     """uint8 (B, H, W, C) frames -> z (B, d_z). Seed layout: 4x4 stride-2 convs, no padding, z = flattened output."""
 
     def __init__(self, p: EncoderSpec, channels: int, size: int) -> None:
         super().__init__()
         self.pool = p.pool
+        self.kernel = gaussian_taps(p.blur)  # optional fixed smoothing of the input (a constant, not state)
         layers: list[nn.Module] = []
         c, s = channels, size // p.pool
         for w in p.conv:
@@ -74,8 +110,9 @@ class PixelEncoder(nn.Module):
             self.head = nn.Linear(flat, p.d_z)
 
     def prep(self, frames: torch.Tensor) -> torch.Tensor:
-        """uint8 (B, H, W, C) -> float (B, C, H/pool, W/pool) in [0, 1]; also the reconstruction target."""
-        return pool_frames(frames, self.pool)
+        """uint8 (B, H, W, C) -> float (B, C, H/pool, W/pool) in [0, 1], blurred when ``blur`` > 0; also the
+        reconstruction target."""
+        return blur_frames(pool_frames(frames, self.pool), self.kernel)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.convs(x).flatten(1))
@@ -95,40 +132,22 @@ class PCAEncoder(nn.Module):
         self.register_buffer("components", torch.zeros(dim, p.d_z))
         self.register_buffer("scale", torch.tensor(1.0))
         self.register_buffer("fitted", torch.tensor(False))
-        self.kernel: torch.Tensor | None = None  # 1-D Gaussian taps (a constant of the preset, not state)
-        if p.blur > 0:
-            r = max(1, int(math.ceil(4 * p.blur)))
-            t = torch.arange(-r, r + 1, dtype=torch.float32)
-            g = torch.exp(-0.5 * (t / p.blur) ** 2)
-            self.kernel = g / g.sum()
+        self.kernel = gaussian_taps(p.blur)  # 1-D Gaussian taps (a constant of the preset, not state)
 
     def prep(self, frames: torch.Tensor) -> torch.Tensor:
         """The same pooling as the CNN encoder, then the fixed Gaussian blur (``blur`` > 0, a std in pooled pixels):
         a smoother pixel metric, which the leading principal directions capture far better (GUIDE section 4)."""
-        x = pool_frames(frames, self.pool)
-        if self.kernel is None:
-            return x
-        r = self.kernel.shape[-1] // 2
-        x = nn.functional.pad(x, (r, r, r, r), mode="reflect")
-        k = self.kernel.to(x.dtype)
-        c = x.shape[1]
-        x = nn.functional.conv2d(x, k.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)   # along width
-        x = nn.functional.conv2d(x, k.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)   # along height
-        return x
+        return blur_frames(pool_frames(frames, self.pool), self.kernel)
 
     @torch.no_grad()
     def fit(self, x: torch.Tensor) -> float:
         """Fit the principal directions to prepped frames (n, C, H, W); returns the variance fraction kept."""
-        flat = x.flatten(1).double()
-        mean = flat.mean(0)
-        _, sv, vt = torch.linalg.svd(flat - mean, full_matrices=False)
-        d = self.components.shape[1]
-        comps = vt[:d].T
-        self.mean.copy_(mean.float())
-        self.components.copy_(comps.float())
-        self.scale.copy_(((flat - mean) @ comps).std(0).mean().float())
+        mean, comps, scale, kept = principal_directions(x, self.components.shape[1])
+        self.mean.copy_(mean)
+        self.components.copy_(comps)
+        self.scale.copy_(scale)
         self.fitted.fill_(True)
-        return float((sv[:d] ** 2).sum() / (sv ** 2).sum())
+        return kept
 
     @torch.no_grad()
     def variance_kept(self, x: torch.Tensor) -> float:

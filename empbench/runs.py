@@ -96,13 +96,14 @@ def read_result_files(paths: list[Path], what: str) -> list[dict[str, Any]]:
 
 # ---------------------------------------------------------------------------------------------- provenance
 def rerunnable(command: list[str]) -> list[str]:
-    """A recorded command without what only one machine has: no ``--out`` (it changes no result) and a
-    ``--leaderboard`` folder by its name alone."""
+    """A recorded command without what only one machine has: no ``--out`` or ``--estimator-from`` (neither changes
+    a result: a reused fit is the one a fresh fit of the same seed gives) and a ``--leaderboard`` folder by its name
+    alone."""
     out: list[str] = []
     args = iter(command)
     for arg in args:
         flag, eq, value = arg.partition("=")
-        if flag in ("--out", "--leaderboard"):
+        if flag in ("--out", "--leaderboard", "--estimator-from"):
             value = value if eq else next(args, "")
             out += ["--leaderboard", Path(value).name] if flag == "--leaderboard" else []
             continue
