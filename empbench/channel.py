@@ -715,7 +715,7 @@ def gaussian_mixture_capacity(
     *,
     tol: float = 1e-4,
     max_iter: int = 2_000,
-    mc_samples: int = 16,
+    mc_samples: int | None = 16,
     seed: int = 0,
 ) -> GaussianMixtureCapacity:
     """Capacity in nats of ``a -> y = mu_a + sigma eps``, ``eps ~ N(0, I_d)``, ``means`` (..., M, d).
@@ -731,7 +731,8 @@ def gaussian_mixture_capacity(
     ``q`` with common random numbers (``default_rng(seed)`` draws ``eps`` of shape
     (M, mc_samples, d), shared by all batch elements; a sorted tail of inputs of mass < 1e-9 is
     skipped), CLIPPED into ``[lower, upper]`` so it never leaves the certified bracket; with the
-    default 16 samples it carries Monte Carlo noise of order 0.1 nats. Coincident means are allowed;
+    default 16 samples it carries Monte Carlo noise of order 0.1 nats; ``mc_samples=None`` skips it
+    (``value`` is NaN), for callers that compute ``I(q)`` their own way. Coincident means are allowed;
     ``M = 1`` gives 0. The batch is processed in chunks (about 100 MB of ``M x M`` matrices each).
     """
     mu = _finite_array(means, "means")
@@ -747,14 +748,14 @@ def gaussian_mixture_capacity(
         raise ValueError(f"tol must be a finite positive number; got {tol!r}")
     if max_iter < 1:
         raise ValueError(f"max_iter must be at least 1; got {max_iter!r}")
-    if mc_samples < 1:
-        raise ValueError(f"mc_samples must be at least 1; got {mc_samples!r}")
+    if mc_samples is not None and mc_samples < 1:
+        raise ValueError(f"mc_samples must be at least 1 (or None for no estimate); got {mc_samples!r}")
     s_val = float(sig)
     batch = mu.shape[:-2]
     m, d = mu.shape[-2:]
     flat = np.ascontiguousarray(mu.reshape(-1, m, d))
     nb = flat.shape[0]
-    eps = np.random.default_rng(seed).standard_normal((m, mc_samples, d))
+    eps = None if mc_samples is None else np.random.default_rng(seed).standard_normal((m, mc_samples, d))
 
     value = np.zeros(nb)
     lower = np.zeros(nb)
@@ -769,7 +770,7 @@ def gaussian_mixture_capacity(
         dist = _squared_distances(flat[sl])
         qq, lo, up, cv, it = _mixture_bounds(dist, 0.5 / s_val**2, tol, max_iter)
         iterations = max(iterations, it)
-        est = _mixture_mc(flat[sl], dist, qq, s_val, eps)
+        est = np.full(len(qq), np.nan) if eps is None else _mixture_mc(flat[sl], dist, qq, s_val, eps)
         lo = np.maximum(lo, 0.0)  # I >= 0 always
         up = np.maximum(up, lo)  # only rounding can order them otherwise
         value[sl] = np.clip(est, lo, up)

@@ -285,6 +285,29 @@ class Scene:
             out[bad] = np.nan
         return out
 
+    def advance_physics(self, physics: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Advance full-physics state vectors (n, nstate) by the control steps ``actions`` (n, j, nu), in C
+        across threads; the primitive under :meth:`rollout` for callers that keep MuJoCo states between calls
+        (e.g. a prefix tree of action sequences).
+
+        Returns the full-physics states after the last step (n, nstate) and a mask ``ok`` (n,) that is False
+        where MuJoCo reset an unstable simulation (the clock went back) or a value is not finite. Each call
+        starts the constraint solver cold (zero warm-start), as every :meth:`rollout` does at its first step.
+        Faults are not counted here: the caller knows how many sequences a state stands for.
+        """
+        physics = np.ascontiguousarray(physics, dtype=np.float64)
+        actions = np.asarray(actions, dtype=np.float64)
+        control = np.repeat(self.clip_actions(actions), self.n_substeps, axis=1)
+        nstep = control.shape[1]
+        # one thread pool for the process: a caller advancing a tree level by level makes many calls
+        state, _ = mujoco.rollout.rollout(self.model, self._rollout_datas, physics, control, persistent_pool=True)
+        last = state[:, -1]
+        # the same clock test as :meth:`rollout`: every substep advances the time by one timestep
+        expected = physics[:, self._time_index, None] + self.model.opt.timestep * np.arange(1, nstep + 1)
+        ok = np.all(np.abs(state[:, :, self._time_index] - expected) <= 1e-9 * (1.0 + np.abs(expected)), axis=1)
+        ok &= np.all(np.isfinite(last), axis=1)
+        return last, ok
+
     # --------------------------------------------------------------------------------------- grid & resets
     def grid(self, shape: tuple[int, ...] | None = None) -> Grid:
         """The declared landscape grid (or the same box at another resolution), with its mask."""

@@ -584,3 +584,15 @@ def test_public_names() -> None:
     )
     for name in channel.__all__:
         assert getattr(channel, name).__doc__
+
+
+def test_mixture_capacity_without_monte_carlo_gives_the_same_bounds_and_q():
+    rng = np.random.default_rng(3)
+    means = rng.normal(size=(4, 12, 2)) * 0.1
+    full = gaussian_mixture_capacity(means, 0.05)
+    bare = gaussian_mixture_capacity(means, 0.05, mc_samples=None)
+    assert np.all(np.isnan(bare.value)) and np.all(np.isfinite(full.value))
+    assert np.array_equal(full.lower, bare.lower) and np.array_equal(full.upper, bare.upper)
+    assert np.array_equal(full.q, bare.q)
+    with pytest.raises(ValueError, match="mc_samples"):
+        gaussian_mixture_capacity(means, 0.05, mc_samples=0)

@@ -10,7 +10,8 @@ import pytest
 
 from empbench.cache import ArrayCache
 from empbench.scenes import load_scene
-from empbench_reference.compute import action_alphabet, default_levels, grid_reference, reference_landscape
+from empbench_reference.compute import default_levels, grid_reference, reference_landscape
+from empbench_reference.rollouts import action_alphabet
 
 
 def test_alphabet_enumerates_every_sequence(pendulum, tunnel):
@@ -104,3 +105,50 @@ def test_a_states_reference_does_not_depend_on_its_batch_neighbours(pendulum):
     # and the landscape is symmetric under (theta, theta_dot) -> (-theta, -theta_dot), as the physics is
     mirrored = reference_landscape(pendulum, -states, progress=False).value
     assert np.allclose(together, mirrored, atol=1e-6)
+
+
+# --------------------------------------------------------------------------- prefix tree against enumeration
+def test_prefix_tree_end_points_equal_enumeration(pendulum, tunnel):
+    from empbench_reference.rollouts import enumerated_finals, tree_finals
+
+    rng = np.random.default_rng(1)
+    for scene, states, atol in ((pendulum, pendulum.sample_reset(rng, 3), 0.0),
+                                (tunnel, np.array([[-8.6, 8.6], [0.0, -2.0], [7.5, 0.0]]), 1e-12)):
+        tree = tree_finals(scene, states, default_levels(scene))
+        enum = enumerated_finals(scene, states, default_levels(scene))
+        assert tree.shape == enum.shape == (3, len(action_alphabet(scene, default_levels(scene))), 2)
+        # the pendulum has no constraint solver: the forked MuJoCo state is the whole state, bit for bit
+        assert np.max(np.abs(tree - enum)) <= atol
+        assert np.ptp(tree[:, :, 0]) > 0.1  # the sequences really go to different places
+
+
+def test_prefix_tree_landscape_equals_enumeration_on_a_small_grid(pendulum, tunnel):
+    for scene, shape in ((pendulum, (5, 5)), (tunnel, (8, 8))):  # 16 collision-free tunnel states
+        grid = scene.grid(shape)
+        pts = grid.points[grid.mask.ravel()]
+        tree = reference_landscape(scene, pts, progress=False)
+        enum = reference_landscape(scene, pts, progress=False, rollouts="enumerate")
+        for name in ("value", "lower", "upper"):
+            assert np.max(np.abs(getattr(tree, name) - getattr(enum, name))) <= 1e-9, (scene.name, name)
+        assert np.ptp(tree.value) > 0.1
+
+
+def test_prefix_tree_marks_every_sequence_through_an_unstable_prefix(data_dir):
+    from empbench.scene import Scene
+    from empbench_reference.rollouts import enumerated_finals, tree_finals
+
+    wall = Scene.from_xml_path(data_dir / "unstable_wall.xml")
+    states = np.array([[0.0, 0.0], [1.1, 0.0], [0.9, 1.0]])
+    tree = tree_finals(wall, states, 2)
+    bad_tree = np.isnan(tree).any(axis=-1)
+    assert bad_tree[1].all() and not bad_tree[0].any()  # in contact from the start: every sequence fails
+    assert wall.faults.rollouts == tree.shape[0] * tree.shape[1]
+    assert wall.faults.unstable == int(bad_tree.sum())
+    enum = enumerated_finals(wall, states, 2)
+    assert np.array_equal(bad_tree, np.isnan(enum).any(axis=-1))
+    assert np.allclose(tree[~bad_tree], enum[~bad_tree], atol=1e-12, rtol=0)
+
+
+def test_reference_refuses_an_unknown_rollout_method(pendulum):
+    with pytest.raises(ValueError, match="rollouts must be one of"):
+        reference_landscape(pendulum, np.zeros((1, 2)), progress=False, rollouts="magic")

@@ -1,7 +1,8 @@
 """The ``reference`` estimator: empowerment of a discrete action alphabet, computed from the simulator.
 
-For each state: enumerate every k-step sequence over ``levels`` evenly spaced values per action dimension,
-roll each out exactly in MuJoCo (``mujoco.rollout``, threaded C), take the normalised final states as the means
+For each state: take every k-step sequence over ``levels`` evenly spaced values per action dimension, roll
+each out exactly in MuJoCo (a prefix tree: level by level, forking each prefix's MuJoCo state, in threaded
+``mujoco.rollout`` calls over many states; see :mod:`empbench_reference.rollouts`), take the normalised final states as the means
 of a Gaussian mixture with the scene's declared noise std, and optimise the input distribution with a
 Blahut–Arimoto-style iteration on the Kolchinsky–Tracey pairwise-distance bounds. The landscape value is the
 mutual information I(q) at the optimised q, integrated over the Gaussian noise by Gauss–Hermite quadrature

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import time
 
 import numpy as np
@@ -14,6 +13,7 @@ from empbench.cache import ArrayCache, make_key
 from empbench.channel import gaussian_mixture_capacity
 from empbench.estimator import FitContext, StateBatch
 from empbench.scene import Grid, Scene
+from empbench_reference.rollouts import enumerated_finals, tree_finals
 
 MAX_SEQUENCES = 1024  # default alphabet size cap per state
 ALGORITHM = "kt-ba-gh/3"  # bump when the computation changes: it is part of the cache key
@@ -33,16 +33,6 @@ def default_levels(scene: Scene, cap: int = MAX_SEQUENCES) -> int:
         if levels**n <= cap:
             return levels
     return 2
-
-
-def action_alphabet(scene: Scene, levels: int) -> np.ndarray:
-    """Every k-step sequence over ``levels`` evenly spaced values per actuator: (levels**(k*nu), k, nu)."""
-    if levels < 2:
-        raise ValueError(f"levels must be >= 2, got {levels}")
-    per_dim = [np.linspace(lo, hi, levels) for lo, hi in zip(scene.spec.action_low, scene.spec.action_high)]
-    steps = list(itertools.product(*per_dim))  # one control step: levels**nu choices
-    seqs = np.array(list(itertools.product(steps, repeat=scene.horizon)), dtype=np.float64)
-    return seqs.reshape(-1, scene.horizon, scene.nu)
 
 
 @dataclasses.dataclass
@@ -89,49 +79,60 @@ def mixture_information(means: np.ndarray, sigma: float, q: np.ndarray, *,
     eps = np.stack([g.ravel() for g in grids], axis=-1)  # (N, d)
     weights = np.prod(np.meshgrid(*([w] * d), indexing="ij"), axis=0).ravel()  # (N,), sums to 1
     out = np.zeros(b)
-    with np.errstate(divide="ignore"):
-        logq = np.log(q)
+    c1 = 1.0 / sigma  # (2 sigma eps.delta + |delta|^2) / (2 sigma^2) = eps.delta / sigma + |delta|^2 / (2 sigma^2)
+    c2 = 0.5 / sigma**2
     for i in range(b):
-        support = np.flatnonzero(q[i] > SUPPORT_MASS)
-        delta = means[i, support, None, :] - means[i, None, :, :]  # (K, M, d)
-        sq = np.sum(delta**2, axis=-1)  # (K, M)
-        cross = np.einsum("nd,kmd->knm", eps, delta)  # (K, N, M)
-        expo = logq[i][None, None, :] - (2 * sigma * cross + sq[:, None, :]) / (2 * sigma**2)
+        # only inputs with q_j > 0 enter the mixture sum (the others add exact zeros), only those with
+        # q_a > SUPPORT_MASS the outer sum
+        cols = np.flatnonzero(q[i] > 0)
+        rows = cols[q[i, cols] > SUPPORT_MASS]
+        mu = means[i, cols]
+        delta = means[i, rows, None, :] - mu[None, :, :]  # (K, J, d)
+        sq = np.sum(delta**2, axis=-1)  # (K, J)
+        cross = eps @ np.swapaxes(delta, 1, 2)  # (K, N, J)
+        expo = (np.log(q[i, cols]) - c2 * sq)[:, None, :] - c1 * cross
         top = np.max(expo, axis=-1, keepdims=True)
         lse = top[..., 0] + np.log(np.sum(np.exp(expo - top), axis=-1))  # (K, N)
-        out[i] = float(np.sum(q[i, support] * (-(lse @ weights))))
+        out[i] = float(np.sum(q[i, rows] * (-(lse @ weights))))
     return out
 
 
+ROLLOUTS = {"tree": tree_finals, "enumerate": enumerated_finals}  # how end points are computed (same values)
+
+
 def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None = None,
-                        chunk: int = 16, progress: bool = True) -> ReferenceLandscape:
-    """Compute the reference at raw states (n, d) (no cache; see :func:`grid_reference` for the cached grid)."""
+                        chunk: int = 16, progress: bool = True, rollouts: str = "tree") -> ReferenceLandscape:
+    """Compute the reference at raw states (n, d) (no cache; see :func:`grid_reference` for the cached grid).
+
+    ``rollouts`` = ``tree`` (the prefix tree, default) or ``enumerate`` (one full rollout per sequence, the
+    original method, kept as the baseline): both give the same end points, so the same landscape. The
+    Blahut-Arimoto solve runs on blocks of ``chunk`` states (vectorised within a block)."""
+    if rollouts not in ROLLOUTS:
+        raise ValueError(f"rollouts must be one of {sorted(ROLLOUTS)}, got {rollouts!r}")
     levels = levels or default_levels(scene)
-    alphabet = action_alphabet(scene, levels)
-    m = len(alphabet)
+    m = (levels ** scene.nu) ** scene.horizon
     sigma = scene.spec.noise_std
     states = np.atleast_2d(states)
     n = len(states)
-    value, lower, upper = (np.zeros(n) for _ in range(3))
+    value, lower, upper = (np.full(n, np.nan) for _ in range(3))
     start = time.perf_counter()
     bar = tqdm(total=n, desc=f"reference {scene.name} ({m} sequences/state)", unit="state",
                disable=not progress, leave=False)
-    for lo in range(0, n, chunk):
-        block = states[lo: lo + chunk]
-        init = np.repeat(block, m, axis=0)
-        actions = np.tile(alphabet, (len(block), 1, 1))
-        finals = scene.scaled(scene.rollout(init, actions)).reshape(len(block), m, -1)
-        # a state with any unstable rollout (NaN, see Scene.rollout) has no trustworthy channel: NaN, dropped later
-        ok = np.all(np.isfinite(finals), axis=(1, 2))
-        sl = slice(lo, lo + len(block))
-        value[sl], lower[sl], upper[sl] = np.nan, np.nan, np.nan
-        if ok.any():
-            means, _ = _distinct_means(finals[ok], sigma)
-            res = gaussian_mixture_capacity(means, sigma, tol=TOL)
-            info = np.clip(mixture_information(means, sigma, res.q), res.lower, res.upper)
-            idx = np.arange(lo, lo + len(block))[ok]
-            value[idx], lower[idx], upper[idx] = info, res.lower, res.upper
-        bar.update(len(block))
+    # many states per rollout call (the tree's levels batch well), then Blahut-Arimoto block by block
+    per_call = max(chunk, (4096 // max(1, m // 64)) // chunk * chunk) if rollouts == "tree" else chunk
+    for top in range(0, n, per_call):
+        finals_all = scene.scaled(ROLLOUTS[rollouts](scene, states[top: top + per_call], levels))
+        for lo in range(0, len(finals_all), chunk):
+            finals = finals_all[lo: lo + chunk]
+            # a state with any unstable rollout (NaN, see Scene.rollout) has no trustworthy channel: NaN
+            ok = np.all(np.isfinite(finals), axis=(1, 2))
+            if ok.any():
+                means, _ = _distinct_means(finals[ok], sigma)
+                res = gaussian_mixture_capacity(means, sigma, tol=TOL, mc_samples=None)
+                info = np.clip(mixture_information(means, sigma, res.q), res.lower, res.upper)
+                idx = top + lo + np.flatnonzero(ok)
+                value[idx], lower[idx], upper[idx] = info, res.lower, res.upper
+            bar.update(len(finals))
     bar.close()
     return ReferenceLandscape(value, lower, upper, levels, m, n * m * scene.horizon,
                               time.perf_counter() - start)
