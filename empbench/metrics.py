@@ -13,7 +13,6 @@ import dataclasses
 from collections.abc import Callable
 
 import numpy as np
-from scipy import stats
 
 from empbench.hookspecs import hookimpl
 from empbench.scene import Grid
@@ -51,10 +50,26 @@ def _constant(x: np.ndarray) -> bool:
     return bool(np.ptp(x) <= 1e-12 * max(1.0, float(np.abs(x).max(initial=0.0))))
 
 
+def average_ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks 1..n of ``x`` with ties given their average rank (as ``scipy.stats.rankdata``, which a run need
+    not import: scipy.stats takes ~2 s to import)."""
+    x = np.asarray(x, dtype=np.float64)
+    order = np.argsort(x, kind="mergesort")
+    xs = x[order]
+    first = np.r_[True, xs[1:] != xs[:-1]]
+    starts = np.flatnonzero(first)
+    ends = np.r_[starts[1:], len(x)]
+    ranks = np.empty(len(x))
+    ranks[order] = ((starts + ends + 1) / 2.0)[np.cumsum(first) - 1]
+    return ranks
+
+
 def spearman(m: MetricInputs) -> float:
     if _constant(m.estimate) or _constant(m.reference):
         return 0.0
-    return float(stats.spearmanr(m.estimate, m.reference).statistic)
+    if not (np.all(np.isfinite(m.estimate)) and np.all(np.isfinite(m.reference))):
+        return float("nan")
+    return float(np.corrcoef(average_ranks(m.estimate), average_ranks(m.reference))[0, 1])
 
 
 def pearson(m: MetricInputs) -> float:

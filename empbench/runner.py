@@ -32,6 +32,7 @@ from empbench.metrics import affine_fit, region_means, score
 from empbench.plugins import get_plugins
 from empbench.scene import Grid, Scene
 from empbench.scenes import is_path, load_scene
+from empbench.seeding import seed_torch
 
 DEFAULT_OUT = Path("empbench-runs")
 EVAL_BATCH = 4096
@@ -145,10 +146,15 @@ def hardware() -> dict[str, Any]:
         pass
     gpu = None
     try:
-        import torch
-
-        if torch.cuda.is_available():
-            gpu = torch.cuda.get_device_name(0)
+        if "torch" in sys.modules:  # the run used torch: ask it; else do not pay torch's import to find out
+            torch = sys.modules["torch"]
+            if torch.cuda.is_available():
+                gpu = torch.cuda.get_device_name(0)
+        else:  # the NVIDIA driver's own record, if any
+            for info in sorted(Path("/proc/driver/nvidia/gpus").glob("*/information")):
+                gpu = next((ln.split(":", 1)[1].strip() for ln in info.read_text().splitlines()
+                            if ln.startswith("Model:")), None)
+                break
     except Exception:  # noqa: BLE001 - provenance only
         pass
     return {"cpu": cpu, "cpu_count": os.cpu_count(), "gpu": gpu, "platform": platform.platform()}
@@ -285,12 +291,7 @@ def run(config: RunConfig) -> RunResult:
 def seed_everything(seed: int) -> None:
     """Seed numpy's global generator and torch (if installed) the way every run does."""
     np.random.seed(seed % (2**32))
-    try:
-        import torch
-
-        torch.manual_seed(seed)
-    except ImportError:
-        pass
+    seed_torch(seed)  # now, or when torch is first imported: a run that never needs torch never imports it
 
 
 def check_writable(folder: Path, flag: str) -> None:

@@ -77,3 +77,17 @@ def test_plugin_metrics_are_picked_up(pendulum, pgrid):
         assert score(ref, ref, pgrid, pendulum)["always_42"] == 42.0
     finally:
         del system.metrics["always_42"]
+
+
+def test_spearman_equals_scipys_rank_correlation_with_ties():
+    from scipy import stats
+
+    from empbench.metrics import average_ranks
+
+    rng = np.random.default_rng(0)
+    for trial in range(50):
+        x = rng.integers(0, 4, size=40).astype(float) if trial % 2 else rng.normal(size=40)
+        y = rng.normal(size=40)
+        assert np.array_equal(average_ranks(x), stats.rankdata(x))
+        rho = np.corrcoef(average_ranks(x), average_ranks(y))[0, 1]
+        assert rho == pytest.approx(stats.spearmanr(x, y).statistic, abs=1e-12)
