@@ -2,8 +2,10 @@
 
     python benchmarks/bench_latent_eval.py [--preset P] [--scene pendulum] [--n 10000] [--observation pixels]
 
-The network weights do not change the cost, so an unfitted estimator is timed. Target: >= 10,000 states/s for the
-default preset on 2 cores. ``--preset`` defaults to the observation's default (``cpu-pca`` from pixels, ``cpu``
+The network weights do not change the cost, so an estimator fitted for one step is timed. Printed beside the
+figure, in the same run: the limit, a bare torch forward of the same network (input to A's raw output, no
+water-filling) and, for a PCA encoder, the same network with the embedding folded into one matrix as evaluate()
+runs it. Target (issue 17): >= 40,000 states/s on one thread (``--threads 1``) and >= 0.7x the bare forward. ``--preset`` defaults to the observation's default (``cpu-pca`` from pixels, ``cpu``
 from the state).
 
 With ``--fit`` it instead fits the preset (its fixed step budget, or ``--steps N``; ``--fit-seconds S`` adds an
@@ -25,7 +27,7 @@ import numpy as np
 import torch
 
 from empbench.envs import PixelRenderer
-from empbench.estimator import StateBatch
+from empbench.estimator import FitContext, StateBatch
 from empbench.scenes import load_scene
 from empbench_latent.estimator import LatentEstimator
 
@@ -36,7 +38,8 @@ def main() -> None:
     ap.add_argument("--scene", default="pendulum")
     ap.add_argument("--n", type=int, default=10_000)
     ap.add_argument("--observation", default="pixels", choices=["pixels", "state"])
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=3, help="timings per figure (the best is kept)")
+    ap.add_argument("--trials", type=int, default=2, help="independent measurements of every figure")
     ap.add_argument("--fit", action="store_true", help="fit, then score against the reference")
     ap.add_argument("--steps", type=int, default=None, help="override the preset's step budget (with --fit)")
     ap.add_argument("--fit-seconds", type=float, default=None, help="optional wall-clock cap (implies --fit)")
@@ -53,29 +56,57 @@ def main() -> None:
     side = int(np.ceil(np.sqrt(args.n)))
     states = scene.grid((side, side)).points[:args.n] if scene.state_dim == 2 else scene.sample_reset(
         np.random.default_rng(0), args.n)
-    est = LatentEstimator(scene, preset=args.preset, seed=0, observation=args.observation)
+    est = LatentEstimator(scene, preset=args.preset, seed=0, observation=args.observation, steps=1,
+                          n_trajectories=min(40, LatentEstimator(scene, preset=args.preset,
+                                                                 observation=args.observation).preset.n_trajectories))
+    # one training step on a few trajectories: the cost of evaluation does not depend on the weights, but a PCA
+    # encoder must be fitted before the evaluation path can fold it into one matrix
+    est.fit(FitContext(scene=scene, seed=0, progress=False))
     if args.observation == "pixels":
         r = PixelRenderer(scene)
         t = time.perf_counter()
-        px = r.render(states)
+        obs = r.render(states)
         render_s = time.perf_counter() - t
         r.close()
-        batch = StateBatch(scene=scene, observation="pixels", _pixels=px)
-        print(f"rendering (excluded): {len(px) / render_s:.0f} states/s")
+        batch = StateBatch(scene=scene, observation="pixels", _pixels=obs)
+        print(f"rendering (excluded): {len(obs) / render_s:.0f} states/s")
     else:
+        obs = states
         batch = StateBatch(scene=scene, observation="state", _states=states)
-    est.evaluate(StateBatch(scene=scene, observation=batch.observation,
-                            _pixels=batch._pixels[:64] if batch._pixels is not None else None,
-                            _states=batch._states[:64] if batch._states is not None else None))  # warm-up
-    best = np.inf
-    for _ in range(args.repeats):
-        t = time.perf_counter()
-        v = est.evaluate(batch)
-        best = min(best, time.perf_counter() - t)
-    assert np.isfinite(v).all()
-    rate = len(v) / best
-    print(f"latent[{est.preset.name}] {args.observation} on {scene.name}: {len(v)} states in {best:.3f} s = "
-          f"{rate:.0f} states/s on {torch.get_num_threads()} threads (target 10000: ratio {rate / 10_000:.2f})")
+    model, chunk = est.model, est.preset.eval_chunk
+    fused = est._fused_pca_map() if args.observation == "pixels" else None
+
+    def bare_forward() -> None:
+        """The network the model defines, input to A's raw output, nothing else (no water-filling)."""
+        with torch.inference_mode():
+            for s in range(0, len(obs), chunk):
+                model.a_net(model.encode(model.prep(torch.from_numpy(np.ascontiguousarray(obs[s:s + chunk])))))
+
+    def fused_forward() -> None:
+        """The same network with the PCA embedding folded into one matrix, as evaluate() runs it."""
+        with torch.inference_mode():
+            for s in range(0, len(obs), chunk):
+                model.a_net(fused(obs[s:s + chunk]))
+
+    def best_rate(fn) -> float:
+        fn()  # warm-up
+        best = np.inf
+        for _ in range(args.repeats):
+            t = time.perf_counter()
+            fn()
+            best = min(best, time.perf_counter() - t)
+        return len(obs) / best
+
+    print(f"latent[{est.preset.name}] {args.observation} on {scene.name}, {len(obs)} states, "
+          f"{torch.get_num_threads()} torch thread(s), best of {args.repeats}, states/s:")
+    for trial in range(args.trials):
+        ev = best_rate(lambda: est.evaluate(batch))
+        bare = best_rate(bare_forward)
+        line = (f"  [{trial + 1}] evaluate {ev:9.0f} | limit: bare forward {bare:9.0f} (ratio {ev / bare:.2f}x)")
+        if fused is not None:
+            fz = best_rate(fused_forward)
+            line += f" | fused forward {fz:9.0f} (ratio {ev / fz:.2f}x)"
+        print(line + f" | target 40000: {ev / 40_000:.2f}x")
 
 
 def score(scene, args) -> None:

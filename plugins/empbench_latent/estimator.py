@@ -12,10 +12,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from empbench.channel import gaussian_capacity
 from empbench.estimator import FitContext, NullRecorder, StateBatch
 from empbench.scene import Scene
-from empbench_latent.model import LatentModel, StateFeatures
+from empbench_latent.evaluation import FusedPCAMap, channel_capacity
+from empbench_latent.model import LatentModel, PCAEncoder, StateFeatures
 from empbench_latent.presets import DEFAULT_PRESETS, Preset, get_preset
 
 CHECKPOINT = "latent_checkpoint.safetensors"
@@ -68,6 +68,8 @@ class LatentEstimator:
             self.model.features.scale = self.model.features.scale.to(self.device)
             self.model.features.wrap = self.model.features.wrap.to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.preset.lr)
+        self.obs_shape = obs_shape
+        self._fused: FusedPCAMap | None = None  # the evaluation path's folded PCA embedding, built on first use
 
     # -------------------------------------------------------------------------------------------- info
     @property
@@ -242,9 +244,12 @@ class LatentEstimator:
             f"heldout_{key}_recon_mse": float(torch.cat(rec).mean()),
         }
 
-    @torch.no_grad()
     def evaluate(self, batch: StateBatch, *, space: str | None = None) -> np.ndarray:
-        """(n,) empowerment in nats: water-filling on A(z(s)) with the preset's power and noise."""
+        """(n,) empowerment in nats: water-filling on A(z(s)) with the preset's power and noise.
+
+        Runs under ``torch.inference_mode`` in chunks of ``preset.eval_chunk``. A fitted PCA encoder read in latent
+        space without a learned covariance goes through :class:`~empbench_latent.evaluation.FusedPCAMap` (the
+        same z, from one matrix product); every other preset through the model's own ``channel``."""
         self.model.eval()
         obs = batch.pixels if self.observation == "pixels" else batch.states
         n = len(obs)
@@ -254,13 +259,29 @@ class LatentEstimator:
             space = "output" if self.observation == "pixels" else "latent"
         P = self.power()
         N = self.preset.output_noise if space == "output" else self.preset.noise
-        for s in range(0, n, self.preset.eval_chunk):
-            chunk = torch.from_numpy(np.ascontiguousarray(obs[s:s + self.preset.eval_chunk])).to(self.device)
-            A = self.model.channel(self.model.prep(chunk), space=space).double()
-            if A.shape[-2] > A.shape[-1]:  # water-filling needs only the Gram matrix: (n, d_b, d_b)
-                A = torch.diag_embed(torch.linalg.eigvalsh(A.transpose(-1, -2) @ A).clamp_min(0).sqrt())
-            out[s:s + len(A)] = gaussian_capacity(A.cpu().numpy(), P, N)
+        fused = self._fused_pca_map() if space == "latent" and self.preset.cov == "none" else None
+        step = self.preset.eval_chunk
+        with torch.inference_mode():
+            for s in range(0, n, step):
+                chunk = np.ascontiguousarray(obs[s:s + step])
+                if fused is not None:
+                    A = self.model.transition(fused(chunk))[0]
+                else:
+                    x = torch.from_numpy(chunk).to(self.device)
+                    A = self.model.channel(self.model.prep(x), space=space)
+                out[s:s + len(A)] = channel_capacity(A.cpu(), P, N)
         return np.maximum(np.nan_to_num(out, nan=0.0, posinf=0.0), 0.0)
+
+    def _fused_pca_map(self) -> FusedPCAMap | None:
+        """The folded PCA embedding for frames on the CPU (None for other encoders, or before the PCA fit)."""
+        enc = getattr(self.model, "encoder", None)
+        if (self.observation != "pixels" or not isinstance(enc, PCAEncoder) or not bool(enc.fitted)
+                or self.device.type != "cpu"):
+            return None
+        if self._fused is None:
+            self._fused = FusedPCAMap(enc, self.obs_shape)
+        self._fused.refresh()
+        return self._fused
 
     def evaluate_states(self, raw_states: np.ndarray, **kwargs: Any) -> np.ndarray:
         """Convenience for development: render (if pixels) and evaluate raw states.

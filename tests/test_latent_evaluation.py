@@ -1,0 +1,64 @@
+"""The latent estimator's fast evaluation path gives what the model's own forward and the core channel maths give."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from empbench.channel import gaussian_capacity
+from empbench.envs import PixelRenderer
+from empbench.estimator import FitContext, StateBatch
+from empbench_latent.estimator import LatentEstimator
+from empbench_latent.evaluation import channel_capacity, pooled_sums
+from empbench_latent.model import pool_frames
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+PCA_BLUR = {"encoder": "pca", "action_code": "identity", "d_z": 6, "pool": 4, "blur": 1.0}
+
+
+@pytest.fixture(scope="module")
+def frames(pendulum):
+    r = PixelRenderer(pendulum)
+    try:
+        return r.render(pendulum.grid((6, 6)).points)
+    finally:
+        r.close()
+
+
+def test_pooled_sums_equal_the_training_pooling(frames):
+    for p in (1, 2, 4):
+        ours = pooled_sums(frames, p).astype(np.float64) / (255.0 * p * p)
+        theirs = pool_frames(torch.from_numpy(frames), p).permute(0, 2, 3, 1).double().numpy()
+        assert np.allclose(ours, theirs, atol=1e-6)
+    assert pooled_sums(frames, 4).max() > 0
+
+
+def test_channel_capacity_equals_the_core_water_filling():
+    rng = np.random.default_rng(0)
+    for shape in ((7, 12, 3), (7, 3, 12)):  # tall and wide
+        A = rng.normal(size=shape)
+        ours = channel_capacity(torch.from_numpy(A), 1.7, 0.3)
+        assert np.allclose(ours, gaussian_capacity(A, 1.7, 0.3), atol=1e-12)
+
+
+def test_fused_pca_evaluation_equals_the_models_own_forward(pendulum, frames):
+    est = LatentEstimator(pendulum, preset="tiny", seed=0, **PCA_BLUR)
+    est.fit(FitContext(scene=pendulum, seed=0, progress=False))
+    assert est._fused_pca_map() is not None  # the fast path is the one taken
+    fast = est.evaluate(StateBatch(scene=pendulum, observation="pixels", _pixels=frames))
+
+    def slow() -> np.ndarray:
+        with torch.no_grad():
+            m = est.model
+            A = m.channel(m.prep(torch.from_numpy(frames)), space="latent").double().numpy()
+        return gaussian_capacity(A, est.power(), est.preset.noise)
+
+    assert np.ptp(fast) > 1e-3
+    assert np.allclose(fast, slow(), rtol=1e-4, atol=1e-5)
+    # new encoder buffers (a refit, a loaded checkpoint) rebuild the folded matrix
+    with torch.no_grad():
+        est.model.encoder.components.mul_(1.5)
+    again = est.evaluate(StateBatch(scene=pendulum, observation="pixels", _pixels=frames))
+    assert not np.allclose(again, fast, rtol=1e-3)
+    assert np.allclose(again, slow(), rtol=1e-4, atol=1e-5)
