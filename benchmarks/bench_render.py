@@ -1,11 +1,12 @@
-"""Env pixel path vs raw mujoco.Renderer on the same scene, in one run (a ratio; no absolute claims).
+"""Env pixel path and grid rendering vs raw mujoco.Renderer on the same scene, in one run (ratios).
 
-    .venv/bin/python benchmarks/bench_render.py [--frames 2000]
+    .venv/bin/python benchmarks/bench_render.py [--frames 2000] [--repeats 2]
 
 Raw: one mujoco.Renderer, mj_forward + update_scene + render per frame (the floor for any pixel pipeline).
 Env: EmpowermentEnv(obs="pixels").step(), i.e. physics substeps + the observation's frames. The pendulum's
 observation stacks two frames, so its env path renders twice per step: the script reports frames/s for both
-paths and the ratio per rendered frame.
+paths and the ratio per rendered frame. Grid: PixelRenderer.render over grid states in one batch (what evaluation
+renders), frames/s counting every stacked frame. Targets (issue 17): env >= 0.9x raw, grid >= 0.8x raw.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import empbench  # noqa: I001 - must come before mujoco: it selects the GL backe
 
 import mujoco
 import numpy as np
-from empbench.envs import EmpowermentEnv
+from empbench.envs import EmpowermentEnv, PixelRenderer
 from empbench.scenes import load_scene
 
 
@@ -53,18 +54,40 @@ def env_fps(scene, n: int) -> float:
         env.close()
 
 
+def grid_fps(scene, n: int) -> float:
+    side = int(np.ceil(np.sqrt(n)))
+    grid = scene.grid((side, side))
+    states = grid.points[grid.mask.ravel()][:n]
+    r = PixelRenderer(scene)
+    try:
+        start = time.perf_counter()
+        r.render(states)
+        return len(states) * scene.spec.frames / (time.perf_counter() - start)
+    finally:
+        r.close()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--frames", type=int, default=2000)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--bursts", type=int, default=10, help="alternating bursts per repeat (medians)")
     args = parser.parse_args()
     print(f"MUJOCO_GL={empbench.GL_BACKEND}")
     for name in ("pendulum", "double_tunnel"):
         scene = load_scene(name)
-        raw_fps(scene, 50), env_fps(scene, 50)  # warm-up
-        raw = raw_fps(scene, args.frames)
-        env = env_fps(scene, args.frames)
-        print(f"{name:<14} raw renderer {raw:8.0f} frames/s | env pixel path {env:8.0f} frames/s "
-              f"| ratio {env / raw:.2f}x")
+        raw_fps(scene, 50), env_fps(scene, 50), grid_fps(scene, 50)  # warm-up
+        for r in range(args.repeats):
+            # short alternating bursts, medians: the shared machine's load comes and goes in bursts
+            raws, envs, grids = [], [], []
+            burst = max(20, args.frames // args.bursts)
+            for _ in range(args.bursts):
+                raws.append(raw_fps(scene, burst))
+                envs.append(env_fps(scene, burst // scene.spec.frames))
+                grids.append(grid_fps(scene, burst // scene.spec.frames))
+            raw, env, grid = (float(np.median(x)) for x in (raws, envs, grids))
+            print(f"{name:<14} [{r + 1}] raw renderer {raw:7.0f} frames/s | env pixel path {env:7.0f} "
+                  f"({env / raw:.2f}x) | grid rendering {grid:7.0f} ({grid / raw:.2f}x)  (medians of {args.bursts})")
 
 
 if __name__ == "__main__":

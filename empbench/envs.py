@@ -21,7 +21,7 @@ import numpy as np
 from gymnasium import spaces
 
 from empbench.rendering import FrameRenderer, is_blank
-from empbench.scene import Scene
+from empbench.scene import FULL as FULL_PHYSICS, Scene
 
 IMAGE_SIZE = 64
 BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
@@ -52,20 +52,34 @@ class PixelRenderer:
     def shape(self) -> tuple[int, int, int]:
         return (self._renderer.size, self._renderer.size, 3 * self.frames)
 
+    def poses(self, raw_states: np.ndarray) -> np.ndarray:
+        """(n, d) raw states -> the (n, frames, d) poses their stacked frames show, oldest first: frame f is the
+        state ``frames - 1 - f`` control steps back, positions moved back along their velocities."""
+        raw_states = np.atleast_2d(np.asarray(raw_states, dtype=np.float64))
+        back = (self.frames - 1 - np.arange(self.frames)) * self.scene.spec.control_dt  # (frames,)
+        poses = np.repeat(raw_states[:, None, :], self.frames, axis=1)
+        has_vel = self._vel_of_pos >= 0
+        if has_vel.any():
+            vel = raw_states[:, self._vel_of_pos[has_vel]]  # (n, positions with a velocity)
+            poses[:, :, has_vel] = raw_states[:, None, has_vel] - back[None, :, None] * vel[:, None, :]
+        return poses
+
     def render(self, raw_states: np.ndarray) -> np.ndarray:
-        """(n, d) raw states -> (n, H, W, 3*frames) uint8."""
-        raw_states = np.atleast_2d(raw_states)
-        out = np.empty((len(raw_states),) + self.shape, dtype=np.uint8)
-        dt = self.scene.spec.control_dt
-        for i, s in enumerate(raw_states):
+        """(n, d) raw states -> (n, H, W, 3*frames) uint8, in one batch: the poses and MuJoCo state vectors of all
+        frames are computed up front, then each frame is set (``mj_setState`` + ``mj_forward``, exactly as
+        :meth:`Scene.write_state`) and drawn by the one renderer into one reused buffer."""
+        poses = self.poses(raw_states)
+        n = len(poses)
+        out = np.empty((n,) + self.shape, dtype=np.uint8)
+        physics = self.scene.physics_states(poses.reshape(n * self.frames, -1)).reshape(n, self.frames, -1)
+        model, data = self.scene.model, self._data
+        size = self._renderer.size
+        frame = np.empty((size, size, 3), dtype=np.uint8)
+        for i in range(n):
             for f in range(self.frames):
-                back = self.frames - 1 - f
-                pose = s.copy()
-                if back:
-                    has_vel = self._vel_of_pos >= 0
-                    pose[has_vel] = s[has_vel] - back * dt * s[self._vel_of_pos[has_vel]]
-                self.scene.write_state(self._data, pose)
-                out[i, :, :, 3 * f:3 * f + 3] = self._renderer.render(self._data)
+                mujoco.mj_setState(model, data, physics[i, f], FULL_PHYSICS)
+                mujoco.mj_forward(model, data)
+                out[i, :, :, 3 * f:3 * f + 3] = self._renderer.render(data, out=frame)
         return out
 
     def close(self) -> None:

@@ -96,10 +96,11 @@ class FrameRenderer:
         self.camera = -1 if camera is None else camera
         self.size = size
 
-    def render(self, data: Any) -> np.ndarray:
-        """Render the current state of ``data`` (positions must be up to date: call mj_forward/mj_kinematics)."""
+    def render(self, data: Any, *, out: np.ndarray | None = None) -> np.ndarray:
+        """Render the current state of ``data`` (positions must be up to date: call mj_forward/mj_kinematics),
+        into ``out`` (a C-contiguous (size, size, 3) uint8 array, reused) if given."""
         self._renderer.update_scene(data, camera=self.camera)
-        return self._renderer.render()
+        return self._renderer.render(out=out)
 
     def close(self) -> None:
         renderer = getattr(self, "_renderer", None)

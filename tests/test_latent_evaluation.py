@@ -62,3 +62,4 @@ def test_fused_pca_evaluation_equals_the_models_own_forward(pendulum, frames):
     again = est.evaluate(StateBatch(scene=pendulum, observation="pixels", _pixels=frames))
     assert not np.allclose(again, fast, rtol=1e-3)
     assert np.allclose(again, slow(), rtol=1e-4, atol=1e-5)
+

@@ -262,12 +262,13 @@ class VariationalEstimator:
         """(entropy H(omega(.|s)), critic c(s)) per state of the batch, nats (no clipping)."""
         self.model.eval()
         obs = batch.pixels if self.observation == "pixels" else batch.states
-        hs, cs = [], []
-        for s in range(0, len(obs), self.preset.eval_chunk):
-            h, c = self.model.bound_at(self._tensor(obs[s:s + self.preset.eval_chunk]))
-            hs.append(h.double().cpu().numpy())
-            cs.append(c.double().cpu().numpy())
-        return np.concatenate(hs), np.concatenate(cs)
+        hs, cs = np.empty(len(obs)), np.empty(len(obs))
+        with torch.inference_mode():  # no autograd bookkeeping at all (no_grad still tracks versions)
+            for s in range(0, len(obs), self.preset.eval_chunk):
+                h, c = self.model.bound_at(self._tensor(obs[s:s + self.preset.eval_chunk]))
+                hs[s:s + len(h)] = h.double().cpu().numpy()
+                cs[s:s + len(c)] = c.double().cpu().numpy()
+        return hs, cs
 
     def evaluate(self, batch: StateBatch) -> np.ndarray:
         """(n,) empowerment in nats: max(0, H(omega(.|s)) + c(s)); no rollouts, no retraining."""
