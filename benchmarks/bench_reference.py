@@ -85,13 +85,16 @@ def main() -> None:
         for _ in range(args.repeats):
             limit.append(raw_rollout_rate(scene, states, alphabet, max(1, 16 * 243 // m)))
             tree.append(timed_rate(lambda: tree_finals(scene, states, levels), len(states)))
-            ref.append(timed_rate(lambda: reference_landscape(scene, states, progress=False), len(states)))
+            t = time.perf_counter()
+            land = reference_landscape(scene, states, progress=False)
+            ref.append(len(states) / (time.perf_counter() - t))
             enum.append(timed_rate(lambda: reference_landscape(scene, states, progress=False,
                                                                rollouts="enumerate"), len(states)))
         print(f"  limit: brute-force mujoco.rollout   {fmt(limit)}")
         print(f"  tree rollouts alone                 {fmt(tree)}")
         print(f"  reference (tree, whole)             {fmt(ref)}   ratio to limit "
-              + " / ".join(f"{r / lim:.2f}x" for r, lim in zip(ref, limit)))
+              + " / ".join(f"{r / lim:.2f}x" for r, lim in zip(ref, limit))
+              + f"   (mean certified gap {np.nanmean(land.upper - land.lower):.3f} nats)")
         print(f"  reference (enumerated rollouts)     {fmt(enum)}   ratio to limit "
               + " / ".join(f"{r / lim:.2f}x" for r, lim in zip(enum, limit)))
 

@@ -1,0 +1,180 @@
+"""Cost curves: fit and evaluation time of every built-in estimator against grid states, horizon k and actuators nu.
+
+    .venv/bin/python benchmarks/bench_scaling.py [--max-side 65] [--write docs/performance.md]
+
+Three sweeps on the pendulum (one thread for torch, the scene's two rollout threads for MuJoCo):
+
+* grid states n = side^2, side in 5, 9, 17, 33, 65 (the reference stops at ``--reference-max-side``, 33 by
+  default: bench_reference.py --grid65 times its 65 x 65 grid): evaluation seconds of the estimator;
+* horizon k = 1..5 (``Scene.with_channel(horizon=k)``), 81 grid states: fit + evaluation seconds;
+* actuators nu = 1..4: the same hinge driven by nu motors (gear 2/nu each, so the same total torque), k = 2,
+  81 grid states: fit + evaluation seconds.
+
+The reference uses a fixed alphabet on the k and nu sweeps (3 levels on k, 2 levels on nu) so that its
+M = L^(k*nu) sequences per state grow cleanly. The learned estimators run their ``tiny`` presets from the
+*state* (their cost at these budgets is a few seconds; the pixel path adds rendering, measured by
+bench_render.py), so their fit times are the floor of a real fit, not a real fit. Every point is one
+measurement on a shared machine. For each curve the script fits log(time) = a log(x) + b by least squares and
+reports a; for the reference it also fits time against M. ``--write`` replaces the table between the
+``<!-- scaling:begin -->`` and ``<!-- scaling:end -->`` markers of that file and writes the log-log figure
+beside it (performance.png).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import time
+from pathlib import Path
+
+import empbench  # noqa: F401, I001 - selects the GL backend before mujoco is imported
+
+import numpy as np
+import torch
+from empbench.estimator import FitContext, StateBatch
+from empbench.scene import Scene
+from empbench.scenes import builtin_xml_path, load_scene
+from empbench_analytic import AnalyticEstimator
+from empbench_latent.estimator import LatentEstimator
+from empbench_reference.compute import reference_landscape
+from empbench_variational.estimator import VariationalEstimator
+
+ESTIMATORS = ("reference", "analytic", "latent-state", "variational-state")
+
+
+def multi_motor_pendulum(nu: int) -> Scene:
+    """The pendulum with its hinge driven by ``nu`` motors of gear 2/nu (same total torque range)."""
+    xml = builtin_xml_path("pendulum").read_text()
+    motors = "\n".join(f'    <motor name="torque{i}" joint="hinge" gear="{2 / nu!r}" ctrllimited="true" '
+                       f'ctrlrange="-1 1"/>' for i in range(nu))
+    xml = re.sub(r"<actuator>.*?</actuator>", f"<actuator>\n{motors}\n  </actuator>", xml, flags=re.S)
+    ones = " ".join(["1"] * nu)
+    xml = xml.replace('name="empbench:action_low" data="-1"', f'name="empbench:action_low" data="-{ones.replace(" ", " -")}"')
+    xml = xml.replace('name="empbench:action_high" data="1"', f'name="empbench:action_high" data="{ones}"')
+    return Scene.from_xml_string(xml, name=f"pendulum-nu{nu}")
+
+
+def build(name: str, scene: Scene):
+    if name == "analytic":
+        return AnalyticEstimator(scene)
+    if name == "latent-state":
+        return LatentEstimator(scene, preset="tiny", seed=0, observation="state")
+    if name == "variational-state":
+        return VariationalEstimator(scene, preset="tiny", seed=0, observation="state")
+    raise ValueError(name)
+
+
+def measure(name: str, scene: Scene, states: np.ndarray, *, levels: int | None = None) -> tuple[float, float]:
+    """(fit seconds, evaluation seconds) of estimator ``name`` at ``states``."""
+    if name == "reference":
+        t = time.perf_counter()
+        reference_landscape(scene, states, levels=levels, progress=False)
+        return 0.0, time.perf_counter() - t
+    est = build(name, scene)
+    t = time.perf_counter()
+    est.fit(FitContext(scene=scene, seed=0, progress=False))
+    fit = time.perf_counter() - t
+    t = time.perf_counter()
+    est.evaluate(StateBatch(scene=scene, observation="state", _states=states))
+    return fit, time.perf_counter() - t
+
+
+def slope(x: list[float], y: list[float]) -> float:
+    x, y = np.log(np.asarray(x, float)), np.log(np.maximum(np.asarray(y, float), 1e-6))
+    return float(np.polyfit(x, y, 1)[0]) if len(x) > 1 else float("nan")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--max-side", type=int, default=65)
+    ap.add_argument("--reference-max-side", type=int, default=33)
+    ap.add_argument("--write", type=Path, default=None, help="docs/performance.md to update (table + figure)")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    pend = load_scene("pendulum")
+    sides = [s for s in (5, 9, 17, 33, 65) if s <= args.max_side]
+    rows: list[tuple[str, str, str, float, str]] = []  # (estimator, axis, cost, exponent, points)
+    curves: dict[str, dict[str, tuple[list[float], list[float]]]] = {"grid states": {}, "horizon k": {},
+                                                                      "actuators nu": {}}
+
+    def record(axis: str, est: str, cost: str, xs: list[float], ts: list[float], extra: str = "") -> None:
+        a = slope(xs, ts)
+        pts = ", ".join(f"{x:g}: {t:.2f}" for x, t in zip(xs, ts))
+        rows.append((est, axis, cost, a, pts + extra))
+        curves[axis][f"{est} {cost}"] = (xs, ts)
+        print(f"{est:<18} {axis:<13} {cost:<5} exponent {a:5.2f}   ({pts}){extra}", flush=True)
+
+    # grid states
+    for est in ESTIMATORS:
+        xs, ts = [], []
+        for side in sides:
+            if est == "reference" and side > args.reference_max_side:
+                continue
+            states = pend.grid((side, side)).points
+            ts.append(measure(est, pend, states)[1])
+            xs.append(len(states))
+        record("grid states", est, "eval", xs, ts)
+
+    states81 = pend.grid((9, 9)).points
+    # horizon k
+    for est in ESTIMATORS:
+        ks, fits, evals = [], [], []
+        for k in range(1, 6):
+            f, e = measure(est, pend.with_channel(horizon=k), states81, levels=3)
+            ks.append(k), fits.append(f), evals.append(e)
+        if est == "reference":
+            m = [3.0**k for k in ks]
+            record("horizon k", est, "eval", ks, evals, f"; against M = 3^k: exponent {slope(m, evals):.2f}")
+        else:
+            record("horizon k", est, "fit", ks, fits)
+            record("horizon k", est, "eval", ks, evals)
+    # actuators nu
+    for est in ESTIMATORS:
+        nus, fits, evals = [], [], []
+        for nu in range(1, 5):
+            scene = multi_motor_pendulum(nu).with_channel(horizon=2)
+            f, e = measure(est, scene, states81, levels=2)
+            nus.append(nu), fits.append(f), evals.append(e)
+        if est == "reference":
+            m = [4.0**nu for nu in nus]
+            record("actuators nu", est, "eval", nus, evals, f"; against M = 2^(2 nu): exponent {slope(m, evals):.2f}")
+        else:
+            record("actuators nu", est, "fit", nus, fits)
+            record("actuators nu", est, "eval", nus, evals)
+
+    if args.write:
+        write(args.write, rows, curves)
+
+
+def write(doc: Path, rows, curves) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    for ax, (axis, series) in zip(axes, curves.items()):
+        for label, (xs, ts) in series.items():
+            ax.loglog(xs, np.maximum(ts, 1e-4), "o-" if "eval" in label else "s--", label=label, ms=4)
+        ax.set_xlabel(axis)
+        ax.set_ylabel("seconds")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("empbench cost curves (pendulum; learned estimators at their tiny presets, from the state)")
+    fig.tight_layout()
+    png = doc.with_name("performance.png")
+    fig.savefig(png, dpi=110)
+    table = ["| estimator | axis | cost | fitted exponent | points (x: seconds) |", "| --- | --- | --- | --- | --- |"]
+    table += [f"| {e} | {a} | {c} | {x:.2f} | {p} |" for e, a, c, x, p in rows]
+    text = doc.read_text()
+    start, end = "<!-- scaling:begin -->", "<!-- scaling:end -->"
+    if start not in text or end not in text:
+        raise SystemExit(f"{doc} has no {start} ... {end} block to fill")
+    head, rest = text.split(start, 1)
+    _, tail = rest.split(end, 1)
+    doc.write_text(head + start + "\n" + "\n".join(table) + "\n" + end + tail)
+    print(f"wrote the table into {doc} and the figure to {png}")
+
+
+if __name__ == "__main__":
+    main()
