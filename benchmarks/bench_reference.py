@@ -1,6 +1,7 @@
 """Reference and analytic estimators against the raw ``mujoco.rollout`` limit for the same work, in one run.
 
-    .venv/bin/python benchmarks/bench_reference.py [--states 150] [--repeats 2] [--grid65]
+    .venv/bin/python benchmarks/bench_reference.py [--states 150] [--repeats 2] [--scenes pendulum,double_tunnel]
+                                                   [--grid65]
 
 For each scene (pendulum, double tunnel), on the same start states:
 
@@ -65,10 +66,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--states", type=int, default=150, help="start states per scene (spread over its grid)")
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--scenes", default="pendulum,double_tunnel", help="comma-separated scene names")
     ap.add_argument("--grid65", action="store_true", help="also time the reference on a 65x65 pendulum grid")
     args = ap.parse_args()
     print(f"mujoco {mujoco.__version__}, {os.cpu_count()} cores (shared), states/s, {args.repeats} repeats each")
-    for name in ("pendulum", "double_tunnel"):
+    for name in [n for n in args.scenes.split(",") if n]:
         scene = load_scene(name)
         grid = scene.grid((40, 40))
         pts = grid.points[grid.mask.ravel()]

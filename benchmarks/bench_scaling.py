@@ -4,7 +4,7 @@
 
 Three sweeps on the pendulum (one thread for torch, the scene's two rollout threads for MuJoCo):
 
-* grid states n = side^2, side in 5, 9, 17, 33, 65 (the reference stops at ``--reference-max-side``, 33 by
+* grid states n = side^2 (learned estimators: fitted once, evaluation best of 3), side in 5, 9, 17, 33, 65 (the reference stops at ``--reference-max-side``, 33 by
   default: bench_reference.py --grid65 times its 65 x 65 grid): evaluation seconds of the estimator;
 * horizon k = 1..5 (``Scene.with_channel(horizon=k)``), 81 grid states: fit + evaluation seconds;
 * actuators nu = 1..4: the same hinge driven by nu motors (gear 2/nu each, so the same total torque), k = 2,
@@ -74,9 +74,13 @@ def measure(name: str, scene: Scene, states: np.ndarray, *, levels: int | None =
     t = time.perf_counter()
     est.fit(FitContext(scene=scene, seed=0, progress=False))
     fit = time.perf_counter() - t
-    t = time.perf_counter()
-    est.evaluate(StateBatch(scene=scene, observation="state", _states=states))
-    return fit, time.perf_counter() - t
+    batch = StateBatch(scene=scene, observation="state", _states=states)
+    evals = []
+    for _ in range(1 if name == "analytic" else 3):  # the learned ones take milliseconds: best of 3
+        t = time.perf_counter()
+        est.evaluate(batch)
+        evals.append(time.perf_counter() - t)
+    return fit, min(evals)
 
 
 def slope(x: list[float], y: list[float]) -> float:
@@ -126,7 +130,8 @@ def main() -> None:
             m = [3.0**k for k in ks]
             record("horizon k", est, "eval", ks, evals, f"; against M = 3^k: exponent {slope(m, evals):.2f}")
         else:
-            record("horizon k", est, "fit", ks, fits)
+            if est != "analytic":  # nothing to fit
+                record("horizon k", est, "fit", ks, fits)
             record("horizon k", est, "eval", ks, evals)
     # actuators nu
     for est in ESTIMATORS:
@@ -139,7 +144,8 @@ def main() -> None:
             m = [4.0**nu for nu in nus]
             record("actuators nu", est, "eval", nus, evals, f"; against M = 2^(2 nu): exponent {slope(m, evals):.2f}")
         else:
-            record("actuators nu", est, "fit", nus, fits)
+            if est != "analytic":
+                record("actuators nu", est, "fit", nus, fits)
             record("actuators nu", est, "eval", nus, evals)
 
     if args.write:
