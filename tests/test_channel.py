@@ -615,3 +615,15 @@ def test_one_over_sigma_water_filling_is_caught(gain: float, power: float) -> No
     ball = np.hstack([np.eye(2)] * 4)  # unit singular values sqrt(k) = 2: the mistake shows here too
     assert gaussian_capacity(ball, power, 1.0) == pytest.approx(np.log1p(4 * power / 2), rel=1e-12)
     assert abs(_one_over_sigma_capacity(ball, power) - np.log1p(4 * power / 2)) > 1e-2
+
+
+def test_mixture_capacity_without_monte_carlo_gives_the_same_bounds_and_q():
+    rng = np.random.default_rng(3)
+    means = rng.normal(size=(4, 12, 2)) * 0.1
+    full = gaussian_mixture_capacity(means, 0.05)
+    bare = gaussian_mixture_capacity(means, 0.05, mc_samples=None)
+    assert np.all(np.isnan(bare.value)) and np.all(np.isfinite(full.value))
+    assert np.array_equal(full.lower, bare.lower) and np.array_equal(full.upper, bare.upper)
+    assert np.array_equal(full.q, bare.q)
+    with pytest.raises(ValueError, match="mc_samples"):
+        gaussian_mixture_capacity(means, 0.05, mc_samples=0)
