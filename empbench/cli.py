@@ -208,18 +208,25 @@ def leaderboard(root: Path) -> None:
 
 
 @main.command()
-@click.argument("run_dir", type=click.Path(path_type=Path))
+@click.argument("runs", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--web", is_flag=True, help="Serve the Rerun web viewer bundled with rerun-sdk instead of opening the "
+              "native one (for machines without a display; see docs/viewing.md).")
+@click.option("--host", default="127.0.0.1", show_default=True, help="With --web: the address both servers bind "
+              "to. 0.0.0.0 exposes the recordings to the network.")
+@click.option("--port", type=int, default=9090, show_default=True, help="With --web: the viewer page's port (0: a "
+              "free one, printed).")
+@click.option("--grpc-port", type=int, default=0, show_default=True, help="With --web: the port the recordings "
+              "are served from (0: a free one, printed).")
 @_user_errors
-def view(run_dir: Path) -> None:
-    """Open RUN_DIR/run.rrd (or an .rrd file) in the rerun viewer, or print the command to do so."""
-    from empbench.recording import open_in_viewer, rerun_command
+def view(runs: tuple[Path, ...], web: bool, host: str, port: int, grpc_port: int) -> None:
+    """Open RUNS (run folders, a sweep's output folder or .rrd files) in the Rerun viewer.
 
-    path = run_dir / "run.rrd" if run_dir.is_dir() else run_dir
-    if not path.exists():
-        raise EmpbenchError(f"no recording at {str(path)!r}; pass a run folder written by `empbench run`")
-    if not open_in_viewer(path):
-        click.echo("no display available; open the recording with:")
-        click.echo("  " + " ".join(rerun_command(path)))
+    One run opens as it is; several open side by side (one reference view per env, one estimate and error view per
+    run). With --web the viewer is served to a browser; Ctrl-C or SIGTERM stops it.
+    """
+    from empbench.webview import view as do_view
+
+    do_view(runs, web=web, host=host, port=port, grpc_port=grpc_port, echo=click.echo)
 
 
 # ----------------------------------------------------------------- commands defined in their own packages

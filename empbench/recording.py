@@ -15,12 +15,17 @@ global recording), so several recordings can be open in one process. What goes w
     log                               rr.TextLog messages
     description                       the run's description, when one was given
 
-A blueprint (estimate | reference | error landscapes, training curves, summary, log) is stored in the file
-as the default layout; views whose entities never arrive simply stay empty.
+A blueprint is stored in the file as the default layout (views whose entities never arrive simply stay empty),
+chosen by the recording's :class:`Layout`: ``run`` (estimate | reference | error landscapes, training curves,
+summary, log), ``rl`` (the agent's evaluation paths over the estimate, episode and evaluation curves) and
+``comparison`` (several runs side by side, written by :func:`write_comparison`: one shared reference view per env,
+one estimate and one error view per run or sweep cell). Each layout has its own application id, because the viewer
+keeps one blueprint per application id.
 
 Data reach the disk on :meth:`Recording.flush` (the stream is flushed and the file fsync'ed), so a run that
 is killed leaves a file readable up to its last flush. :func:`read_recording` reads a file back (tests,
-inspection); :func:`rerun_command` / :func:`open_in_viewer` open one in the Rerun viewer.
+inspection); :func:`rerun_command` / :func:`open_in_viewer` open one in the Rerun viewer, :func:`serve_web_command` serves files
+in the SDK's bundled web viewer (see :mod:`empbench.webview`).
 
 Names given to the ``log_*`` methods may contain ``/`` to make a hierarchy; other characters that Rerun
 reserves (spaces, ``:``, ``#`` ...) are escaped, and :func:`read_recording` reports the escaped path.
@@ -38,7 +43,8 @@ import threading
 import time
 import uuid
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from numbers import Real
 from types import TracebackType
 from typing import Any
@@ -49,10 +55,15 @@ import rerun.blueprint as rrb
 
 __all__ = [
     "LANDSCAPE_VIEWS",
+    "LAYOUTS",
+    "ComparedRun",
+    "Layout",
     "Recording",
     "open_in_viewer",
     "read_recording",
     "rerun_command",
+    "serve_web_command",
+    "write_comparison",
 ]
 
 APPLICATION_ID = "empbench"
@@ -65,6 +76,10 @@ MASK_GREY = (128, 128, 128)
 #: Diverging colour map used for ``signed=True`` landscapes when the caller keeps the default ``cmap``.
 SIGNED_CMAP = "RdBu_r"
 _DEFAULT_CMAP = "viridis"
+#: The default blueprints a recording can store (see :class:`Layout`).
+LAYOUTS: tuple[str, ...] = ("run", "rl", "comparison")
+#: Name of the ``rl`` layout's view of the evaluation paths over the estimate.
+RL_PATHS_VIEW = "agent paths over the estimate"
 
 
 def _entity(*parts: str) -> str:
@@ -75,7 +90,7 @@ def _entity(*parts: str) -> str:
     return rr.new_entity_path(pieces).lstrip("/")
 
 
-def _blueprint() -> rrb.Blueprint:
+def _run_blueprint() -> rrb.Blueprint:
     landscapes = [
         rrb.Spatial2DView(origin=f"landscape/{name}/image", name=name) for name in LANDSCAPE_VIEWS
     ]
@@ -84,17 +99,98 @@ def _blueprint() -> rrb.Blueprint:
             rrb.Grid(*landscapes, grid_columns=len(landscapes), name="landscapes"),
             rrb.Horizontal(
                 rrb.TimeSeriesView(origin="train", name="training"),
-                rrb.Tabs(
-                    rrb.TextDocumentView(origin="summary", name="summary"),
-                    rrb.TextLogView(origin="log", name="log"),
-                    rrb.TextDocumentView(origin="description", name="description"),
-                ),
+                _text_tabs(),
                 column_shares=[2, 1],
             ),
             row_shares=[3, 2],
         ),
         collapse_panels=False,
     )
+
+
+def _text_tabs() -> rrb.Tabs:
+    return rrb.Tabs(
+        rrb.TextDocumentView(origin="summary", name="summary"),
+        rrb.TextLogView(origin="log", name="log"),
+        rrb.TextDocumentView(origin="description", name="description"),
+    )
+
+
+def _rl_blueprint() -> rrb.Blueprint:
+    """An ``rl`` run: the agent's evaluation paths drawn over the empowerment estimate, beside its curves."""
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(
+                rrb.Spatial2DView(origin="landscape/estimate/image", name=RL_PATHS_VIEW),
+                rrb.Vertical(
+                    rrb.TimeSeriesView(origin="train/episode", name="episodes"),
+                    rrb.TimeSeriesView(origin="train/eval", name="evaluation"),
+                ),
+                column_shares=[1, 1],
+            ),
+            rrb.Horizontal(
+                rrb.TimeSeriesView(origin="train", name="training"),
+                _text_tabs(),
+                column_shares=[2, 1],
+            ),
+            row_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
+def _comparison_blueprint(layout: Layout) -> rrb.Blueprint:
+    """Several runs side by side: one reference view per group (env) shared by its runs, then each run's estimate,
+    then each run's error, the training curves of every run in one plot, and one summary table."""
+    tops = [rrb.Spatial2DView(origin=_entity("landscape", g, "reference", "image"), name=f"{g}: reference")
+            for g in layout.groups]
+    estimates = [rrb.Spatial2DView(origin=_entity("landscape", c, "estimate", "image"), name=c)
+                 for c in layout.cells]
+    errors = [rrb.Spatial2DView(origin=_entity("landscape", c, "error", "image"), name=f"{c}: error")
+              for c in layout.cells]
+    columns = min(len(tops) + len(estimates), 4)
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Grid(*tops, *estimates, grid_columns=columns, name="reference and estimates"),
+            rrb.Grid(*errors, grid_columns=min(len(errors), 4), name="errors (affine-fitted estimate - reference)"),
+            rrb.Horizontal(
+                rrb.TimeSeriesView(origin="train", name="training (every run)"),
+                rrb.Tabs(rrb.TextDocumentView(origin="summary", name="summary"),
+                         rrb.TextLogView(origin="log", name="log")),
+                column_shares=[2, 1],
+            ),
+            row_shares=[3, 2, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Which default blueprint a recording stores: ``run`` (estimate | reference | error, curves, summary), ``rl``
+    (the agent's paths over the estimate) or ``comparison`` (``groups`` share a reference view; one estimate and one
+    error view per name in ``cells``, as logged by :func:`write_comparison`)."""
+
+    kind: str = "run"
+    groups: tuple[str, ...] = ()
+    cells: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.kind not in LAYOUTS:
+            raise ValueError(f"unknown recording layout {self.kind!r}; one of {', '.join(LAYOUTS)}")
+
+    @property
+    def application_id(self) -> str:
+        # the viewer keeps one blueprint per application id: each layout gets its own, so runs of different kinds
+        # opened together do not overwrite each other's layout
+        return APPLICATION_ID if self.kind == "run" else f"{APPLICATION_ID}-{self.kind}"
+
+    def blueprint(self) -> rrb.Blueprint:
+        if self.kind == "rl":
+            return _rl_blueprint()
+        if self.kind == "comparison":
+            return _comparison_blueprint(self)
+        return _run_blueprint()
 
 
 def _as_uint8_image(image: np.ndarray) -> np.ndarray:
@@ -143,8 +239,9 @@ class Recording:
     recording_id: str
     skipped_nonfinite: int
 
-    def __init__(self, path: str | os.PathLike[str], *, run_id: str, description: str = "") -> None:
-        """Create parent folders, open the file sink and store the default blueprint in it."""
+    def __init__(self, path: str | os.PathLike[str], *, run_id: str, description: str = "",
+                 layout: Layout | str = "run") -> None:
+        """Create parent folders, open the file sink and store the default blueprint of ``layout`` in it."""
         self.path = pathlib.Path(path)
         self.run_id = str(run_id)
         self.recording_id = f"{self.run_id}-{uuid.uuid4().hex[:12]}"
@@ -153,8 +250,9 @@ class Recording:
         self._last_flush = time.monotonic()
         self._lock = threading.Lock()
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._rec = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=self.recording_id)
-        self._rec.save(self.path, default_blueprint=_blueprint())
+        self.layout = layout if isinstance(layout, Layout) else Layout(layout)
+        self._rec = rr.RecordingStream(application_id=self.layout.application_id, recording_id=self.recording_id)
+        self._rec.save(self.path, default_blueprint=self.layout.blueprint())
         self._rec.send_recording_name(self.run_id)
         if description:
             self._rec.log("description", rr.TextDocument(description, media_type=rr.MediaType.MARKDOWN),
@@ -363,6 +461,10 @@ class Recording:
         doc = f"# Run `{self.run_id}`\n\nValues in nats where a unit applies.\n\n" + "\n".join(rows)
         rec.log("summary", rr.TextDocument(doc, media_type=rr.MediaType.MARKDOWN), static=True)
 
+    def log_document(self, path: str, markdown: str) -> None:
+        """Log a static markdown document at ``path``."""
+        self._stream().log(_entity(path), rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN), static=True)
+
     def log_text(self, message: str, *, level: str = "INFO") -> None:
         """Log a message as ``rr.TextLog`` at ``log`` (at the last step set by :meth:`log_scalars`)."""
         self._stream().log("log", rr.TextLog(str(message), level=str(level).upper()))
@@ -415,6 +517,71 @@ class Recording:
 
     def __repr__(self) -> str:
         return f"Recording({str(self.path)!r}, run_id={self.run_id!r}{', closed' if self._closed else ''})"
+
+
+# -- several runs side by side -------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ComparedRun:
+    """One run of a side-by-side comparison (see :func:`write_comparison`).
+
+    ``label`` names its views (unique in the comparison); runs with the same ``group`` (their env) share one
+    reference view, taken from the first of them. ``landscapes`` maps ``estimate``, ``error`` and (for at least one
+    run of a group) ``reference`` to ``(len(axes[0]), len(axes[1]))`` arrays; ``curves`` maps a training-curve name to
+    its ``(step, value)`` points; ``metrics`` are the numbers of the summary table.
+    """
+
+    label: str
+    group: str
+    axes: tuple[np.ndarray, np.ndarray]
+    labels: tuple[str, str]
+    landscapes: Mapping[str, np.ndarray]
+    mask: np.ndarray | None = None
+    metrics: Mapping[str, float] = field(default_factory=dict)
+    curves: Mapping[str, Sequence[tuple[int, float]]] = field(default_factory=dict)
+
+
+def write_comparison(path: str | os.PathLike[str], runs: Sequence[ComparedRun], *, title: str = "") -> Recording:
+    """Write one recording that shows ``runs`` side by side (the ``comparison`` layout) and close it.
+
+    Entities: ``landscape/<group>/reference``, ``landscape/<label>/estimate`` and ``.../error``, the curves at
+    ``train/<label>/<name>``, and one ``summary`` table with a row per run.
+    """
+    if not runs:
+        raise ValueError("write_comparison needs at least one run")
+    labels = [r.label for r in runs]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"compared runs need unique labels, got {labels}")
+    groups = tuple(dict.fromkeys(r.group for r in runs))
+    rec = Recording(path, run_id="comparison", description=title,
+                    layout=Layout("comparison", groups=groups, cells=tuple(labels)))
+    with rec:
+        for group in groups:
+            first = next((r for r in runs if r.group == group and "reference" in r.landscapes), None)
+            if first is not None:
+                rec.log_landscape(f"{group}/reference", first.landscapes["reference"], axes=first.axes,
+                                  labels=first.labels, mask=first.mask)
+        for r in runs:
+            for name in ("estimate", "error"):
+                if name in r.landscapes:
+                    rec.log_landscape(f"{r.label}/{name}", r.landscapes[name], axes=r.axes, labels=r.labels,
+                                      mask=r.mask, signed=name == "error")
+            by_step: dict[int, dict[str, float]] = {}
+            for name, points in r.curves.items():
+                for step, value in points:
+                    by_step.setdefault(int(step), {})[f"{r.label}/{name}"] = value
+            for step in sorted(by_step):
+                rec.log_scalars(step, by_step[step])
+        names = list(dict.fromkeys(k for r in runs for k in r.metrics))
+        rows = ["| run | group | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
+        for r in runs:
+            cells = [_fmt(float(r.metrics[n])) if _is_number(r.metrics.get(n)) else str(r.metrics.get(n, "-"))
+                     for n in names]
+            rows.append(f"| {r.label} | {r.group} | " + " | ".join(cells) + " |")
+        doc = (f"# {title or 'Runs side by side'}\n\nValues in nats where a unit applies; each group's reference "
+               "view is shared by its runs.\n\n" + "\n".join(rows))
+        rec.log_document("summary", doc)
+    return rec
 
 
 # -- reading back --------------------------------------------------------------------------------------
@@ -529,6 +696,18 @@ def rerun_command(path: str | os.PathLike[str]) -> list[str]:
     if which:
         return [which, str(path)]
     return [sys.executable, "-m", "rerun", str(path)]
+
+
+def serve_web_command(paths: Sequence[str | os.PathLike[str]], *, host: str, web_port: int,
+                      grpc_port: int) -> list[str]:
+    """The command line that serves ``paths`` in the Rerun web viewer bundled with the SDK.
+
+    Both servers (the viewer's HTTP page on ``web_port``, the gRPC data server on ``grpc_port``; 0 picks a free
+    port) bind to ``host`` only: ``rerun --serve-web`` alone would listen on every interface (0.0.0.0).
+    """
+    command = rerun_command(paths[0])[:-1]
+    return [*command, "--serve-web", "--bind", str(host), "--web-viewer-port", str(int(web_port)),
+            "--port", str(int(grpc_port)), *(str(p) for p in paths)]
 
 
 def open_in_viewer(path: str | os.PathLike[str]) -> bool:

@@ -159,7 +159,7 @@ def train(config: RLConfig) -> RLResult:
     staging.mkdir(parents=True)
     from empbench.recording import Recording
 
-    recording = Recording(staging / "run.rrd", run_id=run_id,
+    recording = Recording(staging / "run.rrd", run_id=run_id, layout="rl",
                           description=f"PPO on {config.env} ({task.name}) with intrinsic reward "
                                       f"{reward_label(beta, config.intrinsic)}, E = {info.name} empowerment "
                                       f"({config.reward_source}), seed {config.seed}")
