@@ -1,5 +1,6 @@
 """Leaderboards: one JSON result per run under ``leaderboards/results/<env>/<estimator>/<preset>-seed<N>.json``,
-and ``leaderboards/<env>.md`` generated from those files alone (mean ± std over seeds, every metric, provenance).
+and ``leaderboards/<env>.md`` generated from those files alone (mean ± std over seeds, every metric, provenance),
+with its figures (:mod:`empbench.leaderboard_figures`).
 
 Regenerating from the committed results must reproduce the committed tables byte for byte, so the tables
 contain nothing that is not in the result files (no dates of generation, no machine state).
@@ -15,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from empbench import atomic
+from empbench.leaderboard_figures import figure_links, write_env_figures
 from empbench.sweep.grid import sweep_command
 
 DEFAULT_DIR = Path("leaderboards")
@@ -22,7 +24,7 @@ HEADLINE = ("spearman", "pearson", "nrmse_affine", "argmax_error", "top10_iou", 
 COST = ("fit_seconds", "env_transitions", "eval_states_per_s", "peak_rss_mb", "wall_seconds")
 RESULT_KEYS = ("run_id", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug", "scene_hash",
                "seed", "preset", "device", "units", "metrics", "region_means", "reference", "cost",
-               "estimator_report", "grid", "provenance")
+               "estimator_report", "grid", "provenance", "landscape")
 
 
 def result_path(root: Path, metrics: dict[str, Any]) -> Path:
@@ -85,6 +87,7 @@ def render_env_table(env_slug: str, results: list[dict[str, Any]]) -> str:
         f"One row: `empbench run ESTIMATOR {env} --preset PRESET --seed N --leaderboard leaderboards`, "
         "then `empbench leaderboard`.",
         "",
+        *figure_links(env_slug),
         "## Accuracy",
         "",
         "| estimator | preset | seeds | " + " | ".join(metric_names) + " |",
@@ -131,13 +134,14 @@ def render_env_table(env_slug: str, results: list[dict[str, Any]]) -> str:
 
 
 def regenerate(root: Path = DEFAULT_DIR) -> list[Path]:
-    """Rewrite every ``<env>.md`` from the result files; returns the paths written."""
+    """Rewrite every ``<env>.md`` (and its figures) from the result files; returns the paths written."""
     by_env: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in load_results(root):
         by_env[r["env_slug"]].append(r)
     written = []
     for slug, results in sorted(by_env.items()):
         written.append(atomic.write_text(Path(root) / f"{slug}.md", render_env_table(slug, results)))
+        written += write_env_figures(Path(root), slug, results)  # <env>.png, <env>-landscapes.png
     from empbench.rl.leaderboard import regenerate_downstream  # results/rl/ -> downstream.md
 
     downstream = regenerate_downstream(root)

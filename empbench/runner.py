@@ -28,6 +28,7 @@ from empbench import atomic
 from empbench.deadline import deadline
 from empbench.errors import EmpbenchError
 from empbench.estimator import EstimatorInfo, FitContext, StateBatch
+from empbench.leaderboard_figures import landscape_block
 from empbench.metrics import affine_fit, region_means, score
 from empbench.plugins import get_plugins
 from empbench.scene import Grid, Scene
@@ -371,6 +372,7 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
                  **timing, "evaluate_and_reference_seconds": stage_eval},
         "estimator_report": report,
         "grid": {"shape": list(grid.shape), "labels": list(grid.labels), "states": int(grid.mask.sum())},
+        "landscape": landscape_block(estimate, grid.axes, grid.labels),  # the leaderboard's gallery thumbnail
         "channel": scene.spec.as_dict(),
         "channel_overrides": config.channel_overrides,
         "provenance": {"command": config.command or sys.argv, "git_commit": git_commit(),
