@@ -1,6 +1,7 @@
 """Gymnasium envs over any :class:`~empbench.scene.Scene`.
 
-``gymnasium.make("empbench/Pendulum-v0", obs="pixels"|"state", reset="random"|"start")``.
+``gymnasium.make("empbench/Pendulum-v0", obs="pixels"|"state", reset="random"|"start")``; the ``dmc:*`` scenes are
+registered too, as ``empbench/dmc-<task>-v0`` (e.g. ``empbench/dmc-cartpole-balance-v0``); see :data:`ENV_IDS`.
 
 * ``obs="state"``: the normalised declared state (float32), e.g. (theta/pi wrapped, theta_dot/8).
 * ``obs="pixels"``: (64, 64, 3*frames) uint8 RGB. With ``frames`` > 1 the frames show the state at
@@ -171,7 +172,15 @@ class EmpowermentEnv(gymnasium.Env):
         self._pixels = self._render_view = None
 
 
-ENV_IDS = {"empbench/Pendulum-v0": "pendulum", "empbench/DoubleTunnel-v0": "double_tunnel"}
+def _dmc_ids() -> dict[str, str]:
+    from empbench.scenes import DMC_CHANNELS
+
+    return {f"empbench/dmc-{task}-v0": f"dmc:{task}" for task in DMC_CHANNELS}
+
+
+#: Gymnasium id -> empbench env name: the two built-in scenes and every ``dmc:*`` task (dm_control's MJCF with an
+#: empbench channel), e.g. ``empbench/dmc-cartpole-balance-v0`` for ``dmc:cartpole-balance``.
+ENV_IDS = {"empbench/Pendulum-v0": "pendulum", "empbench/DoubleTunnel-v0": "double_tunnel", **_dmc_ids()}
 
 
 def register_gymnasium_envs() -> None:

@@ -38,6 +38,32 @@ from empbench.scene import Scene
 INTRINSIC_FORMS = ("raw", "penalty")
 
 
+def check_weights(beta: float, offset: float) -> None:
+    """Raise naming the argument unless ``beta`` is a finite number >= 0 and ``offset`` a finite number of nats."""
+    if not isinstance(beta, (int, float, np.floating, np.integer)) or isinstance(beta, bool) \
+            or not np.isfinite(beta) or beta < 0:
+        raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
+    if not isinstance(offset, (int, float, np.floating, np.integer)) or isinstance(offset, bool) \
+            or not np.isfinite(offset):
+        raise ValueError(f"offset must be a finite number of nats (0 for the raw bonus, E_max for the "
+                         f"penalty form), got {offset!r}")
+
+
+def intrinsic_rewards(values: np.ndarray, unstable: np.ndarray, beta: float,
+                      offset: float) -> tuple[np.ndarray, np.ndarray]:
+    """(E, beta * (E - offset)) per reached state; both 0 where the step was unstable."""
+    values = np.asarray(values, dtype=np.float64)
+    # a step MuJoCo found unstable reset the simulator: its "reached state" is not one, so it earns nothing
+    values = np.where(unstable, 0.0, values)
+    return values, np.where(unstable, 0.0, float(beta) * (values - float(offset)))
+
+
+def step_info(extrinsic: float, intrinsic: float, value: float, offset: float) -> dict[str, float]:
+    """The reward keys every intrinsic-reward wrapper adds to a step's ``info``."""
+    return {"reward_extrinsic": float(extrinsic), "reward_intrinsic": float(intrinsic),
+            "empowerment": float(value), "empowerment_offset": float(offset)}
+
+
 class EmpowermentReward(VecEnvWrapper):
     """Adds ``beta * (E - offset)`` at the reached state to every reward (see module docstring).
 
@@ -52,13 +78,7 @@ class EmpowermentReward(VecEnvWrapper):
 
     def __init__(self, venv: VecEnv, source: Any, *, beta: float, scene: Scene, obs: str = "state",
                  offset: float = 0.0) -> None:
-        if not isinstance(beta, (int, float, np.floating, np.integer)) or isinstance(beta, bool) \
-                or not np.isfinite(beta) or beta < 0:
-            raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
-        if not isinstance(offset, (int, float, np.floating, np.integer)) or isinstance(offset, bool) \
-                or not np.isfinite(offset):
-            raise ValueError(f"offset must be a finite number of nats (0 for the raw bonus, E_max for the "
-                             f"penalty form), got {offset!r}")
+        check_weights(beta, offset)
         if obs not in ("state", "pixels"):
             raise ValueError(f"obs must be 'state' or 'pixels', got {obs!r}")
         super().__init__(venv)
@@ -120,20 +140,14 @@ class EmpowermentReward(VecEnvWrapper):
             values = self.source.values(pixels=self._reached_pixels(reached, states))
         else:
             values = self.source.values(states=states)
-        values = np.asarray(values, dtype=np.float64)
-        # a step MuJoCo found unstable reset the simulator: its "reached state" is not one, so it earns nothing
         unstable = np.array([bool(info.get("simulation_unstable")) for info in infos])
-        values = np.where(unstable, 0.0, values)
-        intrinsic = np.where(unstable, 0.0, self.beta * (values - self.offset))
+        values, intrinsic = intrinsic_rewards(values, unstable, self.beta, self.offset)
         extrinsic = np.asarray(rewards, dtype=np.float64)
         self._ep_int += intrinsic
         self._ep_emp += values
         self._ep_len += 1
         for i, info in enumerate(infos):
-            info["reward_extrinsic"] = float(extrinsic[i])
-            info["reward_intrinsic"] = float(intrinsic[i])
-            info["empowerment"] = float(values[i])
-            info["empowerment_offset"] = self.offset
+            info.update(step_info(extrinsic[i], intrinsic[i], values[i], self.offset))
             if dones[i]:
                 info["episode_intrinsic"] = {"r": float(self._ep_int[i]), "l": int(self._ep_len[i]),
                                              "e_mean": float(self._ep_emp[i] / max(1, self._ep_len[i]))}
