@@ -78,7 +78,8 @@ def test_leaderboard_result_and_table(analytic_run):
     result, _, board = analytic_run
     path = board / "results" / "pendulum_9x9" / "analytic" / "default-seed0.json"
     assert path.exists()
-    (written,) = regenerate(board)
+    written, *figures = regenerate(board)  # <env>.md, then its figures
+    assert [f.name for f in figures] == ["pendulum_9x9.png", "pendulum_9x9-landscapes.png"]
     table = written.read_text()
     assert "| analytic | default | 0 |" in table and "## Provenance" in table
     assert f"{result.metrics['metrics']['spearman']:.3f}" in table
