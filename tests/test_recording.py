@@ -294,3 +294,18 @@ def test_rerun_command_and_viewer(tmp_path, monkeypatch):
     monkeypatch.setenv("DISPLAY", ":0")
     assert recording.open_in_viewer(path) is True
     assert spawned == [cmd]
+
+
+def test_layouts_have_their_own_application_id(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from empbench.recording import Layout
+
+    with Recording(tmp_path / "rl.rrd", run_id="rl", layout="rl") as rec:
+        rec.log_trajectory("eval-0", np.array([[0.0, 0.0], [1.0, 1.0]]), axes=(np.arange(3.0), np.arange(3.0)),
+                           landscape="estimate")
+    [store] = RrdReader(tmp_path / "rl.rrd").recordings()
+    assert store.application_id == "empbench-rl"
+    assert "landscape/estimate/image/eval-0" in read_recording(tmp_path / "rl.rrd")
+    with pytest.raises(ValueError, match="layout"):
+        Layout("nonsense")

@@ -242,3 +242,28 @@ def test_sigterm_leaves_no_process(tiny_run):
     assert not any(_alive(p) for p in server.server_pids), "the rerun server outlived SIGTERM"
     with pytest.raises(OSError):
         urllib.request.urlopen(f"http://127.0.0.1:{server.port}/", timeout=3)
+
+
+def test_several_runs_open_side_by_side_sharing_the_reference(tiny_run, tmp_path, data_dir):
+    from rerun.chunk import RrdReader
+
+    from empbench.recording import read_recording
+    from empbench.webview import comparison_recording, find_runs
+
+    other = run(RunConfig("analytic", str(data_dir / "pendulum_9x9.xml"), seed=0, out=tmp_path / "more",
+                          progress=False)).run_dir
+    (tmp_path / "more" / ".unfinished.partial").mkdir()
+    (tmp_path / "more" / ".unfinished.partial" / "run.rrd").write_bytes(b"")
+    recordings = find_runs([tiny_run, tmp_path / "more"])  # a run folder, and a folder of runs (a sweep's)
+    assert recordings == [tiny_run.resolve() / "run.rrd", other.resolve() / "run.rrd"]
+    path = comparison_recording(recordings, tmp_path / "cmp")
+    data = read_recording(path)
+    images = sorted(e for e in data if e.endswith("/image"))
+    assert images == ["landscape/analytic-default-seed0/error/image", "landscape/analytic-default-seed0/estimate/image",
+                      "landscape/latent-state-tiny-seed0/error/image",
+                      "landscape/latent-state-tiny-seed0/estimate/image", "landscape/pendulum_9x9/reference/image"]
+    assert any(e.startswith("train/latent-state-tiny-seed0/") for e in data)  # the curves came along
+    summary = data["summary"][0]["TextDocument:text"][0]
+    assert "| latent-state-tiny-seed0 | pendulum_9x9 |" in summary and "| analytic-default-seed0 |" in summary
+    [store] = RrdReader(path).recordings()
+    assert store.application_id == "empbench-comparison" and len(RrdReader(path).blueprints()) == 1
