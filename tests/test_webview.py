@@ -267,3 +267,27 @@ def test_several_runs_open_side_by_side_sharing_the_reference(tiny_run, tmp_path
     assert "| latent-state-tiny-seed0 | pendulum_9x9 |" in summary and "| analytic-default-seed0 |" in summary
     [store] = RrdReader(path).recordings()
     assert store.application_id == "empbench-comparison" and len(RrdReader(path).blueprints()) == 1
+
+
+def test_bad_view_arguments_are_named(tmp_path, tiny_run):
+    from click.testing import CliRunner
+
+    from empbench.cli import main
+
+    missing = CliRunner().invoke(main, ["view", str(tmp_path / "nowhere"), "--web"])
+    assert missing.exit_code == 2 and "no recording at" in missing.output and "nowhere" in missing.output
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert "no recording under" in CliRunner().invoke(main, ["view", str(empty), "--web"]).output
+    port = CliRunner().invoke(main, ["view", str(tiny_run), "--web", "--port", "70000"])
+    assert port.exit_code == 2 and "--port" in port.output and "70000" in port.output
+
+
+def test_a_taken_port_is_reported_with_the_fix(tiny_run):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        out = subprocess.run([*EMPBENCH, "view", str(tiny_run), "--web", "--port", str(port)], capture_output=True,
+                             text=True, timeout=120)
+    assert out.returncode == 2 and "--port 0" in out.stderr and "Address already in use" in out.stderr
