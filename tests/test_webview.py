@@ -210,11 +210,11 @@ def _drawn(best: tuple[int, int]) -> bool:
 
 
 def _draw(tools: DevTools, url: str, shot: Path) -> tuple[tuple[int, int], Path]:
-    """Open ``url`` and screenshot it each second until the canvas shows the landscapes (or 45 s pass)."""
+    """Open ``url`` and screenshot it each second until the canvas shows the landscapes (or 90 s pass)."""
     from PIL import Image
 
     tools.call("Page.navigate", url=url)
-    deadline, best = time.monotonic() + 45, (0, 0)
+    deadline, best = time.monotonic() + 90, (0, 0)  # ~5-20 s on 2 free cores; far more on a loaded machine
     while time.monotonic() < deadline and not _drawn(best):
         time.sleep(1.0)
         rect = tools.call("Runtime.evaluate", returnByValue=True, expression=(
