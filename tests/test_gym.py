@@ -66,7 +66,9 @@ def test_empowerment_reward_on_a_gymnasium_mujoco_env(data_dir):
 def test_empowerment_reward_on_an_empbench_id():
     env = gymnasium.make("empbench/dmc-pendulum-swingup-v0")
     scene = scene_of(env)
-    wrapped = EmpowermentReward(env, _analytic(scene), beta=0.25)
+    wrapped = EmpowermentReward(env.unwrapped, _analytic(scene), beta=0.25)
+    with pytest.warns(UserWarning, match="wrapper"):  # it says the checked env is wrapped; nothing fails
+        check_env(wrapped)
     wrapped.reset(seed=1)
     _, r, *_, info = wrapped.step(np.zeros(1, dtype=np.float32))
     assert info["empowerment"] > 0 and r == pytest.approx(info["reward_extrinsic"] + 0.25 * info["empowerment"])

@@ -41,7 +41,7 @@ def scene_of(env: gymnasium.Env) -> Scene:
     return Scene.from_xml_path(path)
 
 
-class EmpowermentReward(gymnasium.Wrapper):
+class EmpowermentReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     """Adds ``beta * (E - offset)`` at the reached state to every reward of one Gymnasium MuJoCo env.
 
     Args:
@@ -56,7 +56,9 @@ class EmpowermentReward(gymnasium.Wrapper):
     def __init__(self, env: gymnasium.Env, source: Any, *, beta: float, offset: float = 0.0,
                  scene: Scene | None = None) -> None:
         check_weights(beta, offset)
-        super().__init__(env)
+        # recorded so that env.spec can rebuild the wrapped env (gymnasium's check_env does)
+        gymnasium.utils.RecordConstructorArgs.__init__(self, source=source, beta=beta, offset=offset, scene=scene)
+        gymnasium.Wrapper.__init__(self, env)
         self.scene = scene if scene is not None else scene_of(env)
         self.source = source
         self.beta = float(beta)
