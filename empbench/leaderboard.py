@@ -24,7 +24,7 @@ HEADLINE = ("spearman", "pearson", "nrmse_affine", "argmax_error", "top10_iou", 
 COST = ("fit_seconds", "env_transitions", "eval_states_per_s", "peak_rss_mb", "wall_seconds")
 RESULT_KEYS = ("run_id", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug", "scene_hash",
                "seed", "preset", "device", "units", "metrics", "region_means", "reference", "cost",
-               "estimator_report", "grid", "provenance", "landscape")
+               "estimator_report", "grid", "provenance", "landscape", "landscape_from")
 
 
 def result_path(root: Path, metrics: dict[str, Any]) -> Path:

@@ -4,8 +4,11 @@
 seeds' sample std as error bars; (right) that accuracy against the estimator's own compute, fit plus grid evaluation
 seconds, on a log axis. ``leaderboards/<env>-landscapes.png``: the reference landscape, then one thumbnail per
 estimator/preset for its best seed (highest Spearman), from the ``landscape`` block a run writes into its result
-file (:func:`landscape_block`). Rows written before runs stored it have no landscape: their tile says so; re-running
-that row (same command, same seed) adds it.
+file (:func:`landscape_block`). Rows written before runs stored it have no landscape: their tile says so. Re-running
+such a row (same command, same seed) gives it one; :func:`attach_landscape` instead copies the landscape of such a
+re-run into the original row, keeping that row's cost and provenance, only when every metric and region mean of the
+re-run equals the row's exactly (a seed fixes every result on CPU), and records which run it came from
+(``landscape_from``). That keeps the cost columns from the original, quiet-machine runs.
 
 Reproducibility: the Agg canvas of a bare :class:`matplotlib.figure.Figure` (no pyplot state), matplotlib's
 bundled DejaVu Sans, fixed size and dpi, ``metadata={"Software": None}`` (no version string in the PNG) and sorted
@@ -55,6 +58,32 @@ def landscape_block(values: np.ndarray, axes: tuple[np.ndarray, ...], labels: tu
     as_list = [None if not math.isfinite(v) else float(f"{v:.{LANDSCAPE_DIGITS}g}") for v in vals.ravel().tolist()]
     return {"axes": [[float(a[0]), float(a[-1]), int(len(a))] for a in axes], "labels": list(labels),
             "estimate": as_list}
+
+
+def attach_landscape(row_path: Path, rerun_metrics: Path) -> dict[str, Any]:
+    """Give the result file ``row_path`` the landscape of a re-run of the same row (its ``metrics.json``).
+
+    Refuses (ValueError, naming what differs) unless the re-run has the row's estimator, preset, env, scene, seed and
+    grid, and exactly the same metrics and region means. Writes the row with ``landscape`` and ``landscape_from``
+    (the re-run's id, command, commit and time) and returns it.
+    """
+    import json
+
+    row = json.loads(Path(row_path).read_text())
+    other = json.loads(Path(rerun_metrics).read_text())
+    for key in ("estimator", "preset", "env", "env_slug", "scene_hash", "seed", "grid", "metrics", "region_means"):
+        if row.get(key) != other.get(key):
+            raise ValueError(f"{rerun_metrics} is not a re-run of {row_path}: {key} differs "
+                             f"({row.get(key)!r} != {other.get(key)!r})")
+    if "landscape" not in other:
+        raise ValueError(f"{rerun_metrics} holds no landscape; re-run the row with this version of empbench")
+    p = other["provenance"]
+    row["landscape"] = other["landscape"]
+    row["landscape_from"] = {"run_id": other["run_id"], "command": p["command"], "git_commit": p["git_commit"],
+                             "created_utc": p["created_utc"],
+                             "check": "every metric and region mean equal to this row's"}
+    atomic.write_json(Path(row_path), row)
+    return row
 
 
 def _landscape_image(block: dict[str, Any]) -> tuple[np.ndarray, list[float], tuple[str, str]] | None:

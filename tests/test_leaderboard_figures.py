@@ -68,3 +68,25 @@ def test_a_real_run_puts_its_landscape_into_the_gallery(tmp_path, data_dir):
     assert colourful(gallery) > 20 * max(colourful(empty), 1)  # the thumbnail is drawn; without data it is not
     assert regenerate(board) == written and (board / "pendulum_9x9.png").read_bytes() == \
         accuracy_figure(row["env"], [row])
+
+
+def test_attach_landscape_only_from_an_identical_rerun(tmp_path, data_dir):
+    import json
+
+    from empbench.leaderboard_figures import attach_landscape
+
+    first = run(RunConfig("analytic", str(data_dir / "pendulum_9x9.xml"), seed=0, out=tmp_path / "a",
+                          progress=False, leaderboard=tmp_path / "board"))
+    [row_path] = (tmp_path / "board" / "results").glob("*/*/*.json")
+    row = json.loads(row_path.read_text())
+    del row["landscape"]  # as a row written before runs stored landscapes
+    row_path.write_text(json.dumps(row))
+    again = run(RunConfig("analytic", str(data_dir / "pendulum_9x9.xml"), seed=0, out=tmp_path / "b", progress=False))
+    attached = attach_landscape(row_path, again.run_dir / "metrics.json")
+    assert attached["landscape"] == first.metrics["landscape"] and attached["cost"] == row["cost"]
+    assert attached["landscape_from"]["run_id"] == again.metrics["run_id"]
+    forged = json.loads((again.run_dir / "metrics.json").read_text())
+    forged["metrics"]["spearman"] += 1e-9
+    (tmp_path / "forged.json").write_text(json.dumps(forged))
+    with pytest.raises(ValueError, match="metrics differs"):
+        attach_landscape(row_path, tmp_path / "forged.json")
