@@ -1,5 +1,6 @@
 """Leaderboards: one JSON result per run under ``leaderboards/results/<env>/<estimator>/<preset>-seed<N>.json``,
-and ``leaderboards/<env>.md`` generated from those files alone (mean ± std over seeds, every metric, provenance).
+and ``leaderboards/<env>.md`` generated from those files alone (mean ± std over seeds, every metric, provenance),
+with its figures (:mod:`empbench.leaderboard_figures`).
 
 Regenerating from the committed results must reproduce the committed tables byte for byte, so the tables
 contain nothing that is not in the result files (no dates of generation, no machine state).
@@ -14,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from empbench import atomic
+from empbench.leaderboard_figures import figure_links, write_env_figures
 from empbench.runs import read_result_files, result_path
 from empbench.sweep.grid import sweep_command
 
@@ -21,7 +23,7 @@ DEFAULT_DIR = Path("leaderboards")
 COST = ("fit_seconds", "env_transitions", "eval_states_per_s", "peak_rss_mb", "wall_seconds")
 RESULT_KEYS = ("run_id", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug", "scene_hash",
                "seed", "preset", "device", "units", "metrics", "region_means", "reference", "cost",
-               "estimator_report", "grid", "provenance")
+               "estimator_report", "grid", "provenance", "landscape", "landscape_from")
 
 
 def write_result(root: Path, metrics: dict[str, Any]) -> Path:
@@ -77,6 +79,7 @@ def render_env_table(env_slug: str, results: list[dict[str, Any]]) -> str:
         f"One row: `empbench run ESTIMATOR {env} --preset PRESET --seed N --leaderboard leaderboards`, "
         "then `empbench leaderboard`.",
         "",
+        *figure_links(env_slug),
         "## Accuracy",
         "",
         "| estimator | preset | seeds | " + " | ".join(metric_names) + " |",
@@ -124,10 +127,14 @@ def render_env_table(env_slug: str, results: list[dict[str, Any]]) -> str:
 
 
 def regenerate(root: Path = DEFAULT_DIR) -> list[Path]:
-    """Rewrite every ``<env>.md`` from the accuracy result files; returns the paths written (``downstream.md`` is
+    """Rewrite every ``<env>.md`` and its figures from the accuracy result files; returns the paths written
+    (``downstream.md`` is
     :func:`empbench.rl.leaderboard.regenerate_downstream`'s)."""
     by_env: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in load_results(root):
         by_env[r["env_slug"]].append(r)
-    return [atomic.write_text(Path(root) / f"{slug}.md", render_env_table(slug, results))
-            for slug, results in sorted(by_env.items())]
+    written = []
+    for slug, results in sorted(by_env.items()):
+        written.append(atomic.write_text(Path(root) / f"{slug}.md", render_env_table(slug, results)))
+        written += write_env_figures(Path(root), slug, results)  # <env>.png, <env>-landscapes.png
+    return written

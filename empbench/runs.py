@@ -224,7 +224,7 @@ def _claim(out: Path, name: str) -> tuple[str, Path]:
 
 
 @contextmanager
-def staged(out: Path, name: str, *, description: str, error_fields: dict[str, Any],
+def staged(out: Path, name: str, *, description: str, error_fields: dict[str, Any], layout: str = "run",
            command: list[str]) -> Iterator[StagedRun]:
     """Stage a run folder ``OUT/<stamp>-<name>`` with a recording; rename it on success, else write error.json.
 
@@ -234,7 +234,8 @@ def staged(out: Path, name: str, *, description: str, error_fields: dict[str, An
     out = Path(out)
     check_writable(out, "--out")
     run_id, staging = _claim(out, name)
-    run = StagedRun(run_id, staging, Recording(staging / "run.rrd", run_id=run_id, description=description))
+    recording = Recording(staging / "run.rrd", run_id=run_id, description=description, layout=layout)
+    run = StagedRun(run_id, staging, recording)
     try:
         yield run
         run.recording.close()

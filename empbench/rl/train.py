@@ -148,7 +148,7 @@ def train(config: RLConfig) -> RLResult:
     beta = task.default_beta if config.beta is None else float(config.beta)
     name = (f"rl-{info.name}-{env_slug(config.env)}-{config.reward_source}-{preset}{intrinsic_slug(config.intrinsic)}"
             f"-beta{beta_label(beta).replace('/', 'over')}-seed{config.seed}")
-    with runs.staged(config.out, name, command=config.command or sys.argv,
+    with runs.staged(config.out, name, command=config.command or sys.argv, layout="rl",
                      description=f"PPO on {config.env} ({task.name}) with intrinsic reward "
                                  f"{reward_label(beta, config.intrinsic)}, E = {info.name} empowerment "
                                  f"({config.reward_source}), seed {config.seed}",
