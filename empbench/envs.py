@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from empbench.estimator import StateBatch
 from empbench.rendering import FrameRenderer, is_blank
 from empbench.scene import Scene
 
@@ -77,6 +78,16 @@ class PixelRenderer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def evaluate_raw(estimator: Any, raw_states: np.ndarray, **options: Any) -> np.ndarray:
+    """Evaluate an estimator (with ``scene`` and ``observation`` members) at raw states, rendering frames first
+    for a pixel estimator; for development and diagnostics."""
+    scene = estimator.scene
+    if estimator.observation == "pixels":
+        with PixelRenderer(scene) as renderer:
+            return estimator.evaluate(StateBatch.from_pixels(scene, renderer.render(raw_states)), **options)
+    return estimator.evaluate(StateBatch.from_states(scene, raw_states), **options)
 
 
 class EmpowermentEnv(gymnasium.Env):

@@ -179,18 +179,6 @@ def preset_named(presets: Mapping[str, Any], name: str, estimator: str, **overri
     return dataclasses.replace(presets[name], **overrides) if overrides else presets[name]
 
 
-def evaluate_raw(estimator: Any, raw_states: np.ndarray, **options: Any) -> np.ndarray:
-    """Evaluate an estimator (with ``scene`` and ``observation`` members) at raw states, rendering frames first
-    for a pixel estimator; for development and diagnostics."""
-    scene = estimator.scene
-    if estimator.observation == "pixels":
-        from empbench.envs import PixelRenderer
-
-        with PixelRenderer(scene) as renderer:
-            return estimator.evaluate(StateBatch.from_pixels(scene, renderer.render(raw_states)), **options)
-    return estimator.evaluate(StateBatch.from_states(scene, raw_states), **options)
-
-
 @contextmanager
 def timed() -> Iterator[dict[str, float]]:
     """``with timed() as t: ...`` then ``t['seconds']``."""

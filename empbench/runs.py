@@ -204,7 +204,7 @@ class StagedRun:
     stage: str = "setup"  # what the run is doing; error.json records it
 
 
-def _claim(out: Path, name: str) -> tuple[str, Path]:
+def claim_run_id(out: Path, name: str) -> tuple[str, Path]:
     """A run id no other process holds, and its staging folder, created exclusively."""
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S")
     for n in itertools.count(1):
@@ -230,7 +230,7 @@ def staged(out: Path, name: str, *, description: str, error_fields: dict[str, An
 
     out = Path(out)
     check_writable(out, "--out")
-    run_id, staging = _claim(out, name)
+    run_id, staging = claim_run_id(out, name)
     run = StagedRun(run_id, staging, Recording(staging / "run.rrd", run_id=run_id, description=description))
     try:
         yield run

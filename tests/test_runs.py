@@ -41,7 +41,7 @@ def test_three_concurrent_identical_runs_all_produce_results(tmp_path, data_dir)
 def test_a_taken_name_gets_the_next_free_id(tmp_path):
     stamp_of = {}
     for _ in range(3):
-        run_id, staging = runs._claim(tmp_path, "x-seed0")
+        run_id, staging = runs.claim_run_id(tmp_path, "x-seed0")
         stamp_of[run_id] = staging
         assert staging.is_dir() and staging.name == f".{run_id}.partial"
     if len({i.split("-")[0].split(".")[0] for i in stamp_of}) == 1:  # all three within one second
@@ -49,7 +49,7 @@ def test_a_taken_name_gets_the_next_free_id(tmp_path):
     # a finished run of the same name (its staging folder already renamed away) is not reused either
     for staging in stamp_of.values():
         staging.rename(tmp_path / staging.name[1:].removesuffix(".partial"))
-    run_id, _ = runs._claim(tmp_path, "x-seed0")
+    run_id, _ = runs.claim_run_id(tmp_path, "x-seed0")
     assert run_id not in stamp_of
 
 

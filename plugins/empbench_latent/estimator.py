@@ -14,7 +14,8 @@ import torch
 
 from empbench.channel import gaussian_capacity
 from empbench.checkpoints import CheckpointMixin
-from empbench.estimator import FitContext, NullRecorder, StateBatch, evaluate_raw
+from empbench.envs import evaluate_raw
+from empbench.estimator import FitContext, NullRecorder, StateBatch
 from empbench.scene import Scene
 from empbench_latent.model import LatentModel, StateFeatures
 from empbench_latent.presets import DEFAULT_PRESETS, Preset, get_preset

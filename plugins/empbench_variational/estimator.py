@@ -34,7 +34,8 @@ import numpy as np
 import torch
 
 from empbench.checkpoints import CheckpointMixin
-from empbench.estimator import FitContext, NullRecorder, StateBatch, evaluate_raw
+from empbench.envs import evaluate_raw
+from empbench.estimator import FitContext, NullRecorder, StateBatch
 from empbench.nn import StateFeatures
 from empbench.scene import Scene
 from empbench_variational.model import VariationalModel
