@@ -207,7 +207,7 @@ class StagedRun:
     stage: str = "setup"  # what the run is doing; error.json records it
 
 
-def _claim(out: Path, name: str) -> tuple[str, Path]:
+def claim_run_id(out: Path, name: str) -> tuple[str, Path]:
     """A run id no other process holds, and its staging folder, created exclusively."""
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S")
     for n in itertools.count(1):
@@ -233,7 +233,7 @@ def staged(out: Path, name: str, *, description: str, error_fields: dict[str, An
 
     out = Path(out)
     check_writable(out, "--out")
-    run_id, staging = _claim(out, name)
+    run_id, staging = claim_run_id(out, name)
     recording = Recording(staging / "run.rrd", run_id=run_id, description=description, layout=layout)
     run = StagedRun(run_id, staging, recording)
     try:

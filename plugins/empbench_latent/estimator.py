@@ -13,7 +13,8 @@ import numpy as np
 import torch
 
 from empbench.checkpoints import CheckpointMixin
-from empbench.estimator import FitContext, NullRecorder, StateBatch, evaluate_raw
+from empbench.envs import evaluate_raw
+from empbench.estimator import FitContext, NullRecorder, StateBatch
 from empbench.scene import Scene
 from empbench_latent.evaluation import FusedPCAMap, channel_capacity
 from empbench_latent.model import LatentModel, PCAEncoder, StateFeatures
