@@ -1,0 +1,63 @@
+"""One development run of the latent estimator with preset overrides, scored against the reference (the ablation
+rows of docs/latent.md).
+
+    python benchmarks/bench_latent_ablation.py [--env pendulum] [--preset learned] [--seed 0] \
+        [--set iso_weight=0 joint_steps=5000 ...]
+
+Fits ``LatentEstimator(scene, preset=PRESET, seed=SEED, **overrides)`` exactly as ``empbench run`` would (same data,
+same steps; no run folder), evaluates it on the env's grid from rendered frames and prints one JSON line: Spearman,
+Pearson, argmax error and top-10% IoU against the Blahut-Arimoto reference, where the landscape peaks, the fit
+seconds and the estimator's report. ``--set`` values are Python literals (``pool=2``, ``encoder='cnn'``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import time
+
+import numpy as np
+
+import empbench  # noqa: F401  (chooses the GL backend before mujoco is imported)
+from empbench.estimator import FitContext
+from empbench.metrics import score
+from empbench.runner import reference_for
+from empbench.scenes import load_scene
+from empbench_latent.estimator import LatentEstimator
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="pendulum")
+    ap.add_argument("--preset", default="learned")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--observation", default="pixels", choices=("pixels", "state"))
+    ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="preset overrides")
+    a = ap.parse_args()
+    overrides = {}
+    for item in a.set:
+        field, _, value = item.partition("=")
+        overrides[field] = ast.literal_eval(value)
+    scene = load_scene(a.env)
+    grid = scene.grid()
+    _, land = reference_for(scene, grid)
+    est = LatentEstimator(scene, preset=a.preset, seed=a.seed, observation=a.observation, **overrides)
+    t0 = time.perf_counter()
+    est.fit(FitContext(scene=scene, seed=a.seed, progress=False))
+    fit_seconds = time.perf_counter() - t0
+    values = est.evaluate_states(grid.points)
+    ref = land.value.ravel()
+    m = score(values, ref, grid, scene)
+    ok = np.isfinite(ref)
+    print(json.dumps({
+        "env": a.env, "preset": a.preset, "seed": a.seed, "overrides": a.set, "fit_seconds": round(fit_seconds, 1),
+        **{k: round(float(m[k]), 4) for k in ("spearman", "pearson", "argmax_error", "top10_iou")},
+        "peak": np.round(grid.points[np.argmax(np.where(ok, values, -np.inf))], 2).tolist(),
+        "reference_peak": np.round(grid.points[np.argmax(np.where(ok, ref, -np.inf))], 2).tolist(),
+        "report": {k: round(v, 5) for k, v in est.report.items() if isinstance(v, float)},
+    }))
+
+
+if __name__ == "__main__":
+    main()
