@@ -226,9 +226,10 @@ def view(run_dir: Path) -> None:
 def _add_package_commands() -> None:
     from empbench.rl.cli import rl  # empowerment as intrinsic reward
     from empbench.scaffold import new_plugin  # scaffold an estimator plugin distribution
+    from empbench.suite.cli import suite  # the ladder of tasks with known empowerment
     from empbench.sweep.cli import sweep  # grids of runs, local or Ray
 
-    for command in (rl, sweep, new_plugin):
+    for command in (rl, sweep, suite, new_plugin):
         main.add_command(command)
 
 

@@ -141,4 +141,6 @@ def regenerate(root: Path = DEFAULT_DIR) -> list[Path]:
     from empbench.rl.leaderboard import regenerate_downstream  # results/rl/ -> downstream.md
 
     downstream = regenerate_downstream(root)
-    return written + ([downstream] if downstream is not None else [])
+    from empbench.suite.board import regenerate_suite  # suite/results/ -> suite.md, suite.png
+
+    return written + ([downstream] if downstream is not None else []) + regenerate_suite(root)

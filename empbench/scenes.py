@@ -78,7 +78,15 @@ def register_envs(register: Callable[..., None]) -> None:
 
 
 def is_path(name: str) -> bool:
-    return name.endswith(".xml") or os.sep in name
+    """An MJCF path rather than an env name: ends in .xml, or has a path separator and is no registered env
+    (registered names may hold a '/', as ``suite/linear-2dof-k5`` does)."""
+    if name.endswith(".xml"):
+        return True
+    if os.sep not in name:
+        return False
+    from empbench.plugins import get_plugins
+
+    return name not in get_plugins().envs
 
 
 def load_scene(name_or_path: str | os.PathLike[str]) -> Scene:

@@ -44,7 +44,13 @@ OPTIONAL_FIELDS: dict[str, tuple[str, str]] = {
     "frames": ("numeric", "stacked frames in a pixel observation (default 1)"),
     "camera": ("text", "camera name for pixel observations (default: the free camera)"),
     "goal": ("numeric", "goal box 'low... high...' in raw state units: reward 1 and episode end"),
+    "alphabet_levels": ("numeric", "the reference's action levels per actuator (default: the most that fit its cap)"),
+    "alphabet_hold": ("numeric", "the reference's sequences hold each action for this many steps (default 1): a "
+                                 "structured alphabet of levels**(ceil(k/hold)*nu) sequences"),
+    "truth": ("text", "the channel a known-answer task's truth belongs to: 'gaussian' (power P) or 'alphabet'"),
 }
+TRUTH_KINDS = ("gaussian", "alphabet")
+UNHASHED_DEFAULTS: dict[str, Any] = {"alphabet_levels": None, "alphabet_hold": 1, "truth": None}
 
 
 class ChannelSpecError(ValueError):
@@ -100,6 +106,9 @@ class ChannelSpec:
     frames: int = 1
     camera: str | None = None
     goal: Box | None = None
+    alphabet_levels: int | None = None
+    alphabet_hold: int = 1
+    truth: str | None = None
     regions: Mapping[str, Box] = dataclasses.field(default_factory=dict)
 
     @property
@@ -120,6 +129,8 @@ class ChannelSpec:
         out: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if f.name in UNHASHED_DEFAULTS and v == UNHASHED_DEFAULTS[f.name]:
+                continue  # the optional reference/truth fields appear only when declared (hashes stay put)
             if isinstance(v, np.ndarray):
                 v = v.tolist()
             elif isinstance(v, Box):
@@ -267,6 +278,22 @@ def spec_from_mapping(model: mujoco.MjModel, raw: Mapping[str, Any], *, source: 
     if "goal" in raw:
         g = num("goal", 2 * d)
         goal = Box(g[:d], g[d:])
+    alphabet_levels = None
+    if "alphabet_levels" in raw:
+        lv = scalar("alphabet_levels")
+        if lv < 2 or lv != int(lv):
+            problems.append(f"empbench:alphabet_levels = {lv} must be a whole number >= 2")
+        alphabet_levels = int(lv) if lv >= 2 and lv == int(lv) else None
+    alphabet_hold = 1
+    if "alphabet_hold" in raw:
+        hold = scalar("alphabet_hold")
+        if hold < 1 or hold != int(hold) or (horizon_f >= 1 and hold > horizon_f):
+            problems.append(f"empbench:alphabet_hold = {hold} must be a whole number in [1, horizon]")
+        else:
+            alphabet_hold = int(hold)
+    truth = text("truth") if "truth" in raw else None
+    if truth is not None and truth not in TRUTH_KINDS:
+        problems.append(f"empbench:truth = {truth!r} must be one of {TRUTH_KINDS}")
     regions: dict[str, Box] = {}
     for key, value in raw.items():
         if key.startswith("region:"):
@@ -299,5 +326,8 @@ def spec_from_mapping(model: mujoco.MjModel, raw: Mapping[str, Any], *, source: 
         frames=frames,
         camera=camera or None,
         goal=goal,
+        alphabet_levels=alphabet_levels,
+        alphabet_hold=alphabet_hold,
+        truth=truth,
         regions=regions,
     )

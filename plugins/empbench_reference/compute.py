@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import time
 
 import numpy as np
@@ -14,8 +13,9 @@ from empbench.cache import ArrayCache, make_key
 from empbench.channel import gaussian_mixture_capacity
 from empbench.estimator import FitContext, StateBatch
 from empbench.scene import Grid, Scene
+from empbench_reference import alphabets
+from empbench_reference.alphabets import MAX_SEQUENCES
 
-MAX_SEQUENCES = 1024  # default alphabet size cap per state
 ALGORITHM = "kt-ba-gh/3"  # bump when the computation changes: it is part of the cache key
 TOL = 1e-4
 QUADRATURE_NODES = 256  # Gauss-Hermite nodes per input for I(q): n per output dimension, n**d <= this
@@ -27,22 +27,14 @@ MERGE_FRACTION = 0.05
 
 
 def default_levels(scene: Scene, cap: int = MAX_SEQUENCES) -> int:
-    """The largest number of levels per action dimension (>= 2, <= 3) whose alphabet fits in ``cap``."""
-    n = scene.action_dim
-    for levels in (3, 2):
-        if levels**n <= cap:
-            return levels
-    return 2
+    """The declared levels, else the largest number (>= 2, <= 3) whose alphabet fits in ``cap`` (see alphabets)."""
+    return alphabets.default_levels(scene, cap)
 
 
 def action_alphabet(scene: Scene, levels: int) -> np.ndarray:
-    """Every k-step sequence over ``levels`` evenly spaced values per actuator: (levels**(k*nu), k, nu)."""
-    if levels < 2:
-        raise ValueError(f"levels must be >= 2, got {levels}")
-    per_dim = [np.linspace(lo, hi, levels) for lo, hi in zip(scene.spec.action_low, scene.spec.action_high)]
-    steps = list(itertools.product(*per_dim))  # one control step: levels**nu choices
-    seqs = np.array(list(itertools.product(steps, repeat=scene.horizon)), dtype=np.float64)
-    return seqs.reshape(-1, scene.horizon, scene.nu)
+    """Every (structured, see :mod:`empbench_reference.alphabets`) k-step sequence: (M, k, nu); refuses what
+    cannot be enumerated."""
+    return alphabets.action_alphabet(scene, levels)
 
 
 @dataclasses.dataclass

@@ -1,0 +1,83 @@
+"""Suite result files: one JSON per (task, estimator, preset, seed) under
+``LEADERBOARD/suite/results/<task-slug>/<estimator>/<preset>-seed<N>.json``, built from a finished run folder.
+
+A file holds everything ``suite.md`` and the figure show, so both regenerate from the files alone: the task's truth
+(kind, source, value or landscape, bracket), the estimate on the scored grid states, the reference's certified
+bounds from the same run, the scores, the cost and the run's provenance (seed, versions, hardware, command).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from empbench import atomic
+from empbench.suite.score import same_channel, score_task
+from empbench.suite.tasks import Task
+
+SUBDIR = "suite"
+
+
+def results_root(leaderboard: Path) -> Path:
+    return Path(leaderboard) / SUBDIR / "results"
+
+
+def result_path(leaderboard: Path, task: Task, estimator: str, preset: str, seed: int) -> Path:
+    return results_root(leaderboard) / task.slug / estimator / f"{preset}-seed{seed}.json"
+
+
+def build_result(task: Task, run_dir: Path, *, command: list[str] | None = None) -> dict[str, Any]:
+    """The suite result of one finished run folder of ``task``."""
+    run_dir = Path(run_dir)
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    with np.load(run_dir / "landscape.npz") as land:
+        scored = land["scored"].ravel()
+        estimate = land["estimate"].ravel()[scored]
+        ref_value = land["reference"].ravel()[scored]
+        ref_lower = land["reference_lower"].ravel()[scored]
+        ref_upper = land["reference_upper"].ravel()[scored]
+    if task.flat:
+        truth = np.full(len(estimate), task.truth_value())
+    else:
+        truth = ref_value  # the certified reference of the task's declared alphabet is this task's truth
+    matched = same_channel(metrics["estimator"], task.truth_kind)
+    scores = score_task(flat=task.flat, estimate=estimate, truth=truth, matched=matched)
+    reference = {"levels": metrics["reference"]["levels"], "sequences": metrics["reference"]["sequences_per_state"],
+                 "lower": ref_lower.tolist(), "upper": ref_upper.tolist(),
+                 "mean_gap": float(np.mean(ref_upper - ref_lower))}
+    truth_block: dict[str, Any] = {"kind": task.truth_kind, "source": task.truth_source, "flat": task.flat}
+    if task.flat:
+        truth_block["value"] = float(truth[0])
+        if task.truth_bounds is not None:
+            lo, hi = task.truth_bounds()
+            truth_block["bounds"] = [float(lo), float(hi)]
+            # the reference estimates this very channel: its certified bracket must hold the independent truth
+            reference["contains_truth"] = bool(np.all(ref_lower <= hi + 1e-9) and np.all(ref_upper >= lo - 1e-9))
+    else:
+        truth_block["values"] = truth.tolist()
+    return {
+        "task": task.name, "family": task.family, "variant": task.variant, "estimator": metrics["estimator"],
+        "plugin": metrics["plugin"], "observation": metrics["observation"], "preset": metrics["preset"],
+        "seed": metrics["seed"], "units": "nats", "same_channel": matched,
+        "dims": {"state": task.state_dim, "horizon": task.horizon, "actuators": task.actuators},
+        "truth": truth_block, "estimate": estimate.tolist(), "reference": reference, "scores": scores,
+        "cost": {k: metrics["cost"][k] for k in ("fit_seconds", "env_transitions", "wall_seconds")
+                 if k in metrics["cost"]},
+        "run_id": metrics["run_id"], "scene_hash": metrics["scene_hash"],
+        "provenance": {**metrics["provenance"], "suite_command": command},
+    }
+
+
+def write_result(leaderboard: Path, task: Task, result: dict[str, Any]) -> Path:
+    path = result_path(leaderboard, task, result["estimator"], result["preset"], result["seed"])
+    return atomic.write_json(path, result)
+
+
+def load_results(leaderboard: Path) -> list[dict[str, Any]]:
+    """Every suite result under ``LEADERBOARD/suite/results``; an unreadable file raises naming it."""
+    from empbench.leaderboard import read_result_files
+
+    return read_result_files(sorted(results_root(leaderboard).glob("*/*/*.json")), "suite result")

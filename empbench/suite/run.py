@@ -1,0 +1,113 @@
+"""Running the suite: the tasks as a sweep (``empbench.sweep``: manifest, engines, resume), then each finished run
+scored against its task's truth and, with a leaderboard, written as a suite result and tabled."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+from empbench.suite.tasks import select
+
+
+@dataclasses.dataclass
+class SuiteConfig:
+    estimators: str
+    pattern: str | None = None
+    preset: str | None = None
+    seeds: str = "0"
+    engine: str = "local"
+    workers: int | None = None
+    out: Path = Path("empbench-suite")
+    leaderboard: Path | None = None
+    progress: bool = True
+    command: list[str] | None = None
+
+
+@dataclasses.dataclass
+class SuiteReport:
+    results: list[dict[str, Any]]
+    failed: list[str]
+    written: list[Path]
+    manifest: Path
+
+    def table(self) -> str:
+        return result_table(self.results, failed=self.failed, written=self.written, manifest=self.manifest)
+
+
+def _fmt(x: Any, digits: int = 6) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "—"
+    x = float(x)
+    return f"{x:.2e}" if x != 0 and abs(x) < 1e-3 else f"{x:.{digits}f}"
+
+
+def result_table(results: list[dict[str, Any]], *, failed: list[str] = (), written: list[Path] = (),
+                 manifest: Path | None = None) -> str:
+    """The printed table: one row per run (nats; errors only where the estimator estimates the truth's channel)."""
+    head = ["task", "estimator", "seed", "truth", "estimate", "error", "log-ratio", "spearman", "top10-iou", "fit s"]
+    rows = [head]
+    for r in results:
+        s = r["scores"]
+        truth = r["truth"]["value"] if r["truth"]["flat"] else None
+        rho = s.get("spearman")
+        rows.append([r["task"], r["estimator"], str(r["seed"]), _fmt(truth), _fmt(s["estimate_mean"]),
+                     _fmt(s.get("error_nats")) if "error_nats" in s else "·", _fmt(s.get("log_ratio")),
+                     ("undef" if rho is None else _fmt(rho, 3)) if not r["truth"]["flat"] else "",
+                     _fmt(s.get("top10_iou"), 3) if "top10_iou" in s else "", _fmt(r["cost"].get("fit_seconds"), 2)])
+    widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in rows]
+    lines.append("(empowerment in nats; error = estimate - truth, shown only where the estimator estimates the "
+                 "truth's channel; '·' elsewhere)")
+    for key in failed:
+        lines.append(f"FAILED: {key} (see the manifest and its log)")
+    if manifest is not None:
+        lines.append(f"manifest: {manifest}")
+    for path in written:
+        lines.append(f"wrote {path}")
+    return "\n".join(lines)
+
+
+def task_listing(pattern: str | None = None) -> str:
+    """``empbench suite --list``: every task with its family, dimensions, horizon and truth."""
+    rows = [["task", "family", "state", "k", "nu", "truth", "source"]]
+    for t in select(pattern):
+        rows.append([t.name, t.family, str(t.state_dim), str(t.horizon), str(t.actuators), t.truth_kind,
+                     t.truth_source])
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
+
+
+def run_suite(config: SuiteConfig) -> SuiteReport:
+    """Run the estimators on the selected tasks through the sweep machinery and score every finished run."""
+    from empbench.runner import check_writable
+    from empbench.suite import results as suite_results
+    from empbench.suite.board import regenerate_suite
+    from empbench.suite.tasks import task as get_task
+    from empbench.sweep.driver import SweepConfig, run_sweep
+    from empbench.sweep.grid import Resources, build_grid
+
+    tasks = select(config.pattern)
+    grid = build_grid(estimators=config.estimators, envs=[t.name for t in tasks], seeds=config.seeds,
+                      preset=config.preset)
+    cells = {c.key: c for c in grid.cells()}  # names checked before anything runs
+    if config.leaderboard is not None:
+        check_writable(suite_results.results_root(config.leaderboard), "--leaderboard")
+    summary = run_sweep(SweepConfig(grid=grid, out=config.out, engine=config.engine, workers=config.workers,
+                                    resources=Resources(), leaderboard=None, progress=config.progress,
+                                    command=config.command))
+    scored, failed, written = [], [], []
+    for row in summary.rows:
+        if row.status != "done" or row.run_dir is None:
+            failed.append(row.key)
+            continue
+        cell = cells[row.key]
+        t = get_task(cell.env)
+        result = suite_results.build_result(t, Path(row.run_dir), command=config.command)
+        scored.append(result)
+        if config.leaderboard is not None:
+            suite_results.write_result(config.leaderboard, t, result)
+    if config.leaderboard is not None and scored:
+        written = regenerate_suite(config.leaderboard)
+    return SuiteReport(scored, failed, written, summary.manifest)
