@@ -191,8 +191,9 @@ def render_table(results: list[dict[str, Any]]) -> str:
 
 def render_figure(results: list[dict[str, Any]]) -> bytes:
     """PNG: estimate against truth, one panel per family, one colour per estimator (bmi's style). Flat tasks give
-    one point per run (mean over states); landscape tasks one point per grid state. Log axes where all values
-    are positive and span over a decade."""
+    one point per run (mean over states); landscape tasks one point per grid state; hollow markers where the
+    estimator estimates another channel than the truth's. Log axes where all values are positive and span over a
+    decade."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -206,19 +207,24 @@ def render_figure(results: list[dict[str, Any]]) -> bytes:
         rs = sorted((r for r in results if r["family"] == family), key=lambda r: (r["estimator"], r["task"], r["seed"]))
         xs_all, ys_all = [], []
         for e in estimators:
-            xs, ys = [], []
-            for r in rs:
-                if r["estimator"] != e:
+            for matched in (True, False):
+                xs, ys = [], []
+                for r in rs:
+                    if r["estimator"] != e or r["same_channel"] != matched:
+                        continue
+                    if r["truth"]["flat"]:
+                        xs.append(r["truth"]["value"])
+                        ys.append(float(np.mean(r["estimate"])))
+                    else:
+                        xs.extend(r["truth"]["values"])
+                        ys.extend(r["estimate"])
+                if not xs:
                     continue
-                if r["truth"]["flat"]:
-                    xs.append(r["truth"]["value"])
-                    ys.append(float(np.mean(r["estimate"])))
-                else:
-                    xs.extend(r["truth"]["values"])
-                    ys.extend(r["estimate"])
-            if xs:
                 flat = rs[0]["truth"]["flat"]
-                ax.scatter(xs, ys, s=28 if flat else 6, alpha=0.85 if flat else 0.35, color=colours[e], label=e)
+                label = e if matched else f"{e} (other channel)"
+                # hollow markers: the estimator estimates another channel than the truth's (ranks only)
+                ax.scatter(xs, ys, s=30 if flat else 6, alpha=0.85 if flat else 0.35, label=label,
+                           facecolors=colours[e] if matched else "none", edgecolors=colours[e])
                 xs_all += xs
                 ys_all += ys
         vals = np.asarray(xs_all + ys_all, dtype=float)
