@@ -20,8 +20,9 @@ from empbench.sweep.engines import ENGINES
 @click.option("--seeds", default="0", show_default=True, help="Seeds: 0-2, 0,3,5 or 0-2+7.")
 @click.option("--engine", default="local", show_default=True, help=f"Where runs go: {' or '.join(ENGINES)}.")
 @click.option("--workers", type=int, default=None, help="Runs at once (default: CPUs).")
-@click.option("--out", type=click.Path(path_type=Path), default=Path("empbench-suite"), show_default=True,
-              help="Sweep folder (manifest.jsonl, runs/, logs/); must not hold an earlier suite.")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Sweep folder (manifest.jsonl, runs/, logs/); default empbench-suite/<UTC time>.")
+@click.option("--resume", is_flag=True, help="Continue the suite in --out: redo only the runs not done.")
 @click.option("--leaderboard", type=click.Path(path_type=Path), default=None,
               help="Also write LEADERBOARD/suite/results/... and regenerate LEADERBOARD/suite.md and suite.png.")
 @click.option("--no-progress", is_flag=True, help="No live progress line.")
@@ -41,7 +42,10 @@ def suite(**options: Any) -> None:
 
 
 def _suite(estimator: str | None, list_tasks: bool, pattern: str | None, preset: str | None, seeds: str,
-           engine: str, workers: int | None, out: Path, leaderboard: Path | None, no_progress: bool) -> int:
+           engine: str, workers: int | None, out: Path | None, resume: bool, leaderboard: Path | None,
+           no_progress: bool) -> int:
+    import datetime as dt
+
     from empbench.errors import EmpbenchError
     from empbench.suite.run import SuiteConfig, run_suite, task_listing
 
@@ -50,8 +54,13 @@ def _suite(estimator: str | None, list_tasks: bool, pattern: str | None, preset:
         return 0
     if not estimator:
         raise EmpbenchError("name an estimator (e.g. `empbench suite analytic`), or pass --list to see the tasks")
+    if out is None:
+        if resume:
+            raise EmpbenchError("--resume needs the --out folder of the suite to continue")
+        out = Path("empbench-suite") / dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%S")
     report = run_suite(SuiteConfig(estimators=estimator, pattern=pattern, preset=preset, seeds=seeds, engine=engine,
-                                   workers=workers, out=out, leaderboard=leaderboard, progress=not no_progress,
+                                   workers=workers, out=out, resume=resume, leaderboard=leaderboard,
+                                   progress=not no_progress,
                                    command=["empbench", *sys.argv[1:]]))
     click.echo(report.table())
     return 0 if not report.failed else 1

@@ -21,6 +21,7 @@ class SuiteConfig:
     workers: int | None = None
     out: Path = Path("empbench-suite")
     leaderboard: Path | None = None
+    resume: bool = False
     progress: bool = True
     command: list[str] | None = None
 
@@ -95,7 +96,8 @@ def run_suite(config: SuiteConfig) -> SuiteReport:
     if config.leaderboard is not None:
         check_writable(suite_results.results_root(config.leaderboard), "--leaderboard")
     summary = run_sweep(SweepConfig(grid=grid, out=config.out, engine=config.engine, workers=config.workers,
-                                    resources=Resources(), leaderboard=None, progress=config.progress,
+                                    resources=Resources(), leaderboard=None, resume=config.resume,
+                                    progress=config.progress,
                                     command=config.command))
     scored, failed, written = [], [], []
     for row in summary.rows:

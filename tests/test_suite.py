@@ -1,0 +1,222 @@
+"""The suite: tasks with known empowerment (empbench.suite).
+
+Each family's smallest task is built through the env registry and its truth is checked against a computation of
+the test's own: the linear tasks' matrix by rolling MuJoCo itself out (not the recurrence the truth uses) and the
+capacity by the estimators' water-filling (not the suite's bisection); every bad task parameter is refused by name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from empbench.channel import gaussian_capacity
+from empbench.errors import EmpbenchError
+from empbench.scenes import is_path, load_scene
+from empbench.spec import ChannelSpecError
+from empbench.suite import linear, nonlinear
+from empbench.suite.linear import LinearParams
+from empbench.suite.params import ParamError
+from empbench.suite.score import score_task, spearman_or_none
+from empbench.suite.tasks import FAMILIES, all_tasks, select, task
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def smallest(family: str):
+    tasks = [t for t in all_tasks().values() if t.family == family]
+    return min(tasks, key=lambda t: (t.state_dim * t.horizon * t.actuators, t.name))
+
+
+def mujoco_k_step_matrix(scene) -> np.ndarray:
+    """G by MuJoCo itself: the response of the final declared state to each unit action, from rest (exact for a
+    linear scene; no finite-difference step, no recurrence)."""
+    n_in = scene.action_dim
+    actions = np.concatenate([np.zeros((1, n_in)), np.eye(n_in)]).reshape(n_in + 1, scene.horizon, scene.nu)
+    finals = scene.scaled(scene.rollout(np.zeros((n_in + 1, scene.state_dim)), actions))
+    return (finals[1:] - finals[0]).T
+
+
+def test_ladder_has_at_least_20_tasks_over_3_families_and_lists_them():
+    tasks = all_tasks()
+    assert len(tasks) >= 20
+    assert len({t.family for t in tasks.values()}) >= 3 and {t.family for t in tasks.values()} <= set(FAMILIES)
+    out = CliRunner().invoke(__import__("empbench.cli", fromlist=["main"]).main, ["suite", "--list"])
+    assert out.exit_code == 0, out.output
+    for name, t in tasks.items():
+        line = next(ln for ln in out.output.splitlines() if ln.startswith(name + " "))
+        assert t.family in line and t.truth_kind in line
+    flat = [t.truth_value() for t in tasks.values() if t.family == "linear"]
+    assert min(flat) < 0.2 and max(flat) > 10  # the linear ladder spans ~0.1 to 10+ nats
+
+
+@pytest.mark.parametrize("family", ["linear", "pixels"])
+def test_linear_closed_form_matches_mujoco_and_the_analytic_estimator(family):
+    from empbench_analytic import channel_matrices
+
+    t = smallest(family)
+    scene = load_scene(t.name)  # through the registry, like any env
+    assert not is_path(t.name) and scene.spec.truth == "gaussian"
+    g_mujoco = mujoco_k_step_matrix(scene)
+    g_numpy = linear.k_step_matrix(t.linear)
+    np.testing.assert_allclose(g_numpy, g_mujoco, rtol=1e-10, atol=1e-13)
+    # the truth (SVD + bisection) against the estimators' water-filling on MuJoCo's own matrix
+    independent = float(gaussian_capacity(g_mujoco, scene.spec.power, noise=scene.spec.noise_variance))
+    assert abs(t.truth_value() - independent) < 1e-9
+    states = scene.grid().points
+    analytic = gaussian_capacity(channel_matrices(scene, states), scene.spec.power, noise=scene.spec.noise_variance)
+    assert np.max(np.abs(analytic - t.truth_value())) <= 1e-6
+    # the response does not depend on the start state (a flat landscape): shift the start, same finals - offset
+    shifted = scene.scaled(scene.rollout(np.full((1, scene.state_dim), 0.3), np.ones((1, scene.horizon, scene.nu))))
+    free = scene.scaled(scene.rollout(np.full((1, scene.state_dim), 0.3), np.zeros((1, scene.horizon, scene.nu))))
+    np.testing.assert_allclose(shifted - free, g_mujoco.sum(axis=1)[None], atol=1e-12)
+
+
+def test_analytic_matches_the_closed_form_on_every_linear_task():
+    from empbench_analytic import channel_matrices
+
+    for t in all_tasks().values():
+        if t.truth_kind != "gaussian":
+            continue
+        scene = load_scene(t.name)
+        jac = channel_matrices(scene, scene.grid().points)
+        values = gaussian_capacity(jac, scene.spec.power, noise=scene.spec.noise_variance)
+        assert np.max(np.abs(values - t.truth_value())) <= 1e-6, t.name
+
+
+def test_water_filling_uses_squared_singular_values():
+    from empbench.suite.truth import waterfill_capacity
+
+    k, power, sigma = 4, 2.0, 0.3
+    ball = np.hstack([np.eye(2)] * k)  # a kinematic ball: C = ln(1 + kP / (2N))
+    assert abs(waterfill_capacity(ball, power, sigma) - np.log(1 + k * power / (2 * sigma**2))) < 1e-12
+
+
+def test_alphabet_truth_lies_inside_the_references_certified_bounds():
+    from empbench_reference.compute import reference_landscape
+
+    t = smallest("alphabet")
+    scene = load_scene(t.name)
+    lo, hi = t.truth_bounds()
+    assert hi - lo < 1e-5
+    land = reference_landscape(scene, scene.grid().points[:1], progress=False)
+    assert land.lower[0] <= lo and hi <= land.upper[0]
+    assert land.sequences == t.linear.levels ** t.horizon
+    # the truth's means are MuJoCo's end points (from rest) for the declared alphabet
+    from empbench.suite.tasks import alphabet_means
+    from empbench_reference.alphabets import action_alphabet
+
+    alpha = action_alphabet(scene, t.linear.levels)
+    finals = scene.scaled(scene.rollout(np.zeros((len(alpha), scene.state_dim)), alpha))
+    np.testing.assert_allclose(finals, alphabet_means(t.linear), atol=1e-12)
+
+
+@pytest.mark.parametrize("family", ["pendulum", "gap"])
+def test_nonlinear_smallest_task_builds_with_an_enumerable_declared_alphabet(family):
+    from empbench_reference.alphabets import default_levels, sequence_count
+
+    t = smallest(family)
+    scene = load_scene(t.name)
+    assert scene.spec.truth == "alphabet" and not t.flat and t.truth_value is None
+    assert scene.horizon == t.horizon and scene.nu == t.actuators
+    assert sequence_count(scene, default_levels(scene)) <= 4096
+    assert scene.grid().mask.sum() >= 20
+
+
+def test_gap_widths_are_a_dose_of_free_space():
+    free = [int(load_scene(t.name).grid().mask.sum()) for t in select("suite/gap-*")]
+    assert free == sorted(free) and free[0] < free[-1]  # wider gaps free more grid states
+
+
+GOOD = LinearParams(2, 1, 5, 4.0, 0.2, 0.02, 5 / 3)
+BAD = {"dof": 0, "actuated": 3, "horizon": 21, "stiffness": -1.0, "damping": float("nan"), "noise_std": 0.0,
+       "power": -2.0, "observe": "speed", "levels": 1, "hold": 6}
+
+
+@pytest.mark.parametrize("field", sorted(BAD))
+def test_each_bad_linear_parameter_is_refused_by_name(field):
+    bad = dataclasses.replace(GOOD, **{field: BAD[field]})
+    with pytest.raises(ParamError, match=rf"suite/x.*parameter '{field}'"):
+        bad.validate("suite/x")
+
+
+def test_other_bad_task_parameters_are_refused_by_name():
+    with pytest.raises(ParamError, match="parameter 'hold'"):
+        LinearParams(2, 2, 10, 4.0, 0.2, 0.02, 1.0).validate("suite/big")  # 2**20 sequences
+    with pytest.raises(ParamError, match="parameter 'observe'"):
+        LinearParams(8, 1, 1, 1.0, 0.1, 0.1, 1.0).validate("suite/wide")  # 16-d state
+    with pytest.raises(ParamError, match="parameter 'gap'"):
+        nonlinear.gap_mjcf(1.5, name="suite/gap-closed")
+    with pytest.raises(ParamError, match="parameter 'hold'"):
+        nonlinear.pendulum_mjcf("<custom></custom>", horizon=20, levels=2, hold=1)
+    with pytest.raises(ParamError, match="parameter 'horizon'"):
+        nonlinear.pendulum_mjcf("<custom></custom>", horizon=0, levels=2, hold=1)
+    with pytest.raises(EmpbenchError, match="matches no suite task"):
+        select("suite/nothing-*")
+
+
+def test_bad_declared_alphabet_and_truth_fields_are_refused_by_name():
+    scene = load_scene("suite/linear-1dof-k1")
+    for field, value in (("alphabet_hold", 2), ("alphabet_levels", 1), ("truth", "exact")):
+        with pytest.raises(ChannelSpecError, match=f"empbench:{field}"):
+            scene.with_channel(**{field: value})
+
+
+def test_the_reference_refuses_an_alphabet_it_cannot_enumerate(tunnel):
+    from empbench_reference.alphabets import AlphabetTooLarge, action_alphabet
+
+    long = tunnel.with_channel(horizon=20)  # 2**40 sequences
+    with pytest.raises(AlphabetTooLarge, match="empbench:alphabet_hold"):
+        action_alphabet(long, 2)
+    held = long.with_channel(alphabet_hold=4)  # 2**10, each action held for 4 steps
+    alpha = action_alphabet(held, 2)
+    assert alpha.shape == (1024, 20, 2)
+    assert np.all(alpha[:, 0::4] == alpha[:, 3::4]) and len(np.unique(alpha.reshape(1024, -1), axis=0)) == 1024
+
+
+def test_spearman_is_undefined_not_zero_on_constant_landscapes():
+    flat = np.full(10, 1.5)
+    assert spearman_or_none(flat, flat) is None
+    assert spearman_or_none(flat + 1e-14 * np.arange(10), flat) is None  # round-off is not a landscape
+    ramp = np.arange(10.0)
+    assert spearman_or_none(ramp, ramp**2) == pytest.approx(1.0)
+    s = score_task(flat=False, estimate=flat, truth=flat, matched=False)
+    assert s["spearman"] is None and "error_nats" not in s
+    s = score_task(flat=True, estimate=flat * 1.1, truth=flat, matched=True)
+    assert s["error_nats"] == pytest.approx(0.15) and s["log_ratio"] == pytest.approx(np.log(1.1))
+
+
+def test_a_run_on_a_suite_task_scores_at_round_off_and_regenerates_identically(tmp_path):
+    from empbench.runner import RunConfig, run
+    from empbench.suite.board import regenerate_suite
+    from empbench.suite.results import build_result, load_results, write_result
+
+    t = task("suite/linear-1dof-k1")
+    result = run(RunConfig("analytic", t.name, out=tmp_path / "runs", progress=False))
+    assert result.metrics["env_slug"] == "suite-linear-1dof-k1"
+    suite_result = build_result(t, result.run_dir, command=["empbench", "suite", "analytic"])
+    assert suite_result["same_channel"] and abs(suite_result["scores"]["error_nats"]) < 1e-9
+    assert abs(suite_result["scores"]["log_ratio"]) < 1e-9
+    write_result(tmp_path / "board", t, suite_result)
+    assert load_results(tmp_path / "board")[0]["task"] == t.name
+    md, png = regenerate_suite(tmp_path / "board")
+    text, image = md.read_text(), png.read_bytes()
+    assert "| suite/linear-1dof-k1 | analytic | default | 0 |" in text and image[:4] == b"\x89PNG"
+    regenerate_suite(tmp_path / "board")
+    assert md.read_text() == text and png.read_bytes() == image
+
+
+def test_committed_suite_table_and_figure_regenerate_unchanged():
+    from empbench.suite.board import render_figure, render_table
+    from empbench.suite.results import load_results
+
+    root = REPO / "leaderboards"
+    results = load_results(root)
+    if not results:
+        pytest.skip("no committed suite results yet")
+    assert render_table(results) == (root / "suite.md").read_text(), "suite.md is stale: run `empbench leaderboard`"
+    assert render_figure(results) == (root / "suite.png").read_bytes(), "suite.png is stale"
