@@ -185,11 +185,12 @@ def reference(env: str, levels: int | None, refine: bool, no_progress: bool) -> 
 @main.command()
 @click.option("--dir", "root", type=click.Path(path_type=Path), default=Path("leaderboards"), show_default=True)
 def leaderboard(root: Path) -> None:
-    """Regenerate <dir>/<env>.md from the result files in <dir>/results/."""
+    """Regenerate <dir>/<env>.md, downstream.md and suite.md (with their figures) from the result files."""
     from empbench.leaderboard import regenerate
     from empbench.rl.leaderboard import regenerate_downstream
+    from empbench.suite.board import regenerate_suite
 
-    written = [*regenerate(root), *filter(None, [regenerate_downstream(root)])]
+    written = [*regenerate(root), *filter(None, [regenerate_downstream(root)]), *regenerate_suite(root)]
     if not written:
         click.echo(f"no results under {root / 'results'}; run `empbench run ... --leaderboard {root}` first")
     for path in written:
@@ -221,9 +222,10 @@ def view(runs: tuple[Path, ...], web: bool, host: str, port: int, grpc_port: int
 def _add_package_commands() -> None:
     from empbench.rl.cli import rl  # empowerment as intrinsic reward
     from empbench.scaffold import new_plugin  # scaffold an estimator plugin distribution
+    from empbench.suite.cli import suite  # the ladder of tasks with known empowerment
     from empbench.sweep.cli import sweep  # grids of runs, local or Ray
 
-    for command in (rl, sweep, new_plugin):
+    for command in (rl, sweep, suite, new_plugin):
         main.add_command(command)
 
 

@@ -30,7 +30,8 @@ from empbench.errors import EmpbenchError, UnknownNameError
 from empbench.estimator import OBSERVATIONS, EstimatorInfo
 
 GROUP = "empbench"
-DEFAULT_PLUGINS = {"scenes": "empbench.scenes", "metrics": "empbench.metrics", "reference": "empbench_reference",
+DEFAULT_PLUGINS = {"scenes": "empbench.scenes", "suite": "empbench.suite", "metrics": "empbench.metrics",
+                   "reference": "empbench_reference",
                    "analytic": "empbench_analytic", "latent": "empbench_latent", "variational": "empbench_variational"}
 SOURCE_PLUGINS = Path(__file__).resolve().parent.parent / "plugins"  # where a source tree keeps the built-ins
 DISABLE_ENV = "EMPBENCH_DISABLE_PLUGIN_AUTOLOAD"

@@ -15,9 +15,10 @@ from empbench.channel import gaussian_mixture_capacity
 from empbench.errors import EmpbenchError
 from empbench.estimator import FitContext, StateBatch
 from empbench.scene import Grid, Scene
+from empbench_reference import alphabets
+from empbench_reference.alphabets import MAX_SEQUENCES
 from empbench_reference.rollouts import enumerated_finals, tree_finals
 
-MAX_SEQUENCES = 1024  # default alphabet size cap per state
 MAX_ALPHABET = 16_384  # sequences per state at most: Blahut-Arimoto holds M x M matrices (2 GiB each at this M)
 ALGORITHM = "kt-ba-gh/3"  # bump when the computation changes: it is part of the cache key
 TOL = 1e-4
@@ -30,19 +31,15 @@ MERGE_FRACTION = 0.05
 
 
 def default_levels(scene: Scene, cap: int = MAX_SEQUENCES) -> int:
-    """The largest number of levels per action dimension (>= 2, <= 3) whose alphabet fits in ``cap``."""
-    n = scene.action_dim
-    for levels in (3, 2):
-        if levels**n <= cap:
-            return levels
-    return 2
+    """The declared levels, else the largest number (>= 2, <= 3) whose alphabet fits in ``cap`` (see alphabets)."""
+    return alphabets.default_levels(scene, cap)
 
 
 def check_alphabet(scene: Scene, levels: int, chunk: int = 16) -> None:
     """Refuse, before anything is allocated, an alphabet over :data:`MAX_ALPHABET` sequences per state or one whose
     matrices for a chunk of states would not fit in the memory available now."""
-    n = scene.action_dim
-    m = levels**n
+    n = alphabets.blocks(scene) * scene.nu  # independent action choices per sequence
+    m = alphabets.sequence_count(scene, levels)
     fit = max((lv for lv in range(2, levels) if lv**n <= MAX_ALPHABET), default=None)
     fix = (f"pass --levels {fit} (or fewer)" if fit else
            f"shorten the horizon: {scene.horizon} steps x {scene.nu} actuator(s) give 2^{n} sequences even at 2 "
@@ -56,6 +53,12 @@ def check_alphabet(scene: Scene, levels: int, chunk: int = 16) -> None:
         raise EmpbenchError(f"reference levels {levels}: {m} action sequences per state need about "
                             f"{need / 2**30:.1f} GiB, more than the {avail / 2**30:.1f} GiB of memory available; "
                             + (f"pass --levels {levels - 1} (or fewer)" if levels > 2 else fix))
+
+
+def action_alphabet(scene: Scene, levels: int) -> np.ndarray:
+    """Every (structured, see :mod:`empbench_reference.alphabets`) k-step sequence: (M, k, nu); refuses what
+    cannot be enumerated."""
+    return alphabets.action_alphabet(scene, levels)
 
 
 @dataclasses.dataclass
@@ -134,7 +137,9 @@ def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None 
         raise ValueError(f"rollouts must be one of {sorted(ROLLOUTS)}, got {rollouts!r}")
     levels = levels or default_levels(scene)
     check_alphabet(scene, levels)  # before any rollout is allocated
-    m = (levels ** scene.nu) ** scene.horizon
+    m = alphabets.sequence_count(scene, levels)
+    if scene.spec.alphabet_hold != 1:  # the prefix tree forks every step; a held alphabet is enumerated
+        rollouts = "enumerate"
     sigma = scene.spec.noise_std
     states = np.atleast_2d(states)
     n = len(states)

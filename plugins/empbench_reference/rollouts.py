@@ -24,6 +24,7 @@ import itertools
 import numpy as np
 
 from empbench.scene import Scene
+from empbench_reference import alphabets
 
 #: Leaf rollouts per ``mujoco.rollout`` call (bounds the (rollouts, substeps, nstate) output array).
 LEAVES_PER_CALL = 2**16
@@ -38,10 +39,9 @@ def step_choices(scene: Scene, levels: int) -> np.ndarray:
 
 
 def action_alphabet(scene: Scene, levels: int) -> np.ndarray:
-    """Every k-step sequence over ``levels`` evenly spaced values per actuator: (levels**(k*nu), k, nu)."""
-    steps = step_choices(scene, levels)
-    seqs = np.array(list(itertools.product(steps, repeat=scene.horizon)), dtype=np.float64)
-    return seqs.reshape(-1, scene.horizon, scene.nu)
+    """The scene's alphabet (:func:`empbench_reference.alphabets.action_alphabet`: every k-step sequence over
+    ``levels`` values per actuator, blocks held for ``alphabet_hold`` steps), in the tree's order when hold is 1."""
+    return alphabets.action_alphabet(scene, levels)
 
 
 def enumerated_finals(scene: Scene, states: np.ndarray, levels: int) -> np.ndarray:
