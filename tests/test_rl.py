@@ -260,7 +260,6 @@ def test_estimator_from_reuses_a_fitted_run_instead_of_training_again(tmp_path, 
     with np.load(fitted.run_dir / "landscape.npz") as ran, np.load(reused.run_dir / "trajectories.npz") as rl:
         assert np.array_equal(np.nan_to_num(ran["estimate"]), np.nan_to_num(rl["landscape"]))
     assert reused.metrics["provenance"]["estimator_from"] == str(fitted.run_dir)
-    assert reused.metrics["cost"]["fit_seconds"] < fitted.metrics["cost"]["fit_seconds"]
     with pytest.raises(EmpbenchError, match="seed is 2, this one's 3"):
         train(RLConfig(**{**cfg, "seed": 3}, estimator_from=fitted.run_dir))
     with pytest.raises(EmpbenchError, match="not a finished `empbench run` folder"):

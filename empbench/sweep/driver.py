@@ -277,7 +277,7 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
     tables: list[Path] = []
     if board is not None and any(r.status == "done" for r in rows.values()):
         try:
-            tables = regenerate(board)
+            tables = [path for path in regenerate(board) if path.suffix == ".md"]  # the figures beside them too
         except EmpbenchError as exc:
             raise EmpbenchError(f"the sweep finished but the leaderboard tables could not be regenerated: {exc}") \
                 from exc
