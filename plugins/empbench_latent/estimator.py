@@ -218,9 +218,10 @@ class LatentEstimator(CheckpointMixin):
             context.extras.setdefault("latent_figure_error", repr(exc))
 
     def _fit_pca(self, train: Any, n_max: int = 4096) -> float | None:
-        """Fit the fixed PCA embedding (``encoder="pca"``) to up to ``n_max`` training frames, evenly spaced (no
-        random draws, so the training stream is the same with or without it). Skipped when a resumed checkpoint
-        already carries it. Returns the fraction of the frames' variance kept (None for a learned encoder)."""
+        """Fit the fixed PCA embedding (``encoder="pca"``), or the PCA start of the learned ``"pca-init"`` encoder and
+        decoder, to up to ``n_max`` training frames, evenly spaced (no random draws, so the training stream is the
+        same with or without it). Skipped when a resumed checkpoint already carries it. Returns the fraction of the
+        frames' variance kept (None for the CNN, the state variant and a resumed ``"pca-init"``)."""
         enc = self.model.encoder
         if self.observation != "pixels" or self.preset.encoder not in ("pca", "pca-init"):
             return None
