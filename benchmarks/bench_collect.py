@@ -12,12 +12,14 @@ from __future__ import annotations
 import argparse
 import time
 
-import mujoco
 import numpy as np
 
-import empbench  # noqa: F401  (GL backend before mujoco)
+import empbench  # noqa: F401  (selects the GL backend: mujoco must be imported after it)
 from empbench.collect import collect
 from empbench.scenes import load_scene
+
+# isort: split
+import mujoco
 
 
 def raw_renderer_fps(scene, n_frames: int, seed: int = 0) -> float:

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,6 +29,16 @@ def export(commit: str, into: Path) -> dict[str, str]:
     archive = subprocess.run(["git", "-C", str(ROOT), "archive", commit], check=True, capture_output=True).stdout
     subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
     shutil.copytree(into / "envs_xml", into / "empbench" / "envs_xml")  # the wheel's package-dir mapping
+    # Old commits found their built-in plugins through entry points of the installed distribution, which this
+    # tree no longer declares (it names them in DEFAULT_PLUGINS): give the export its own entry-point metadata.
+    project = tomllib.loads((into / "pyproject.toml").read_text())["project"]
+    entry_points = project.get("entry-points", {})
+    if "empbench" in entry_points:
+        info = into / "empbench_baseline-0.dist-info"
+        info.mkdir()
+        (info / "METADATA").write_text("Metadata-Version: 2.1\nName: empbench-baseline\nVersion: 0\n")
+        (info / "entry_points.txt").write_text(
+            "[empbench]\n" + "".join(f"{k} = {v}\n" for k, v in entry_points["empbench"].items()))
     return {"PYTHONPATH": f"{into}{os.pathsep}{into / 'plugins'}"}
 
 

@@ -24,16 +24,18 @@ import argparse
 import os
 import time
 
-import mujoco
-import mujoco.rollout
 import numpy as np
 
-import empbench  # noqa: F401, I001 - selects the GL backend before mujoco is imported
+import empbench  # noqa: F401  (selects the GL backend: mujoco must be imported after it)
 from empbench.estimator import StateBatch
 from empbench.scenes import load_scene
 from empbench_analytic import AnalyticEstimator
 from empbench_reference.compute import default_levels, reference_landscape
 from empbench_reference.rollouts import action_alphabet, tree_finals
+
+# isort: split
+import mujoco
+import mujoco.rollout
 
 
 def raw_rollout_rate(scene, states: np.ndarray, sequences: np.ndarray, per_call: int) -> float:

@@ -14,12 +14,14 @@ from __future__ import annotations
 import argparse
 import time
 
-import mujoco
 import numpy as np
 
-import empbench  # noqa: I001 - must come before mujoco: it selects the GL backend mujoco reads at import
+import empbench  # noqa: F401  (selects the GL backend: mujoco must be imported after it)
 from empbench.envs import EmpowermentEnv, PixelRenderer
 from empbench.scenes import load_scene
+
+# isort: split
+import mujoco
 
 
 def raw_fps(scene, n: int) -> float:
