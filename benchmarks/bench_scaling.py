@@ -1,15 +1,21 @@
-"""Cost curves: fit and evaluation time of every built-in estimator against grid states, horizon k and actuators nu.
+"""Cost curves: fit and evaluation time of every built-in estimator against grid states, horizon k, actuators nu
+and degrees of freedom.
 
     .venv/bin/python benchmarks/bench_scaling.py [--max-side 65] [--write docs/performance.md]
 
-Three sweeps on the pendulum (one thread for torch, the scene's two rollout threads for MuJoCo):
+Three sweeps on the pendulum and one on the suite's linear chains (one thread for torch, the scene's two rollout
+threads for MuJoCo):
 
 * grid states n = side^2 (learned estimators: fitted once, evaluation best of 3), side in 5, 9, 17, 33, 65 (the
 reference stops at ``--reference-max-side``, 33 by
   default: bench_reference.py --grid65 times its 65 x 65 grid): evaluation seconds of the estimator;
 * horizon k = 1..5 (``Scene.with_channel(horizon=k)``), 81 grid states: fit + evaluation seconds;
 * actuators nu = 1..4: the same hinge driven by nu motors (gear 2/nu each, so the same total torque), k = 2,
-  81 grid states: fit + evaluation seconds.
+  81 grid states: fit + evaluation seconds;
+* degrees of freedom n = 1, 2, 4, 8: the suite's chain of n point masses on springs (``empbench.suite.linear``,
+  positions observed, one actuator, k = 5, 2 levels: M = 32 sequences whatever n is), 1,089 states drawn from its
+  reset box: fit + evaluation seconds. What grows is the state dimension alone (the reference's quadrature and
+  distance matrix, the learned networks' input and output widths).
 
 The reference uses a fixed alphabet on the k and nu sweeps (3 levels on k, 2 levels on nu) so that its
 M = L^(k*nu) sequences per state grow cleanly. The learned estimators run their ``tiny`` presets from the
@@ -35,6 +41,8 @@ import empbench  # noqa: F401, I001 - selects the GL backend before mujoco is im
 from empbench.estimator import FitContext, StateBatch
 from empbench.scene import Scene
 from empbench.scenes import builtin_xml_path, load_scene
+from empbench.suite.linear import LinearParams
+from empbench.suite.linear import mjcf as linear_mjcf
 from empbench_analytic import AnalyticEstimator
 from empbench_latent.estimator import LatentEstimator
 from empbench_reference.compute import reference_landscape
@@ -54,6 +62,14 @@ def multi_motor_pendulum(nu: int) -> Scene:
     xml = xml.replace('name="empbench:action_low" data="-1"', f'name="empbench:action_low" data="-{lows}"')
     xml = xml.replace('name="empbench:action_high" data="1"', f'name="empbench:action_high" data="{ones}"')
     return Scene.from_xml_string(xml, name=f"pendulum-nu{nu}")
+
+
+def linear_chain(dof: int) -> Scene:
+    """The suite's linear chain of ``dof`` masses, positions observed, one actuator, k = 5 (M = 2^5 sequences)."""
+    p = LinearParams(dof, 1, 5, 3.0, 0.3, 0.05, 5 / 3, observe="pos", levels=2)
+    name = f"suite/linear-{dof}dof-k5"
+    p.validate(name)
+    return Scene.from_xml_string(linear_mjcf(p, name=name), name=name)
 
 
 def build(name: str, scene: Scene):
@@ -101,7 +117,8 @@ def main() -> None:
     sides = [s for s in (5, 9, 17, 33, 65) if s <= args.max_side]
     rows: list[tuple[str, str, str, float, str]] = []  # (estimator, axis, cost, exponent, points)
     curves: dict[str, dict[str, tuple[list[float], list[float]]]] = {"grid states": {}, "horizon k": {},
-                                                                      "actuators nu": {}}
+                                                                      "actuators nu": {},
+                                                                      "degrees of freedom": {}}
 
     def record(axis: str, est: str, cost: str, xs: list[float], ts: list[float], extra: str = "") -> None:
         a = slope(xs, ts)
@@ -149,6 +166,17 @@ def main() -> None:
             if est != "analytic":
                 record("actuators nu", est, "fit", nus, fits)
             record("actuators nu", est, "eval", nus, evals)
+    # degrees of freedom (state dimension) at a fixed alphabet
+    rng = np.random.default_rng(0)
+    for est in ESTIMATORS:
+        dofs, fits, evals = [], [], []
+        for dof in (1, 2, 4, 8):
+            scene = linear_chain(dof)
+            f, e = measure(est, scene, scene.sample_reset(rng, 1089), levels=2)
+            dofs.append(dof), fits.append(f), evals.append(e)
+        if est not in ("reference", "analytic"):
+            record("degrees of freedom", est, "fit", dofs, fits)
+        record("degrees of freedom", est, "eval", dofs, evals)
 
     if args.write:
         write(args.write, rows, curves)
@@ -160,7 +188,7 @@ def write(doc: Path, rows, curves) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    fig, axes = plt.subplots(1, 4, figsize=(19, 4.5))
     for ax, (axis, series) in zip(axes, curves.items()):
         for label, (xs, ts) in series.items():
             ax.loglog(xs, np.maximum(ts, 1e-4), "o-" if "eval" in label else "s--", label=label, ms=4)
@@ -168,7 +196,8 @@ def write(doc: Path, rows, curves) -> None:
         ax.set_ylabel("seconds")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle("empbench cost curves (pendulum; learned estimators at their tiny presets, from the state)")
+    fig.suptitle("empbench cost curves (pendulum, and the suite's linear chains for degrees of freedom; learned "
+                 "estimators at their tiny presets, from the state)")
     fig.tight_layout()
     png = doc.with_name("performance.png")
     fig.savefig(png, dpi=110)
