@@ -7,7 +7,9 @@ Life cycle, driven by :mod:`empbench.runner`::
     values = est.evaluate(batch)    # (n,) empowerment in nats, one per state in the batch
 
 ``evaluate`` gets a :class:`StateBatch`. A ``"pixels"`` estimator receives rendered observations and may not
-read the states (the batch refuses); a ``"state"`` estimator receives raw states. Estimators with
+read the states (the batch refuses); a ``"state"`` estimator receives raw states, or on a scene that declares an
+``empbench:observation_warp`` and without ``needs_simulator`` their warped observation (:mod:`empbench.observed`:
+it is then built on the observed view, and sees only observations). Estimators with
 ``needs_simulator`` may use ``context.scene`` / ``batch.scene`` for exact rollouts.
 """
 
@@ -45,8 +47,10 @@ class StateBatch:
 
     @classmethod
     def from_states(cls, scene: Scene, states: Any) -> Self:
-        """A batch of raw states (copied, float64), for ``observation="state"`` estimators."""
-        return cls(scene, "state", _states=np.array(states, dtype=np.float64))
+        """A batch of raw states for ``observation="state"`` estimators, as ``scene`` shows them
+        (``scene.observe``: a float64 copy, warped on the observed view of a scene that declares a warp; build
+        the batch on the scene the estimator was given, :meth:`EstimatorInfo.scene_for`)."""
+        return cls(scene, "state", _states=scene.observe(states))
 
     @classmethod
     def from_pixels(cls, scene: Scene, pixels: Any) -> Self:
@@ -166,8 +170,16 @@ class EstimatorInfo:
             raise UnknownNameError(f"preset of estimator {self.name!r}", preset, self.presets)
         return preset
 
+    def scene_for(self, scene: Scene) -> Scene:
+        """The scene this estimator is given: the observed view when the scene declares an
+        ``empbench:observation_warp`` and the estimator observes the state without the simulator
+        (:func:`empbench.observed.scene_seen_by`), else ``scene`` itself."""
+        from empbench.observed import scene_seen_by
+
+        return scene_seen_by(scene, observation=self.observation, needs_simulator=self.needs_simulator)
+
     def build(self, scene: Scene, *, preset: str | None = None, seed: int = 0, device: str = "cpu") -> Estimator:
-        return self.factory(scene, preset=self.resolve_preset(preset), seed=seed, device=device)
+        return self.factory(self.scene_for(scene), preset=self.resolve_preset(preset), seed=seed, device=device)
 
 
 def preset_named(presets: Mapping[str, Any], name: str, estimator: str, **overrides: Any) -> Any:

@@ -94,6 +94,7 @@ def evaluate_grid(estimator: Any, info: EstimatorInfo, scene: Scene, grid: Grid,
 
     mask = grid.mask.ravel()
     states = grid.points[mask]
+    seen = info.scene_for(scene)  # a state batch shows the estimator what it observes (empbench.observed)
     values = np.full(mask.size, np.nan)
     out = np.empty(len(states))
     render_seconds = eval_seconds = 0.0
@@ -109,14 +110,14 @@ def evaluate_grid(estimator: Any, info: EstimatorInfo, scene: Scene, grid: Grid,
                 batch = StateBatch.from_pixels(scene, renderer.render(block))
                 render_seconds += time.perf_counter() - t0
             else:
-                batch = StateBatch.from_states(scene, block)
+                batch = StateBatch.from_states(seen, block)
             t0 = time.perf_counter()
-            unstable_before = scene.faults.unstable
+            unstable_before = seen.faults.unstable
             result = estimator.evaluate(batch)
             eval_seconds += time.perf_counter() - t0
             # NaN is legitimate only for states whose rollouts the simulator itself found unstable
             out[lo: lo + len(block)] = check_output(result, len(block), info.name,
-                                                    allow_nan=scene.faults.unstable > unstable_before)
+                                                    allow_nan=seen.faults.unstable > unstable_before)
             bar.update(len(block))
     values[mask] = out
     timing = {"eval_seconds": eval_seconds, "render_seconds": render_seconds,
@@ -185,7 +186,7 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
     staged.stage = "build"
     estimator = info.build(scene, preset=preset, seed=config.seed, device=config.device)
     work_dir = staging / "work"
-    context = FitContext(scene=scene, seed=config.seed, device=config.device, work_dir=work_dir,
+    context = FitContext(scene=info.scene_for(scene), seed=config.seed, device=config.device, work_dir=work_dir,
                          recorder=recording, progress=config.progress)
     work_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

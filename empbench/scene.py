@@ -216,6 +216,11 @@ class Scene:
             for c in self.spec.state
         ], dtype=int)
 
+    def observe(self, raw: np.ndarray) -> np.ndarray:
+        """What a state estimator is given of raw states: here the states themselves (a float64 copy); the view of
+        a scene with an ``empbench:observation_warp`` (:class:`empbench.observed.ObservedScene`) warps them."""
+        return np.array(raw, dtype=np.float64)
+
     def wrap(self, raw: np.ndarray) -> np.ndarray:
         """Wrap the angle components of raw states into [-pi, pi)."""
         raw = np.asarray(raw, dtype=np.float64)

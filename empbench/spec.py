@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from empbench.errors import EmpbenchError
+from empbench.warps import problems_with as warp_problems
 
 PREFIX = "empbench:"
 REGION_PREFIX = PREFIX + "region:"
@@ -50,9 +51,12 @@ OPTIONAL_FIELDS: dict[str, tuple[str, str]] = {
     "alphabet_hold": ("numeric", "the reference's sequences hold each action for this many steps (default 1): a "
                                  "structured alphabet of levels**(ceil(k/hold)*nu) sequences"),
     "truth": ("text", "the channel a known-answer task's truth belongs to: 'gaussian' (power P) or 'alphabet'"),
+    "observation_warp": ("text", "an invertible warp of the state that estimators without the simulator observe "
+                                 "instead of it (empbench.warps: asinh, half-cube, spiral); the channel is unchanged"),
 }
 TRUTH_KINDS = ("gaussian", "alphabet")
-UNHASHED_DEFAULTS: dict[str, Any] = {"alphabet_levels": None, "alphabet_hold": 1, "truth": None}
+UNHASHED_DEFAULTS: dict[str, Any] = {"alphabet_levels": None, "alphabet_hold": 1, "truth": None,
+                                     "observation_warp": None}
 
 
 class ChannelSpecError(EmpbenchError, ValueError):
@@ -111,6 +115,7 @@ class ChannelSpec:
     alphabet_levels: int | None = None
     alphabet_hold: int = 1
     truth: str | None = None
+    observation_warp: str | None = None
     regions: Mapping[str, Box] = dataclasses.field(default_factory=dict)
 
     @property
@@ -296,6 +301,10 @@ def spec_from_mapping(model: mujoco.MjModel, raw: Mapping[str, Any], *, source: 
     truth = text("truth") if "truth" in raw else None
     if truth is not None and truth not in TRUTH_KINDS:
         problems.append(f"empbench:truth = {truth!r} must be one of {TRUTH_KINDS}")
+    observation_warp = text("observation_warp") if "observation_warp" in raw else None
+    if observation_warp is not None:
+        problems += warp_problems(observation_warp, state_dim=len(components),
+                                  wrapped=bool(np.any(state_wrap != 0)))
     regions: dict[str, Box] = {}
     for key, _value in raw.items():
         if key.startswith("region:"):
@@ -331,5 +340,6 @@ def spec_from_mapping(model: mujoco.MjModel, raw: Mapping[str, Any], *, source: 
         alphabet_levels=alphabet_levels,
         alphabet_hold=alphabet_hold,
         truth=truth,
+        observation_warp=observation_warp,
         regions=regions,
     )

@@ -301,7 +301,7 @@ class _Checker:
     def batch(self, states: np.ndarray | None = None, pixels: np.ndarray | None = None) -> _SpyBatch:
         states = self.states if states is None else states
         pixels = self.pixels if pixels is None else pixels
-        return _batch(self.scene, self.info.observation, states, pixels)
+        return _batch(self.info.scene_for(self.scene), self.info.observation, states, pixels)
 
     def subset(self, index: np.ndarray | list[int]) -> _SpyBatch:
         index = np.asarray(index)

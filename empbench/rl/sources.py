@@ -76,6 +76,7 @@ class DirectSource:
         self.estimator = estimator
         self.info = info
         self.scene = scene
+        self.seen = info.scene_for(scene)  # what the estimator observes of a state (empbench.observed)
         self.needs = info.observation
         self.calls = 0
         self.states_evaluated = 0
@@ -90,7 +91,7 @@ class DirectSource:
         else:
             if states is None:
                 raise ValueError(f"estimator {self.info.name!r} sees states; pass states=")
-            batch = StateBatch.from_states(self.scene, np.array(states, dtype=np.float64))
+            batch = StateBatch.from_states(self.seen, np.array(states, dtype=np.float64))
         t0 = time.perf_counter()
         out = check_output(self.estimator.evaluate(batch), len(batch), self.info.name)
         self.seconds += time.perf_counter() - t0
