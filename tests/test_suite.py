@@ -54,7 +54,7 @@ def test_ladder_has_at_least_20_tasks_over_3_families_and_lists_them():
     assert min(flat) < 0.2 and max(flat) > 10  # the linear ladder spans ~0.1 to 10+ nats
 
 
-@pytest.mark.parametrize("family", ["linear", "pixels"])
+@pytest.mark.parametrize("family", ["linear", "warped", "pixels"])
 def test_linear_closed_form_matches_mujoco_and_the_analytic_estimator(family):
     from empbench_analytic import channel_matrices
 
@@ -115,7 +115,7 @@ def test_alphabet_truth_lies_inside_the_references_certified_bounds():
     np.testing.assert_allclose(finals, alphabet_means(t.linear), atol=1e-12)
 
 
-@pytest.mark.parametrize("family", ["pendulum", "gap"])
+@pytest.mark.parametrize("family", ["pendulum", "acrobot", "gap", "contact"])
 def test_nonlinear_smallest_task_builds_with_an_enumerable_declared_alphabet(family):
     from empbench_reference.alphabets import default_levels, sequence_count
 
@@ -134,7 +134,7 @@ def test_gap_widths_are_a_dose_of_free_space():
 
 GOOD = LinearParams(2, 1, 5, 4.0, 0.2, 0.02, 5 / 3)
 BAD = {"dof": 0, "actuated": 3, "horizon": 21, "stiffness": -1.0, "damping": float("nan"), "noise_std": 0.0,
-       "power": -2.0, "observe": "speed", "levels": 1, "hold": 6}
+       "power": -2.0, "observe": "speed", "levels": 1, "hold": 6, "warp": "swirl", "grid": 1, "grid_axes": 3}
 
 
 @pytest.mark.parametrize("field", sorted(BAD))
@@ -155,6 +155,18 @@ def test_other_bad_task_parameters_are_refused_by_name():
         nonlinear.pendulum_mjcf("<custom></custom>", horizon=20, levels=2, hold=1)
     with pytest.raises(ParamError, match="parameter 'horizon'"):
         nonlinear.pendulum_mjcf("<custom></custom>", horizon=0, levels=2, hold=1)
+    with pytest.raises(ParamError, match="parameter 'warp'"):
+        LinearParams(1, 1, 5, 2.0, 0.5, 0.05, 1.0, observe="pos", warp="spiral").validate("suite/flat")  # 1-d
+    with pytest.raises(ParamError, match="parameter 'warp'"):
+        LinearParams(1, 1, 5, 2.0, 0.5, 0.05, 1.0, warp="asinh", pixels=True).validate("suite/seen")
+    with pytest.raises(ParamError, match="parameter 'hold'"):
+        nonlinear.acrobot_mjcf(name="suite/acrobot-x", horizon=20, levels=3, hold=1)
+    with pytest.raises(ParamError, match="parameter 'grid'"):
+        nonlinear.acrobot_mjcf(name="suite/acrobot-x", horizon=5, levels=3, hold=1, grid=1)
+    with pytest.raises(ParamError, match="parameter 'friction'"):
+        nonlinear.contact_mjcf(name="suite/contact-x", friction=4.0)  # the motor could never move the box
+    with pytest.raises(ParamError, match="parameter 'levels'"):
+        nonlinear.contact_mjcf(name="suite/contact-x", friction=1.0, horizon=10, levels=3)
     with pytest.raises(EmpbenchError, match="matches no suite task"):
         select("suite/nothing-*")
 
@@ -220,3 +232,115 @@ def test_committed_suite_table_and_figure_regenerate_unchanged():
         pytest.skip("no committed suite results yet")
     assert render_table(results) == (root / "suite.md").read_text(), "suite.md is stale: run `empbench leaderboard`"
     assert render_figure(results) == (root / "suite.png").read_bytes(), "suite.png is stale"
+
+
+# ------------------------------------------------------------------------------------------- warped observations
+def test_every_warp_is_an_exact_bijection_that_moves_the_state():
+    from empbench.warps import WARPS
+
+    u = np.random.default_rng(0).normal(scale=2.0, size=(500, 4))
+    for warp in WARPS.values():
+        y = warp.forward(u)
+        np.testing.assert_allclose(warp.inverse(y), u, atol=1e-10, err_msg=warp.name)
+        np.testing.assert_allclose(warp.forward(warp.inverse(u)), u, atol=1e-10, err_msg=warp.name)
+        assert np.max(np.abs(y - u)) > 0.5, warp.name  # not the identity in disguise
+        # no two states observed alike: distinct inputs keep distinct outputs
+        assert len(np.unique(np.round(y, 12), axis=0)) == len(u)
+
+
+def test_state_estimators_without_the_simulator_observe_the_warp_when_fitting_and_evaluating():
+    from empbench.collect import collect
+    from empbench.envs import PixelRenderer
+    from empbench.observed import ObservedScene
+    from empbench.plugins import get_plugins
+    from empbench.runner import evaluate_grid
+    from empbench_variational.sampler import ChannelSampler
+
+    scene = load_scene("suite/warped-1dof-k5-spiral")
+    plugins = get_plugins()
+    learned, analytic, pixels = (plugins.estimator(n) for n in ("latent-state", "analytic", "latent"))
+    view = learned.scene_for(scene)
+    assert isinstance(view, ObservedScene) and view.warp.name == "spiral"
+    assert analytic.scene_for(scene) is scene and pixels.scene_for(scene) is scene  # simulator / true pose
+    assert learned.scene_for(load_scene("suite/linear-1dof-k5")).__class__ is not ObservedScene
+    assert isinstance(learned.build(scene, preset="tiny").scene, ObservedScene)  # built on the view
+
+    # fit path: collected transitions and the variational sampler's starts are observations of the same draws
+    seen = collect(view, 4, 6, seed=3, pixels=False, progress=False)
+    raw = collect(scene, 4, 6, seed=3, pixels=False, progress=False)
+    np.testing.assert_allclose(seen.states, view.observe(raw.states), atol=1e-12)
+    np.testing.assert_allclose(view.unobserve(seen.states), raw.states, atol=1e-12)
+    assert np.max(np.abs(seen.states - raw.states)) > 1e-2
+    sampler = ChannelSampler(view, 5, windows_per_reset=1, pixels=False, seed=1)
+    np.testing.assert_allclose(sampler.start_observation(),
+                               view.observe(scene.sample_reset(np.random.default_rng(1), 5)), atol=1e-12)
+    # the view renders the true pose: a pixel of an observation is the pixel of its state
+    states = scene.grid().points[:3]
+    with PixelRenderer(scene) as r_raw, PixelRenderer(view) as r_view:
+        np.testing.assert_array_equal(r_view.render(view.observe(states)), r_raw.render(states))
+
+    # evaluation path: the runner's batches hold observations for the learned estimator, states for analytic
+    class Spy:
+        def __init__(self) -> None:
+            self.seen: list[np.ndarray] = []
+
+        def evaluate(self, batch):
+            self.seen.append(batch.states.copy())
+            return np.zeros(len(batch))
+
+    grid = scene.grid()
+    for info, expect in ((learned, view.observe(grid.points)), (analytic, grid.points)):
+        spy = Spy()
+        evaluate_grid(spy, info, scene, grid)
+        np.testing.assert_allclose(np.concatenate(spy.seen), expect, atol=1e-12)
+    with pytest.raises(EmpbenchError, match="warped observation"):
+        view.grid()
+
+
+def test_analytic_matches_the_closed_form_on_a_warped_task_through_the_runner(tmp_path):
+    from empbench.runner import RunConfig, run
+    from empbench.suite.results import build_result
+
+    t = task("suite/warped-1dof-k5-halfcube")
+    result = run(RunConfig("analytic", t.name, out=tmp_path / "runs", progress=False))
+    scored = build_result(t, result.run_dir)
+    assert scored["scores"]["states"] == 25 and scored["scores"]["max_abs_error"] <= 1e-6
+    assert abs(t.truth_value() - task("suite/linear-1dof-k5").truth_value()) < 1e-12  # the warp moves no truth
+
+
+def test_bad_observation_warps_are_refused_by_name(pendulum):
+    scene = load_scene("suite/linear-1dof-k5")
+    with pytest.raises(ChannelSpecError, match=r"empbench:observation_warp = 'swirl' is not a warp.*asinh"):
+        scene.with_channel(observation_warp="swirl")
+    one_d = load_scene("suite/linear-1dof-k1").with_channel(observation_warp="asinh")
+    assert one_d.spec.observation_warp == "asinh"
+    with pytest.raises(ChannelSpecError, match="empbench:observation_warp = 'spiral' needs a state of at least 2"):
+        LinearScene = load_scene("suite/linear-4dof-k5")  # 4 positions: fine; a 1-component state is not
+        LinearScene.with_channel(observation_warp="spiral", state="q0.pos", state_scale=1.0, state_wrap=0.0,
+                                 grid_low=0.0, grid_high=0.0, grid_shape=1, reset_low=0.0, reset_high=1.0,
+                                 start=0.0)
+    with pytest.raises(ChannelSpecError, match="empbench:observation_warp.*angle"):
+        pendulum.with_channel(observation_warp="asinh")  # theta is wrapped
+
+
+# ------------------------------------------------------------------------------------------------- contact, acrobot
+def test_contact_box_sticks_under_dry_friction_and_stops_at_the_wall():
+    rough, smooth = load_scene("suite/contact-wall"), load_scene("suite/contact-wall-frictionless")
+    rest = np.zeros((1, 2))
+    nudge = np.full((1, 5, 1), 0.2)  # 0.8 N, under the 1 N of dry friction
+    slid = smooth.rollout(rest, nudge)[0, 0]
+    assert slid > 0.05  # slides (0.1 for a free unit mass)
+    assert abs(rough.rollout(rest, nudge)[0, 0]) < 0.01 * slid  # sticks (MuJoCo's friction constraint is soft)
+    push = np.ones((1, 5, 1))
+    for scene in (rough, smooth):
+        at_wall = scene.rollout(np.array([[0.79, 1.0]]), push)[0]
+        assert at_wall[0] <= 0.8 + 1e-3  # the wall's face is at 1, the box half-width 0.2
+    assert not smooth.grid().mask.all() or smooth.grid().points[:, 0].max() <= 0.8
+
+
+def test_acrobot_actuates_the_elbow_only():
+    scene = load_scene(smallest("acrobot").name)
+    assert scene.nu == 1 and scene.state_dim == 4
+    hanging = np.array([[np.pi, 0.0, 0.0, 0.0]])
+    end = scene.rollout(hanging, np.ones((1, 1, 1)))[0]
+    assert end[3] > 0.1  # the elbow is driven; the shoulder only reacts to it

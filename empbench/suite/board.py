@@ -20,6 +20,7 @@ from empbench.suite.tasks import FAMILIES, all_tasks
 TABLE = "suite.md"
 FIGURE = "suite.png"
 MATRIX_FAMILIES = FAMILIES
+PANELS_PER_ROW = 4  # the figure wraps its one panel per family into rows of this many
 
 
 def _num(x: Any, digits: int = 3) -> str:
@@ -206,8 +207,13 @@ def render_figure(results: list[dict[str, Any]]) -> bytes:
     families = [f for f in FAMILIES if any(r["family"] == f for r in results)]
     estimators = sorted({r["estimator"] for r in results})
     colours = {e: plt.get_cmap("tab10")(i % 10) for i, e in enumerate(estimators)}
-    fig, axes = plt.subplots(1, max(1, len(families)), figsize=(4.0 * max(1, len(families)), 4.0), squeeze=False)
-    for ax, family in zip(axes[0], families):
+    n = max(1, len(families))
+    cols = min(n, PANELS_PER_ROW)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 4.0 * rows), squeeze=False)
+    for ax in axes.ravel()[len(families):]:
+        ax.set_visible(False)
+    for ax, family in zip(axes.ravel(), families):
         rs = sorted((r for r in results if r["family"] == family), key=lambda r: (r["estimator"], r["task"], r["seed"]))
         xs_all, ys_all = [], []
         for e in estimators:

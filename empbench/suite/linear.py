@@ -16,7 +16,9 @@ Truth. The channel is ``y = G_obs a + n`` with ``G_obs`` the rows of the declare
 and velocities) divided by their scale, ``n ~ N(0, sigma^2 I)`` and ``E||a||^2 <= P``: its capacity is Gaussian
 water-filling on the squared singular values of ``G_obs`` (:func:`empbench.suite.truth.waterfill_capacity`, a
 separate implementation from the estimators' :func:`empbench.channel.gaussian_capacity`), the same at every
-state (the landscape is flat).
+state (the landscape is flat). A task with a ``warp`` declares ``empbench:observation_warp``: learned state
+estimators then observe the warped state (:mod:`empbench.observed`), while the channel, and so the truth, stay
+on the declared state.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import math
 import numpy as np
 
 from empbench.suite.params import ParamError, check_range, check_whole
+from empbench.warps import WARPS
 
 TIMESTEP = 0.01
 N_SUB = 10  # physics steps per control step: control dt 0.1 s
@@ -48,6 +51,9 @@ class LinearParams:
     levels: int = 2
     hold: int = 1
     pixels: bool = False
+    warp: str | None = None  # the empbench:observation_warp learned state estimators see (empbench.warps)
+    grid: int = 3  # grid points along each varying component
+    grid_axes: int = 1  # how many leading state components vary over the (flat) grid
 
     def validate(self, task: str) -> None:
         check_whole(task, "dof", self.dof, 1, 8)
@@ -70,6 +76,17 @@ class LinearParams:
             raise ParamError(f"task {task!r}: parameter 'observe' = 'posvel' with dof = {self.dof} gives a "
                              f"{2 * self.dof}-dimensional state, over the 8 the reference's quadrature allows; "
                              "observe 'pos'")
+        d = len(self.state_labels)
+        check_whole(task, "grid", self.grid, 2, 9)
+        check_whole(task, "grid_axes", self.grid_axes, 1, min(2, d))
+        if self.warp is not None:
+            if self.warp not in WARPS or d < WARPS[self.warp].min_dim:
+                fits = sorted(n for n, w in WARPS.items() if d >= w.min_dim)
+                raise ParamError(f"task {task!r}: parameter 'warp' = {self.warp!r} must be one of {fits} for a "
+                                 f"{d}-dimensional state")
+            if self.pixels:
+                raise ParamError(f"task {task!r}: parameter 'warp' = {self.warp!r} with pixels: a rendered frame "
+                                 "shows the true pose, so a warp would change nothing; drop one of them")
 
     @property
     def masses(self) -> np.ndarray:
@@ -99,9 +116,10 @@ def mjcf(p: LinearParams, *, name: str) -> str:
     motors = "".join(f'<motor name="u{j}" joint="q{j}" gear="{float(g)!r}" ctrllimited="false"/>'
                      for j, g in enumerate(p.gears))
     d = len(p.state_labels)
-    grid_shape = [3] + [1] * (d - 1)  # flat truth: three states along the first coordinate suffice
-    grid_low = [-0.5] + [0.0] * (d - 1)
-    grid_high = [0.5] + [0.0] * (d - 1)
+    axes = p.grid_axes  # flat truth: a few states along the first coordinate(s) suffice
+    grid_shape = [p.grid] * axes + [1] * (d - axes)
+    grid_low = [-0.5] * axes + [0.0] * (d - axes)
+    grid_high = [0.5] * axes + [0.0] * (d - axes)
     k, nu = p.horizon, p.actuated
 
     def nums(v) -> str:
@@ -123,6 +141,8 @@ def mjcf(p: LinearParams, *, name: str) -> str:
               f'projection="orthographic" fovy="{span + 3:.1f}"/>')
     if p.pixels:
         fields += '<text name="empbench:camera" data="side"/>'
+    if p.warp is not None:
+        fields += f'<text name="empbench:observation_warp" data="{p.warp}"/>'
     return (f'<mujoco model="empbench_{name.replace("/", "_")}">'
             f'<option timestep="{TIMESTEP}" integrator="Euler" gravity="0 0 -9.81"/>'
             '<visual><quality shadowsize="0" offsamples="0"/><global offwidth="64" offheight="64"/>'

@@ -7,6 +7,10 @@
 * Boxes with a wall gap: a ball of radius 1 in a 12 x 12 box (top-down, velocity servos moving it at most 0.5 per
   step, as in the double tunnel) with a wall 3 thick across the middle and one gap of a given width in it. The gap
   is the tunnel of the double tunnel as a dose: the narrower it is, the fewer futures a ball inside it has.
+* An acrobot (two links, the elbow actuated, the shoulder passive), k = 5 and 10: underactuated and chaotic, a
+  4-dimensional state, the reference on a small grid of both angles at rest.
+* Contact: a box with dry friction pushed along a rail against a wall (stick-slip and a hard contact), with and
+  without friction.
 """
 
 from __future__ import annotations
@@ -75,3 +79,85 @@ def gap_mjcf(gap: float, *, name: str, grid: int = 9) -> str:
             'rgba="0.1 0.3 0.9 1" contype="1" conaffinity="1"/></body></worldbody>'
             f'<actuator><general name="vx" joint="x" {servo}/><general name="vy" joint="y" {servo}/></actuator>'
             f'<custom>{fields}</custom></mujoco>')
+
+
+def _channel_fields(custom: dict[str, str], texts: dict[str, str]) -> str:
+    fields = "".join(f'<numeric name="empbench:{k}" data="{v}"/>' for k, v in custom.items())
+    return fields + "".join(f'<text name="empbench:{k}" data="{v}"/>' for k, v in texts.items())
+
+
+_VISUAL = ('<visual><quality shadowsize="0" offsamples="0"/><global offwidth="64" offheight="64"/>'
+           '<headlight ambient="0.8 0.8 0.8" diffuse="0.2 0.2 0.2" specular="0 0 0"/></visual>')
+
+
+def acrobot_mjcf(*, name: str, horizon: int, levels: int, hold: int, grid: int = 7) -> str:
+    """An acrobot: two links of length 1 and mass 1 (point masses at the link ends), hinges along y, theta = 0
+    upright for both (the elbow angle relative to the upper link), g = 9.81, light damping 0.05; one motor of gear
+    2 at the elbow only (the shoulder is passive). State (shoulder, elbow, their velocities), angles wrapped and
+    scaled by pi, velocities by 10; the grid is ``grid`` x ``grid`` over both angles at rest."""
+    check_whole(name, "horizon", horizon, 1, 20)
+    check_whole(name, "levels", levels, 2, 5)
+    check_whole(name, "hold", hold, 1, horizon)
+    check_whole(name, "grid", grid, 2, 15)
+    if levels ** -(-horizon // hold) > 4096:
+        raise ParamError(f"task {name!r}: parameter 'hold' = {hold} leaves {levels ** -(-horizon // hold)} "
+                         "reference sequences (> 4096); raise 'hold'")
+    pi = repr(3.141592653589793)
+    custom = {
+        "control_dt": "0.1", "horizon": str(horizon), "action_low": "-1", "action_high": "1", "noise_std": "0.05",
+        "power": repr(horizon / 3), "state_scale": f"{pi} {pi} 10 10", "state_wrap": "1 1 0 0",
+        "grid_low": f"-{pi} -{pi} 0 0", "grid_high": f"{pi} {pi} 0 0", "grid_shape": f"{grid} {grid} 1 1",
+        "reset_low": f"-{pi} -{pi} -3 -3", "reset_high": f"{pi} {pi} 3 3", "start": f"{pi} 0 0 0",
+        "episode_steps": "200", "frames": "2", "alphabet_levels": str(levels), "alphabet_hold": str(hold),
+    }
+    texts = {"state": "shoulder.pos elbow.pos shoulder.vel elbow.vel", "grid_mask": "none", "camera": "side",
+             "truth": "alphabet"}
+    return (f'<mujoco model="empbench_{name.replace("/", "_")}"><compiler angle="radian"/>'
+            '<option timestep="0.01" gravity="0 0 -9.81" integrator="Euler"/>'
+            f'{_VISUAL}<default><geom contype="0" conaffinity="0"/></default><worldbody>'
+            '<camera name="side" mode="fixed" pos="0 -4 0" xyaxes="1 0 0 0 0 1" projection="orthographic" '
+            'fovy="4.6"/>'
+            '<body name="upper"><joint name="shoulder" type="hinge" axis="0 -1 0" damping="0.05"/>'
+            '<inertial pos="0 0 1" mass="1" diaginertia="1e-6 1e-6 1e-6"/>'
+            '<geom type="capsule" fromto="0 0 0 0 0 1" size="0.08" rgba="0.12 0.12 0.15 1" mass="0"/>'
+            '<body name="lower" pos="0 0 1"><joint name="elbow" type="hinge" axis="0 -1 0" damping="0.05"/>'
+            '<inertial pos="0 0 1" mass="1" diaginertia="1e-6 1e-6 1e-6"/>'
+            '<geom type="capsule" fromto="0 0 0 0 0 1" size="0.08" rgba="0.85 0.1 0.1 1" mass="0"/>'
+            '</body></body></worldbody>'
+            '<actuator><motor name="elbow_torque" joint="elbow" gear="2" ctrllimited="true" ctrlrange="-1 1"/>'
+            f'</actuator><custom>{_channel_fields(custom, texts)}</custom></mujoco>')
+
+
+def contact_mjcf(*, name: str, friction: float, horizon: int = 5, levels: int = 3, grid: int = 9) -> str:
+    """A box of mass 1 (half-width 0.2) on a slide joint along x with dry (Coulomb) friction ``friction`` N
+    (MuJoCo's joint ``frictionloss``: it sticks until a force exceeds it), pushed by one motor of gear 4 (at most
+    4 N), against a rigid wall whose face is at x = 1 (the box touches it at x = 0.8). State (x, x_dot) scaled by
+    (1, 2); the grid spans x in [-1, 0.8] and x_dot in [-2, 2], collision-free."""
+    check_range(name, "friction", friction, 0.0, 3.5, low_open=False)  # the motor (4 N) must overcome it
+    check_whole(name, "horizon", horizon, 1, 10)
+    check_whole(name, "levels", levels, 2, 5)
+    check_whole(name, "grid", grid, 2, 21)
+    if levels ** horizon > 4096:
+        raise ParamError(f"task {name!r}: parameter 'levels' = {levels} leaves {levels ** horizon} reference "
+                         "sequences (> 4096); lower 'levels' or 'horizon'")
+    custom = {
+        "control_dt": "0.1", "horizon": str(horizon), "action_low": "-1", "action_high": "1", "noise_std": "0.05",
+        "power": repr(horizon / 3), "state_scale": "1 2", "state_wrap": "0 0", "grid_low": "-1 -2",
+        "grid_high": "0.8 2", "grid_shape": f"{grid} {grid}", "reset_low": "-1 -2", "reset_high": "0.8 2",
+        "start": "0 0", "episode_steps": "200", "frames": "1", "alphabet_levels": str(levels),
+        "alphabet_hold": "1", "region:at_wall": "0.6 -2 0.8 2",
+    }
+    texts = {"state": "x.pos x.vel", "grid_mask": "collision-free", "camera": "side", "truth": "alphabet"}
+    return (f'<mujoco model="empbench_{name.replace("/", "_")}"><compiler angle="radian"/>'
+            '<option timestep="0.005" gravity="0 0 -9.81" integrator="implicitfast"/>'
+            f'{_VISUAL}<default><geom condim="1" solimp="0.99 0.999 0.001" solref="-100000 -2000" '
+            'contype="1" conaffinity="1"/></default><worldbody>'
+            '<camera name="side" mode="fixed" pos="0 -4 0.2" xyaxes="1 0 0 0 0 1" projection="orthographic" '
+            'fovy="3"/>'
+            '<geom name="wall" type="box" pos="1.1 0 0.2" size="0.1 0.5 0.4" rgba="0.45 0.45 0.45 1"/>'
+            '<geom name="floor" type="box" pos="0 0 -0.25" size="1.4 0.5 0.05" rgba="0.9 0.9 0.9 1" contype="0" '
+            'conaffinity="0"/>'
+            f'<body name="box"><joint name="x" type="slide" axis="1 0 0" frictionloss="{friction!r}"/>'
+            '<geom name="box" type="box" size="0.2 0.2 0.2" mass="1" rgba="0.1 0.3 0.9 1"/></body></worldbody>'
+            '<actuator><motor name="push" joint="x" gear="4" ctrllimited="true" ctrlrange="-1 1"/></actuator>'
+            f'<custom>{_channel_fields(custom, texts)}</custom></mujoco>')

@@ -4,14 +4,21 @@ Families (see each module for the physics):
 
 * ``linear`` — chains of 1-8 point masses with springs and dampers, horizons 1-20; truth: Gaussian-channel
   water-filling on the exact k-step matrix (closed form, flat). Tests absolute accuracy in nats.
+* ``warped`` — linear tasks whose learned state estimators observe an invertible warp of the state (asinh,
+  half-cube, spiral; ``empbench:observation_warp``, applied in :mod:`empbench.observed`); the truth is the linear
+  one (the channel is defined on the declared state, whatever an estimator sees).
 * ``pixels`` — linear tasks observed through rendered frames (two stacked 64 x 64 frames); the truth is the
   linear one (the channel is defined on the state, whatever an estimator sees).
 * ``alphabet`` — one mass on a spring, the reference's own channel (a discrete alphabet); truth: Blahut-Arimoto
   in numpy on the closed-form means with quadrature divergences (flat). The reference's certified bounds must
   contain it.
 * ``pendulum`` — the pendulum at k = 5, 10, 20; truth: the certified reference (a landscape).
+* ``acrobot`` — two links, only the elbow actuated, at k = 5 and 10 (a 4-dimensional state); truth: the
+  certified reference (a landscape over both angles at rest).
 * ``gap`` — a ball and a wall with one gap of several widths (the tunnel effect as a dose-response); truth: the
   certified reference (a landscape).
+* ``contact`` — a box with dry friction pushed along a rail against a wall (stick-slip, a hard contact); truth:
+  the certified reference (a landscape).
 
 A :class:`Task` carries everything the suite and the table need: its MJCF, which channel its truth belongs to
 (``gaussian`` with power P, or ``alphabet``), where that truth comes from, and for flat tasks the truth itself.
@@ -31,7 +38,7 @@ from empbench.suite import linear, nonlinear, truth
 from empbench.suite.linear import LinearParams
 
 PREFIX = "suite/"
-FAMILIES = ("linear", "pixels", "alphabet", "pendulum", "gap")
+FAMILIES = ("linear", "warped", "pixels", "alphabet", "pendulum", "acrobot", "gap", "contact")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,9 +77,11 @@ def _linear_task(family: str, variant: str, p: LinearParams) -> Task:
                     "Blahut-Arimoto in numpy on the closed-form means (quadrature divergences)", True, d, p.horizon,
                     p.actuated, truth_value=functools.partial(_alphabet_truth_mid, p),
                     truth_bounds=functools.partial(alphabet_truth, p), linear=p)
-    return Task(name, family, functools.partial(linear.mjcf, p, name=name), "gaussian",
-                "closed form: water-filling on the numpy k-step matrix", True, d, p.horizon, p.actuated,
-                truth_value=functools.partial(linear_truth, p), linear=p)
+    source = "closed form: water-filling on the numpy k-step matrix"
+    if p.warp is not None:
+        source += f" (learned state estimators observe the {p.warp} warp of the state)"
+    return Task(name, family, functools.partial(linear.mjcf, p, name=name), "gaussian", source, True, d, p.horizon,
+                p.actuated, truth_value=functools.partial(linear_truth, p), linear=p)
 
 
 def linear_truth(p: LinearParams) -> float:
@@ -125,6 +134,23 @@ def _gap_task(gap: float) -> Task:
                 "reference: 2 levels (1024 sequences), KT bounds", False, 2, 5, 2)
 
 
+def _acrobot_task(horizon: int, levels: int, hold: int) -> Task:
+    name = f"{PREFIX}acrobot-k{horizon}"
+    build = functools.partial(nonlinear.acrobot_mjcf, name=name, horizon=horizon, levels=levels, hold=hold)
+    build()  # validates now
+    count = levels ** -(-horizon // hold)
+    return Task(name, "acrobot", build, "alphabet",
+                f"reference: {levels} levels, hold {hold} ({count} sequences), KT bounds", False, 4, horizon, 1)
+
+
+def _contact_task(variant: str, friction: float) -> Task:
+    name = f"{PREFIX}contact-{variant}"
+    build = functools.partial(nonlinear.contact_mjcf, name=name, friction=friction)
+    build()  # validates now
+    return Task(name, "contact", build, "alphabet", "reference: 3 levels (243 sequences), KT bounds", False, 2, 5,
+                1)
+
+
 def _ladder() -> list[Task]:
     L = LinearParams
     tasks = [
@@ -141,6 +167,15 @@ def _ladder() -> list[Task]:
         _linear_task("linear", "8dof-k20", L(8, 8, 20, 5.0, 0.1, 0.001, 160 / 3, observe="pos", hold=20)),
         _linear_task("linear", "8dof-k20-undamped", L(8, 8, 20, 5.0, 0.0, 0.001, 160 / 3, observe="pos",
                                                            hold=20)),
+        # the same channels as linear-1dof-k5 and linear-2dof-k5, observed through warps of the state
+        _linear_task("warped", "1dof-k5-asinh", L(1, 1, 5, 2.0, 0.5, 0.05, 5 / 3, warp="asinh", grid=5,
+                                                   grid_axes=2)),
+        _linear_task("warped", "1dof-k5-halfcube", L(1, 1, 5, 2.0, 0.5, 0.05, 5 / 3, warp="half-cube", grid=5,
+                                                      grid_axes=2)),
+        _linear_task("warped", "1dof-k5-spiral", L(1, 1, 5, 2.0, 0.5, 0.05, 5 / 3, warp="spiral", grid=5,
+                                                    grid_axes=2)),
+        _linear_task("warped", "2dof-k5-spiral", L(2, 1, 5, 4.0, 0.2, 0.02, 5 / 3, warp="spiral", grid=5,
+                                                    grid_axes=2)),
         _linear_task("pixels", "1dof-k5", L(1, 1, 5, 2.0, 0.5, 0.05, 5 / 3, pixels=True)),
         _linear_task("pixels", "2dof-k5", L(2, 1, 5, 4.0, 0.2, 0.02, 5 / 3, pixels=True)),
         _linear_task("alphabet", "1dof-k1", L(1, 1, 1, 2.0, 0.5, 0.05, 1 / 3, levels=3)),
@@ -149,8 +184,11 @@ def _ladder() -> list[Task]:
         _pendulum_task(5, 3, 1),
         _pendulum_task(10, 2, 2),
         _pendulum_task(20, 2, 4),
+        _acrobot_task(5, 3, 1),
+        _acrobot_task(10, 3, 2),
     ]
     tasks += [_gap_task(w) for w in (2.5, 3.0, 4.0, 6.0)]
+    tasks += [_contact_task("wall", 1.0), _contact_task("wall-frictionless", 0.0)]
     return tasks
 
 
