@@ -315,8 +315,8 @@ def test_bad_observation_warps_are_refused_by_name(pendulum):
     one_d = load_scene("suite/linear-1dof-k1").with_channel(observation_warp="asinh")
     assert one_d.spec.observation_warp == "asinh"
     with pytest.raises(ChannelSpecError, match="empbench:observation_warp = 'spiral' needs a state of at least 2"):
-        LinearScene = load_scene("suite/linear-4dof-k5")  # 4 positions: fine; a 1-component state is not
-        LinearScene.with_channel(observation_warp="spiral", state="q0.pos", state_scale=1.0, state_wrap=0.0,
+        four = load_scene("suite/linear-4dof-k5")  # declared on a 1-component state instead of its 4 positions
+        four.with_channel(observation_warp="spiral", state="q0.pos", state_scale=1.0, state_wrap=0.0,
                                  grid_low=0.0, grid_high=0.0, grid_shape=1, reset_low=0.0, reset_high=1.0,
                                  start=0.0)
     with pytest.raises(ChannelSpecError, match="empbench:observation_warp.*angle"):
