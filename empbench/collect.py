@@ -10,6 +10,12 @@ to the state after every control step, so that the data carry real stochasticity
 Training tuples (S_t, a_t .. a_{t+k-1}, S_{t+k}) are never materialised: :meth:`Dataset.windows` returns a
 :class:`Windows` whose arrays are strided *views* into the trajectory buffers, and :meth:`Windows.sample`
 gathers one batch of tuples as torch tensors.
+
+``start_sets(scene, rng, n_starts, per_start)`` samples the other kind of experience: many k-step sequences from
+*one* start. Each start comes from ``scene.sample_reset``; from it ``per_start`` sequences uniform in the declared
+action box are executed (``scene.rollout``) and the declared channel noise (``noise_std`` on the scaled end
+state) is added to each end point, as the reference adds it. Contrastive estimators need such sets: the other
+sequences from the same start are the negatives of a bound on I(a; s' | s).
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from empbench.scene import Scene
 
-__all__ = ["Dataset", "Windows", "collect"]
+__all__ = ["Dataset", "StartSets", "Windows", "collect", "start_sets"]
 
 
 @dataclasses.dataclass
@@ -173,3 +179,37 @@ def collect(scene: Scene, n_trajectories: int, steps_per_trajectory: int, *, see
                     bar.update(1)
     return Dataset(scene_name=scene.name, states=states, actions=actions, frames=frames, seed=int(seed),
                    process_noise=float(process_noise), dropped_unstable=int(n - len(states)))
+
+
+@dataclasses.dataclass
+class StartSets:
+    """``per_start`` k-step sequences from each of ``n`` starts: ``starts`` (n, d) raw, ``actions`` (n, K, k, nu),
+    ``ends`` (n, K, d) raw noisy end states (angles unwrapped). ``transitions`` = n * K * k control steps executed
+    (including those of any set dropped because the simulator went unstable on it)."""
+
+    starts: np.ndarray
+    actions: np.ndarray
+    ends: np.ndarray
+    transitions: int
+    dropped_unstable: int = 0
+
+    def __len__(self) -> int:
+        return int(self.starts.shape[0])
+
+
+def start_sets(scene: Scene, rng: np.random.Generator, n_starts: int, per_start: int) -> StartSets:
+    """``n_starts`` reset-distribution starts, each with ``per_start`` uniform action sequences rolled out through
+    the scene's declared channel (see the module docstring). Deterministic given ``rng``'s state. A set in which
+    any rollout went unstable is dropped whole (and counted), never returned as data."""
+    n, K = int(n_starts), int(per_start)
+    if n < 1 or K < 2:
+        raise ValueError(f"need at least one start and two sequences per start; got {n} x {K}")
+    spec = scene.spec
+    k, nu, d = scene.horizon, scene.nu, scene.state_dim
+    starts = scene.sample_reset(rng, n)
+    actions = rng.uniform(spec.action_low, spec.action_high, size=(n, K, k, nu))
+    final = scene.rollout(np.repeat(starts, K, axis=0), actions.reshape(n * K, k, nu)).reshape(n, K, d)
+    noisy = final + rng.standard_normal(final.shape) * (spec.noise_std * spec.state_scale)
+    ok = np.all(np.isfinite(noisy.reshape(n, -1)), axis=1)
+    return StartSets(starts=starts[ok], actions=actions[ok], ends=noisy[ok], transitions=n * K * k,
+                     dropped_unstable=int(n - ok.sum()))

@@ -32,7 +32,8 @@ from empbench.estimator import OBSERVATIONS, EstimatorInfo
 GROUP = "empbench"
 DEFAULT_PLUGINS = {"scenes": "empbench.scenes", "suite": "empbench.suite", "metrics": "empbench.metrics",
                    "reference": "empbench_reference",
-                   "analytic": "empbench_analytic", "latent": "empbench_latent", "variational": "empbench_variational"}
+                   "analytic": "empbench_analytic", "latent": "empbench_latent", "variational": "empbench_variational",
+                   "contrastive": "empbench_contrastive"}
 SOURCE_PLUGINS = Path(__file__).resolve().parent.parent / "plugins"  # where a source tree keeps the built-ins
 DISABLE_ENV = "EMPBENCH_DISABLE_PLUGIN_AUTOLOAD"
 HOOKS = ("register_estimators", "register_envs", "register_metrics")

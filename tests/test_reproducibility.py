@@ -17,7 +17,7 @@ from empbench.runner import RunConfig, run
 PENDULUM_9 = Path(__file__).parent / "data" / "pendulum_9x9.xml"
 # every estimator shipped in the empbench distribution, with the preset the test runs
 BUILTINS = {"analytic": None, "reference": None, "latent": "tiny", "latent-state": "tiny",
-            "variational": "tiny", "variational-state": "tiny"}
+            "variational": "tiny", "variational-state": "tiny", "contrastive": "tiny", "contrastive-state": "tiny"}
 TIMING = ("seconds", "per_s", "rss", "wall")
 
 
