@@ -151,3 +151,17 @@ def test_checkpoint_resume_is_exact(pendulum, tmp_path):
     assert len(resumed.bound_history) == 30
     batch = StateBatch.from_states(pendulum, states)
     assert np.array_equal(straight.evaluate(batch), resumed.evaluate(batch))
+
+
+def test_start_sets_share_their_start_and_carry_the_declared_noise(pendulum):
+    from empbench.collect import start_sets
+
+    sets = start_sets(pendulum, np.random.default_rng(0), 64, 32)
+    again = start_sets(pendulum, np.random.default_rng(0), 64, 32)
+    assert np.array_equal(sets.ends, again.ends) and sets.transitions == 64 * 32 * pendulum.horizon
+    spec = pendulum.spec
+    assert np.all(sets.actions >= spec.action_low) and np.all(sets.actions <= spec.action_high)
+    clean = pendulum.rollout(np.repeat(sets.starts, 32, axis=0), sets.actions.reshape(64 * 32, pendulum.horizon, -1))
+    residual = (sets.ends.reshape(64 * 32, -1) - clean) / spec.state_scale  # the channel noise, scaled coordinates
+    assert np.std(residual) == pytest.approx(spec.noise_std, rel=0.05)
+    assert abs(np.mean(residual)) < 0.01
