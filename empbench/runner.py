@@ -184,9 +184,10 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
     staging, recording = staged.dir, staged.recording
     runs.seed_everything(config.seed)
     staged.stage = "build"
-    estimator = info.build(scene, preset=preset, seed=config.seed, device=config.device)
+    seen = info.scene_for(scene)  # the scene as this estimator observes it (empbench.observed); one for build and fit
+    estimator = info.build(seen, preset=preset, seed=config.seed, device=config.device)
     work_dir = staging / "work"
-    context = FitContext(scene=info.scene_for(scene), seed=config.seed, device=config.device, work_dir=work_dir,
+    context = FitContext(scene=seen, seed=config.seed, device=config.device, work_dir=work_dir,
                          recorder=recording, progress=config.progress)
     work_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
