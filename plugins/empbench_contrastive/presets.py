@@ -7,8 +7,10 @@ the bound's ceiling log K), the data budget and the training schedule.
   a 32-dimensional product); the pixel critic is the ``gaussian`` one (a forward model in the embedding with a
   learned diagonal precision), because the two-tower critic memorised the pixel training sets more (held-out bound
   lower in a development run on the tunnel, 0.57 against 0.61 nats). The pixel estimator reads the latent
-  estimator's fixed embedding (:class:`empbench.nn.PCAEncoder`: 4x4-pooled frames, blur 1 px, top 64 principal
-  directions fitted to 4,096 reset-state frames), the same one as ``latent``'s and ``variational``'s ``cpu-pca``.
+  estimator's fixed embedding (:class:`empbench.nn.PCAEncoder`: 4x4-pooled frames, blur 1 px, principal directions
+  fitted to 4,096 reset-state frames) cut to its top d_z = 16 directions: the leading part of ``latent``'s and
+  ``variational``'s ``cpu-pca`` code (64). With all 64 the critic memorised the pendulum's training sets (held-out
+  bound -0.13 nats against +0.006 with 16, development runs on 2,048 sets; tunnel 0.61 and 0.62).
   One torch thread: deterministic under a seed.
 * ``tiny``: for tests, a second or two.
 * ``paper``: GPU-scale (K = 256, ceiling 5.55 nats; 65,536 starts; 512-wide critics; 20,000 steps of 64 starts).
@@ -43,7 +45,7 @@ class Preset:
     # pixels: the fixed PCA embedding (empbench.nn.PCAEncoder reads these)
     pool: int = 4
     blur: float = 1.0
-    d_z: int = 64
+    d_z: int = 16                                   # principal directions kept (pixels)
     pca_frames: int = 4_096
     conv: tuple[int, ...] = ()                      # (unused: the PCA embedding has no convs; EncoderSpec reads it)
     seed_conv = False                               # (not a field) EncoderSpec reads it
