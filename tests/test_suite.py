@@ -344,3 +344,17 @@ def test_acrobot_actuates_the_elbow_only():
     hanging = np.array([[np.pi, 0.0, 0.0, 0.0]])
     end = scene.rollout(hanging, np.ones((1, 1, 1)))[0]
     assert end[3] > 0.1  # the elbow is driven; the shoulder only reacts to it
+
+
+def test_committed_suite_rows_record_commands_another_machine_can_rerun():
+    """A row's command is provenance: it must not name a folder only the machine that ran it has (``--out``), as
+    the suite's rows once did; ``empbench suite`` records what :func:`empbench.runs.rerunnable` keeps."""
+    import json
+
+    from empbench.runs import rerunnable
+
+    results = sorted((REPO / "leaderboards" / "suite" / "results").rglob("*.json"))
+    assert results
+    for path in results:
+        command = json.loads(path.read_text())["provenance"]["suite_command"]
+        assert command == rerunnable(command), f"{path.relative_to(REPO)} records {' '.join(command)}"

@@ -8,6 +8,7 @@ from typing import Any
 
 import click
 
+from empbench.runs import rerunnable
 from empbench.sweep.engines import ENGINES
 
 
@@ -59,6 +60,6 @@ def _suite(estimator: str | None, list_tasks: bool, pattern: str | None, preset:
     report = run_suite(SuiteConfig(estimators=estimator, pattern=pattern, preset=preset, seeds=seeds, engine=engine,
                                    workers=workers, out=out, resume=resume, leaderboard=leaderboard,
                                    progress=not no_progress,
-                                   command=["empbench", *sys.argv[1:]]))
+                                   command=rerunnable(["empbench", *sys.argv[1:]])))
     click.echo(report.table())
     return 0 if not report.failed else 1
