@@ -38,6 +38,7 @@ class ObservedScene(Scene):
             raise EmpbenchError(f"{scene.name}: declares no empbench:observation_warp, so there is nothing to view")
         view = cls(scene.model, scene.spec, name=scene.name, xml=scene.xml, source=scene.source)
         view.channel_fields = scene.channel_fields
+        view.faults = scene.faults  # one physics, one count: rollouts through any view reach the run's summary
         view.declared = scene
         return view
 

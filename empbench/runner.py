@@ -112,12 +112,12 @@ def evaluate_grid(estimator: Any, info: EstimatorInfo, scene: Scene, grid: Grid,
             else:
                 batch = StateBatch.from_states(seen, block)
             t0 = time.perf_counter()
-            unstable_before = seen.faults.unstable
+            unstable_before = scene.faults.unstable
             result = estimator.evaluate(batch)
             eval_seconds += time.perf_counter() - t0
             # NaN is legitimate only for states whose rollouts the simulator itself found unstable
             out[lo: lo + len(block)] = check_output(result, len(block), info.name,
-                                                    allow_nan=seen.faults.unstable > unstable_before)
+                                                    allow_nan=scene.faults.unstable > unstable_before)
             bar.update(len(block))
     values[mask] = out
     timing = {"eval_seconds": eval_seconds, "render_seconds": render_seconds,

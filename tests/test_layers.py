@@ -124,20 +124,16 @@ def test_no_plugin_imports_another_and_the_core_imports_none():
     assert not bad, "plugins are reached through the registry only: " + "; ".join(bad)
 
 
-def _first_line_importing(tree: ast.Module, module: str) -> int | None:
-    lines = [node.lineno for node in tree.body
-             if (isinstance(node, ast.Import) and any(a.name.split(".")[0] == module for a in node.names))
-             or (isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == module)]
-    return min(lines, default=None)
-
-
 def test_scripts_import_empbench_before_mujoco():
     """empbench picks the GL backend (MUJOCO_GL) when imported, and mujoco reads it once, at its own import: a
     script importing mujoco first cannot render headless. Import sorting once moved mujoco up in two benchmarks."""
     late = []
     for path in sorted((ROOT / "benchmarks").glob("*.py")) + sorted((ROOT / "scripts").glob("*.py")):
-        tree = ast.parse(path.read_text())
-        mj, eb = _first_line_importing(tree, "mujoco"), _first_line_importing(tree, "empbench")
+        first: dict[str, int] = {}
+        for module, _names, line in _imports(path.stem, path):
+            top = module.split(".")[0]
+            first[top] = min(first.get(top, line), line)
+        mj, eb = first.get("mujoco"), first.get("empbench")
         if mj is not None and (eb is None or mj < eb):
             late.append(f"{path.relative_to(ROOT)}: mujoco at line {mj}, empbench at {eb}")
     assert not late, "import empbench before mujoco (then `# isort: split`):\n" + "\n".join(late)
