@@ -6,8 +6,10 @@ rows of docs/latent.md).
 
 Fits ``LatentEstimator(scene, preset=PRESET, seed=SEED, **overrides)`` exactly as ``empbench run`` would (same data,
 same steps; no run folder), evaluates it on the env's grid from rendered frames and prints one JSON line: Spearman,
-Pearson, argmax error and top-10% IoU against the Blahut-Arimoto reference, where the landscape peaks, the fit
-seconds and the estimator's report. ``--set`` values are Python literals (``pool=2``, ``encoder='cnn'``).
+Pearson, argmax error and top-10% IoU against the Blahut-Arimoto reference, where the landscape peaks, its roughness
+beside the reference's (mean |second difference| along each grid axis over the landscape's range: grid-scale wiggles
+that make a reward jagged and an argmax fragile), the fit seconds and the estimator's report. ``--set`` values are
+Python literals (``pool=2``, ``encoder='cnn'``).
 """
 
 from __future__ import annotations
@@ -25,6 +27,14 @@ from empbench.metrics import score
 from empbench.runner import reference_for
 from empbench.scenes import load_scene
 from empbench_latent.estimator import LatentEstimator
+
+
+def roughness(values: np.ndarray, shape: tuple[int, ...]) -> float:
+    """Mean |second difference| along every axis of a landscape on its grid, over the landscape's range."""
+    v = np.asarray(values, dtype=np.float64).reshape(shape)
+    diffs = [np.abs(np.diff(v, n=2, axis=ax)).ravel() for ax in range(v.ndim) if v.shape[ax] > 2]
+    span = float(np.nanmax(v) - np.nanmin(v))
+    return float(np.nanmean(np.concatenate(diffs)) / span) if diffs and span > 0 else 0.0
 
 
 def main() -> None:
@@ -55,6 +65,8 @@ def main() -> None:
         **{k: round(float(m[k]), 4) for k in ("spearman", "pearson", "argmax_error", "top10_iou")},
         "peak": np.round(grid.points[np.argmax(np.where(ok, values, -np.inf))], 2).tolist(),
         "reference_peak": np.round(grid.points[np.argmax(np.where(ok, ref, -np.inf))], 2).tolist(),
+        "roughness": round(roughness(values, grid.shape), 4),
+        "reference_roughness": round(roughness(ref, grid.shape), 4),
         "report": {k: round(v, 5) for k, v in est.report.items() if isinstance(v, float)},
     }))
 

@@ -317,6 +317,33 @@ def test_learned_preset_terms_and_staged_training(pendulum, grid_pixels):
     assert values.shape == (49,) and np.all(np.isfinite(values)) and np.all(values >= 0)
 
 
+def test_stochastic_encoder_draws_only_in_training_and_its_loss_decreases(pendulum, grid_pixels):
+    """posterior_std > 0: in training the transition sees z + std * eps (a fresh draw per call, so two evaluations of
+    the same batch differ), in evaluation the mean (deterministic, and equal to the deterministic model's channel);
+    a tiny fit with it still lowers the loss; posterior_std = 0 draws no random number at all."""
+    est = LatentEstimator(pendulum, preset="tiny", posterior_std=1.0, encoder="pca-init", iso_weight=1.0,
+                          reg_z=False, action_code="identity", joint_steps=10, blur=1.0, steps=60)
+    model = est.model
+    z = torch.randn(32, model.d_z, generator=torch.Generator().manual_seed(0))
+    model.train()
+    a, b = model.sample_posterior(z), model.sample_posterior(z)
+    assert not torch.equal(a, b)
+    assert float((a - z).std()) == pytest.approx(1.0, rel=0.2)  # the fixed posterior's std
+    model.eval()
+    assert torch.equal(model.sample_posterior(z), z)
+    deterministic = LatentEstimator(pendulum, preset="tiny", posterior_std=0.0).model
+    deterministic.train()
+    state = torch.get_rng_state()
+    assert torch.equal(deterministic.sample_posterior(z), z)
+    assert torch.equal(torch.get_rng_state(), state)  # no draw: deterministic presets keep their random streams
+    est.fit(FitContext(scene=pendulum, seed=0, progress=False))
+    first, last = np.mean(est.loss_history[:5]), np.mean(est.loss_history[-5:])
+    assert last < first
+    batch = pixel_batch(pendulum, grid_pixels)
+    v = est.evaluate(batch)
+    assert np.array_equal(v, est.evaluate(batch)) and np.all(np.isfinite(v))
+
+
 def test_joint_steps_beyond_the_budget_is_refused(pendulum):
     with pytest.raises(ValueError, match="joint_steps"):
         LatentEstimator(pendulum, preset="tiny", joint_steps=10_000)

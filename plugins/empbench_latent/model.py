@@ -277,12 +277,13 @@ class LatentModel(nn.Module):
         B = x_t.shape[0]
         z_both = self.encode(torch.cat([x_t, x_tk]))
         z_t, z_tk = z_both[:B], z_both[B:]
+        z_s = self.sample_posterior(z_t)  # z_t itself unless the preset's encoder is stochastic
         b = self.encode_actions(actions)
-        A, c, L = self.transition(z_t)
+        A, c, L = self.transition(z_s)
         pred = self.predict(A, b, c)
         target = z_tk.detach() if p.stop_grad_target else z_tk
-        iso = p.iso_weight > 0  # one more decoded row per sample, at z_t + ISO_STEP v
-        dec = self.decode(torch.cat([z_t, pred, z_t + ISO_STEP * self._iso_directions(z_t)] if iso else [z_t, pred]))
+        iso = p.iso_weight > 0  # one more decoded row per sample, at z_s + ISO_STEP v
+        dec = self.decode(torch.cat([z_s, pred, z_s + ISO_STEP * self._iso_directions(z_s)] if iso else [z_s, pred]))
         rec_t, rec_tk = dec[:B], dec[B:2 * B]
         sq = lambda u: u.pow(2).flatten(1).sum(1).mean()  # noqa: E731
         out = {
@@ -303,6 +304,17 @@ class LatentModel(nn.Module):
             logdet = 2 * torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum(1)
             out["lat"] = (0.5 * (w.pow(2).sum(1) + logdet) + 0.5 * p.d_z * math.log(2 * math.pi)).mean()
         return self._total(out, b)
+
+    def sample_posterior(self, z: torch.Tensor) -> torch.Tensor:
+        """A draw from the fixed-variance posterior N(z, posterior_std^2 I) in training; ``z`` itself in evaluation or
+        when ``posterior_std`` is 0 (then no random number is drawn, so deterministic presets keep their streams).
+
+        With the channel's unit latent noise and ``posterior_std = 1`` the encoder's own noise is the channel's: the
+        transition is trained on latents as uncertain as the capacity assumes, which smooths A(z) over that scale."""
+        std = self.p.posterior_std
+        if not self.training or std <= 0:
+            return z
+        return z + std * torch.randn_like(z)
 
     def isometry_loss(self, z: torch.Tensor) -> torch.Tensor:
         """Local-isometry penalty on the decoder at latents ``z`` (B, d_z), see :func:`isometry_penalty`."""
@@ -350,7 +362,7 @@ class LatentModel(nn.Module):
         z_t, perp_t = codes_t[:, :-1].float(), codes_t[:, -1].float()
         z_tk, perp_tk = codes_tk[:, :-1].float(), codes_tk[:, -1].float()
         b = self.encode_actions(actions)
-        A, c, _ = self.transition(z_t)
+        A, c, _ = self.transition(self.sample_posterior(z_t))
         pred = self.predict(A, b, c)
         s2 = self.encoder.scale.pow(2) if isinstance(self.encoder, PCAEncoder) else torch.tensor(self.iso_target())
         out = {

@@ -106,6 +106,10 @@ class Preset:
                                                     # fixes the latent scale; the one on b stays)
     iso_weight: float = 0.0                         # decoder local-isometry penalty (0: off; model.isometry_penalty)
     iso_scale: float = 1.0                          # its target: J_dec^T J_dec = iso_scale * I
+    posterior_std: float = 0.0                      # a stochastic encoder with a fixed posterior N(mu(x), std^2 I):
+                                                    # in training the transition (and, end to end, the decoder)
+                                                    # sees z_t = mu(x_t) + std * eps; targets and evaluation use
+                                                    # the mean (0: deterministic, the seed)
     # --- channel used for the capacity
     power: str | float = "mean_b2"                  # "scene" (declared P), "mean_b2" (E||b||^2 over data) or a number
     noise: float = 1.0                              # latent noise variance (unit noise, the seed's choice)
