@@ -23,18 +23,10 @@ import numpy as np
 
 import empbench  # noqa: F401  (chooses the GL backend before mujoco is imported)
 from empbench.estimator import FitContext
-from empbench.metrics import score
+from empbench.metrics import roughness, score
 from empbench.runner import reference_for
 from empbench.scenes import load_scene
 from empbench_latent.estimator import LatentEstimator
-
-
-def roughness(values: np.ndarray, shape: tuple[int, ...]) -> float:
-    """Mean |second difference| along every axis of a landscape on its grid, over the landscape's range."""
-    v = np.asarray(values, dtype=np.float64).reshape(shape)
-    diffs = [np.abs(np.diff(v, n=2, axis=ax)).ravel() for ax in range(v.ndim) if v.shape[ax] > 2]
-    span = float(np.nanmax(v) - np.nanmin(v))
-    return float(np.nanmean(np.concatenate(diffs)) / span) if diffs and span > 0 else 0.0
 
 
 def main() -> None:

@@ -7,7 +7,8 @@ render the final frames, and fit them by least squares as linear in the actions 
 pixel-space channel, water-filled with unit (or 0.01) pixel noise, is what a perfect latent model read out in
 pixel space could reach; the same fit on the normalised final *states* is the analytic channel (a check). Prints
 Spearman against the Blahut-Arimoto reference for each pooling (``--pools``, default 2 and 4) and Gaussian blur
-0, 1, 2 px, and the state at which each landscape (noise 1) peaks beside the reference's peak.
+0, 1, 2 px, the state at which each landscape (noise 1) peaks beside the reference's peak, and its roughness
+(``empbench.metrics.roughness``) beside the reference's.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from scipy.stats import spearmanr
 import empbench  # noqa: F401
 from empbench.channel import gaussian_capacity
 from empbench.envs import PixelRenderer
+from empbench.metrics import roughness
 from empbench.runner import reference_for
 from empbench.scenes import load_scene
 
@@ -59,8 +61,10 @@ def main() -> None:
     px = px.reshape(n, M, *px.shape[1:])
     flat_acts = acts.reshape(M, -1)
     P = scene.spec.power
+    full = ok.all()  # roughness needs the whole grid
     print(f"{a.env}: {n} grid states x {M} random sequences; Spearman against the reference "
-          f"(reference peak at {np.round(pts[np.argmax(ref[ok])], 2).tolist()})")
+          f"(reference peak at {np.round(pts[np.argmax(ref[ok])], 2).tolist()}"
+          + (f", reference roughness {roughness(ref, grid.shape):.3f})" if full else ")"))
     J = fitted_channels(flat_acts, scene.scaled(finals).reshape(n, M, -1))
     rho = spearmanr(capacity(J, P, scene.spec.noise_variance), ref[ok])[0]
     print(f"  normalised state, fitted (check)      {rho:+.3f}")
@@ -73,8 +77,9 @@ def main() -> None:
             lands = [capacity(J, P, N) for N in (1e-2, 1.0)]
             s = [spearmanr(v, ref[ok])[0] for v in lands]
             peak = np.round(pts[np.argmax(lands[1])], 2).tolist()
+            rough = f", roughness {roughness(lands[1], grid.shape):.3f}" if full else ""
             print(f"  pixels, pool {pool}, blur {blur} px: noise 0.01 {s[0]:+.3f}, noise 1 {s[1]:+.3f} "
-                  f"(peak at {peak})")
+                  f"(peak at {peak}{rough})")
 
 
 if __name__ == "__main__":

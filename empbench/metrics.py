@@ -64,6 +64,16 @@ def average_ranks(x: np.ndarray) -> np.ndarray:
     return ranks
 
 
+def roughness(values: np.ndarray, shape: tuple[int, ...]) -> float:
+    """Grid-scale wiggles of a landscape: mean |second difference| along every grid axis of length > 2, over the
+    landscape's range (scale-free; a smooth landscape scores near 0). Not a scored metric: a diagnostic, printed by
+    the ablation and ceiling benchmarks beside the reference's own value."""
+    v = np.asarray(values, dtype=np.float64).reshape(shape)
+    diffs = [np.abs(np.diff(v, n=2, axis=ax)).ravel() for ax in range(v.ndim) if v.shape[ax] > 2]
+    span = float(np.nanmax(v) - np.nanmin(v))
+    return float(np.nanmean(np.concatenate(diffs)) / span) if diffs and span > 0 else 0.0
+
+
 def spearman(m: MetricInputs) -> float:
     if _constant(m.estimate) or _constant(m.reference):
         return 0.0
