@@ -6,6 +6,8 @@ The network weights do not change the cost, so an estimator fitted for one step 
 figure, in the same run: the limit, a bare torch forward of the same network (input to A's raw output, no
 water-filling) and, for a PCA encoder, the same network with the embedding folded into one matrix as evaluate()
 runs it. Target (issue 17): >= 40,000 states/s on one thread (``--threads 1``) and >= 0.7x the bare forward.
+evaluate() is timed twice in every trial: with the compiled kernels of ``empbench.kernels`` (pooled sums, Gram
+eigenvalues and water-filling; where ``empbench.native`` is built) and with their numpy fallback.
 ``--preset`` defaults to the observation's default (``cpu-pca`` from pixels, ``cpu``
 from the state).
 
@@ -27,6 +29,7 @@ import numpy as np
 import torch
 
 import empbench  # noqa: F401
+from empbench import kernels
 from empbench.envs import PixelRenderer
 from empbench.estimator import FitContext, StateBatch
 from empbench.scenes import load_scene
@@ -97,16 +100,27 @@ def main() -> None:
             best = min(best, time.perf_counter() - t)
         return len(obs) / best
 
+    def numpy_evaluate() -> None:
+        with kernels.numpy_fallback():
+            est.evaluate(batch)
+
+    with kernels.numpy_fallback():
+        fallback_values = est.evaluate(batch)
+    gap = float(np.max(np.abs(est.evaluate(batch) - fallback_values)))
     print(f"latent[{est.preset.name}] {args.observation} on {scene.name}, {len(obs)} states, "
-          f"{torch.get_num_threads()} torch thread(s), best of {args.repeats}, states/s:")
+          f"{torch.get_num_threads()} torch thread(s), best of {args.repeats}, states/s; compiled kernels "
+          f"{'on' if kernels.NATIVE else 'OFF (not built or EMPBENCH_NATIVE=0)'}, largest difference from the numpy "
+          f"fallback {gap:.1e} nats:")
     for trial in range(args.trials):
         ev = best_rate(lambda: est.evaluate(batch))
+        ev_np = best_rate(numpy_evaluate)
         bare = best_rate(bare_forward)
-        line = (f"  [{trial + 1}] evaluate {ev:9.0f} | limit: bare forward {bare:9.0f} (ratio {ev / bare:.2f}x)")
+        line = (f"  [{trial + 1}] evaluate {ev:9.0f} (numpy fallback {ev_np:9.0f}, {ev / ev_np:.2f}x) | limit: bare "
+                f"forward {bare:9.0f} (ratio {ev / bare:.2f}x; fallback {ev_np / bare:.2f}x)")
         if fused is not None:
             fz = best_rate(fused_forward)
             line += f" | fused forward {fz:9.0f} (ratio {ev / fz:.2f}x)"
-        print(line + f" | target 40000: {ev / 40_000:.2f}x")
+        print(line + f" | target 40000: {ev / 40_000:.2f}x (fallback {ev_np / 40_000:.2f}x)")
 
 
 def score(scene, args) -> None:

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 import torch
 
+from empbench import kernels
 from empbench.channel import gaussian_capacity
 from empbench.envs import PixelRenderer
 from empbench.estimator import FitContext, StateBatch
 from empbench_latent.estimator import LatentEstimator
-from empbench_latent.evaluation import channel_capacity, pooled_sums
+from empbench_latent.evaluation import channel_capacity
 from empbench_latent.model import pool_frames
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -28,10 +29,10 @@ def frames(pendulum):
 
 def test_pooled_sums_equal_the_training_pooling(frames):
     for p in (1, 2, 4):
-        ours = pooled_sums(frames, p).astype(np.float64) / (255.0 * p * p)
+        ours = kernels.pooled_sums(frames, p).astype(np.float64) / (255.0 * p * p)
         theirs = pool_frames(torch.from_numpy(frames), p).permute(0, 2, 3, 1).double().numpy()
         assert np.allclose(ours, theirs, atol=1e-6)
-    assert pooled_sums(frames, 4).max() > 0
+    assert kernels.pooled_sums(frames, 4).max() > 0
 
 
 def test_channel_capacity_equals_the_core_water_filling():
@@ -47,6 +48,8 @@ def test_fused_pca_evaluation_equals_the_models_own_forward(pendulum, frames):
     est.fit(FitContext(scene=pendulum, seed=0, progress=False))
     assert est.fused_pca_map() is not None  # the fast path is the one taken
     fast = est.evaluate(StateBatch.from_pixels(pendulum, frames))
+    with kernels.numpy_fallback():  # the compiled kernels (where built) and numpy give the same evaluation
+        assert np.allclose(est.evaluate(StateBatch.from_pixels(pendulum, frames)), fast, rtol=0, atol=1e-9)
 
     def slow() -> np.ndarray:
         with torch.no_grad():

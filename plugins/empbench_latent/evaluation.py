@@ -1,13 +1,13 @@
-"""The latent estimator's evaluation path, made cheap: pooled sums in numpy, the fixed PCA embedding folded into
-one matrix, and water-filling on the eigenvalues of the small Gram matrix.
+"""The latent estimator's evaluation path, made cheap: the fixed PCA embedding folded into one matrix applied to
+pooled sums, and the capacity of each A from the compiled kernels of :mod:`empbench.kernels` (numpy where they are
+not built).
 
-* :func:`pooled_sums`: p x p sums of uint8 frames (B, H, W, C) as uint16 (B, H/p, W/p, C), two passes of
-  cache-sized slices (about 3x faster than the training path's torch pooling on one thread);
 * :class:`FusedPCAMap`: the PCA encoder with its pooling and blur is linear in the frames, so
   z = pooled_sums @ W - bias exactly (up to float rounding), W built once by pushing one frame per pooled
-  pixel through the encoder's own ``prep`` (no second copy of its blur); rebuilt when the encoder's buffers change;
-* :func:`channel_capacity`: C = water-filling (:func:`empbench.channel.waterfill`) on the eigenvalues of
-  A^T A (or A A^T, the smaller), i.e. the squared singular values, in float64.
+  pixel through the encoder's own ``prep`` (no second copy of its blur); rebuilt when the encoder's buffers change.
+  The pooled sums (:func:`empbench.kernels.pooled_sums`) come as float32 straight from the kernel;
+* :func:`channel_capacity`: C = water-filling on the squared singular values of each A, in float64
+  (:func:`empbench.kernels.gaussian_capacity`: the meaning of :func:`empbench.channel.gaussian_capacity`).
 """
 
 from __future__ import annotations
@@ -15,30 +15,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from empbench.channel import waterfill
-
-#: Frames pooled per numpy call: their working set stays in cache (256 ran ~3x faster than 8,192).
-POOL_CHUNK = 256
-
-
-def pooled_sums(frames: np.ndarray, p: int) -> np.ndarray:
-    """uint8 frames (B, H, W, C) -> uint16 sums over p x p cells (B, H/p, W/p, C) (p <= 16, so no overflow)."""
-    b, h, w, c = frames.shape
-    if p == 1:
-        return frames.astype(np.uint16)
-    out = np.empty((b, h // p, w // p, c), dtype=np.uint16)
-    for lo in range(0, b, POOL_CHUNK):
-        x = frames[lo: lo + POOL_CHUNK]
-        rows = x.reshape(len(x), h // p, p, w * c)
-        acc = np.add(rows[:, :, 0], rows[:, :, 1], dtype=np.uint16)
-        for i in range(2, p):
-            acc += rows[:, :, i]
-        cols = acc.reshape(len(x), h // p, w // p, p, c)
-        res = out[lo: lo + len(x)]
-        np.add(cols[:, :, :, 0], cols[:, :, :, 1], out=res)
-        for i in range(2, p):
-            res += cols[:, :, :, i]
-    return out
+from empbench import kernels
 
 
 class FusedPCAMap:
@@ -75,13 +52,10 @@ class FusedPCAMap:
         self.key = self._buffers_key()
 
     def __call__(self, frames: np.ndarray) -> torch.Tensor:
-        sums = pooled_sums(frames, self.encoder.pool)
-        return torch.from_numpy(sums.reshape(len(sums), -1)).float() @ self.W - self.bias
+        sums = kernels.pooled_sums(frames, self.encoder.pool)
+        return torch.from_numpy(sums.reshape(len(sums), -1)) @ self.W - self.bias
 
 
 def channel_capacity(A: torch.Tensor, power: float, noise: float) -> np.ndarray:
-    """Capacity (nats) of y = A x + n, n ~ N(0, noise I), E|x|^2 <= power, for a batch A (n, m, k)."""
-    A = A.double()
-    gram = A.transpose(-1, -2) @ A if A.shape[-2] >= A.shape[-1] else A @ A.transpose(-1, -2)
-    sq = torch.linalg.eigvalsh(gram).clamp_min(0.0).numpy()  # squared singular values
-    return waterfill(sq / noise, power)[1]
+    """Capacity (nats) of y = A x + n, n ~ N(0, noise I), E|x|^2 <= power, for a batch A (n, m, k) on the CPU."""
+    return kernels.gaussian_capacity(A.numpy(), power, noise)
