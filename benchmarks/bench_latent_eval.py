@@ -23,6 +23,7 @@ CPUs slowed a training step ~30x).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
 
 import numpy as np
@@ -121,6 +122,36 @@ def main() -> None:
             fz = best_rate(fused_forward)
             line += f" | fused forward {fz:9.0f} (ratio {ev / fz:.2f}x)"
         print(line + f" | target 40000: {ev / 40_000:.2f}x (fallback {ev_np / 40_000:.2f}x)")
+    kernel_times(est, obs, fused, chunk, best_rate)
+
+
+def kernel_times(est, obs, fused, chunk, best_rate) -> None:
+    """The two kernels alone on this run's own data, compiled and numpy, in microseconds per state."""
+    model, lines = est.model, []
+    with torch.inference_mode():
+        if fused is not None:
+            pool = model.encoder.pool
+            for name, ctx in (("compiled", contextlib.nullcontext), ("numpy", kernels.numpy_fallback)):
+                with ctx():
+                    rate = best_rate(lambda: [kernels.pooled_sums(obs[s:s + chunk], pool)
+                                              for s in range(0, len(obs), chunk)])
+                lines.append(f"pooled sums ({name}) {1e6 / rate:.2f}")
+            A = model.transition(fused(obs[:chunk]))[0].numpy()
+        else:
+            space = est.preset.space if est.preset.space != "auto" else (
+                "output" if est.observation == "pixels" else "latent")
+            A = model.channel(model.prep(torch.from_numpy(np.ascontiguousarray(obs[:chunk]))), space=space).numpy()
+    P, N = est.power(), est.preset.noise
+    k = min(A.shape[1:])
+    full = kernels.gaussian_capacity(A, P, N)
+    for name, ctx, kw in (("compiled", contextlib.nullcontext, {}), ("compiled, Jacobi only", contextlib.nullcontext,
+                                                                      {"shortcut": False}),
+                          ("numpy", kernels.numpy_fallback, {})):
+        with ctx():
+            rate = best_rate(lambda: kernels.gaussian_capacity(A, P, N, **kw)) * len(A) / len(obs)
+        lines.append(f"capacity ({name}) {1e6 / rate:.2f}")
+    print(f"  kernels alone, us per state ({len(A)} channels A {A.shape[1]} x {A.shape[2]}, {k} x {k} Gram; "
+          f"mean capacity {full.mean():.3f} nats): " + "; ".join(lines))
 
 
 def score(scene, args) -> None:
