@@ -104,7 +104,7 @@ def gaussian_capacity(A: ArrayLike, power: float, noise: float, *, shortcut: boo
     if not NATIVE or native is None or a.dtype not in (np.float32, np.float64):
         return channel.gaussian_capacity(a, power, noise)
     out = np.empty(len(a))
-    if not native.gaussian_capacity(np.ascontiguousarray(a), float(power), float(noise), out, shortcut):
+    if not native.gaussian_capacity(a, float(power), float(noise), out, shortcut):  # any strides: no copy
         channel.gaussian_capacity(a, power, noise)  # raises the channel maths' own error on NaN or inf
         raise ValueError("A contains NaN or inf")  # (not reached: the line above raises first)
     return out

@@ -10,7 +10,7 @@
  *     sums over each p x p cell (integers <= 255 p^2, exact in float32).
  *
  * gaussian_capacity(A, power, noise, out[, shortcut])
- *     A: float32 or float64 (N, m, n), C-contiguous; out: float64 (N,). For each A_i the capacity in nats of
+ *     A: float32 or float64 (N, m, n), any strides (a view is read in place); out: float64 (N,). For each A_i the capacity in nats of
  *     y = A_i x + e, e ~ N(0, noise I) (noise a VARIANCE), E|x|^2 <= power: the smaller Gram matrix G (A^T A or
  *     A A^T) in float64; with shortcut (the default), where G and nu G / noise - I are positive definite
  *     (Cholesky), nu = (power + tr (G / noise)^-1) / k, every eigen-channel is active and the capacity is
@@ -324,15 +324,25 @@ static double waterfill(double *g, Py_ssize_t k, double power) {
     return 0.5 * cap;
 }
 
-/* a (m x n per lane) <- lane l of the block: matrix b0 + l of src (float32 if single, else float64), times 2^-shift */
-static void load_lane(const void *src, int single, Py_ssize_t b, Py_ssize_t mn, int l, int shift, double *a) {
+/* The batch of matrices: entry (b, i, j) at base + b st[0] + i st[1] + j st[2] (strides in elements, any sign) */
+typedef struct {
+    const char *base;
+    int single; /* float32, else float64 */
+    Py_ssize_t st[3];
+} Batch;
+
+/* a (m x n per lane) <- lane l of the block: matrix b of the batch, times 2^-shift */
+static void load_lane(const Batch *x, Py_ssize_t b, Py_ssize_t m, Py_ssize_t n, int l, int shift, double *a) {
     const double scale = ldexp(1.0, -shift);
-    if (single) {
-        const float *x = (const float *)src + b * mn;
-        for (Py_ssize_t e = 0; e < mn; e++) a[e * LANES + l] = (double)x[e] * scale;
-    } else {
-        const double *x = (const double *)src + b * mn;
-        for (Py_ssize_t e = 0; e < mn; e++) a[e * LANES + l] = x[e] * scale;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        double *row = a + i * n * LANES + l;
+        if (x->single) {
+            const float *src = (const float *)x->base + b * x->st[0] + i * x->st[1];
+            for (Py_ssize_t j = 0; j < n; j++) row[j * LANES] = (double)src[j * x->st[2]] * scale;
+        } else {
+            const double *src = (const double *)x->base + b * x->st[0] + i * x->st[1];
+            for (Py_ssize_t j = 0; j < n; j++) row[j * LANES] = src[j * x->st[2]] * scale;
+        }
     }
 }
 
@@ -341,15 +351,15 @@ static void load_lane(const void *src, int single, Py_ssize_t b, Py_ssize_t mn, 
  * squares past 1e308: then that lane's A is scanned, and scaled by a power of two (exact) if it is finite. The Gram
  * matrix is then scaled by a power of two so that its largest diagonal entry is in [1/2, 1) (exact, undone on
  * the eigenvalues), so nothing in the rotations can overflow. */
-static int capacities(const void *src, int single, Py_ssize_t nb, Py_ssize_t m, Py_ssize_t n, double power,
-                      double noise, int shortcut, double *res, double *work) {
+static int capacities(const Batch *src, Py_ssize_t nb, Py_ssize_t m, Py_ssize_t n, double power, double noise,
+                      int shortcut, double *res, double *work) {
     const Py_ssize_t k = m < n ? m : n, mn = m * n;
     double *a = work, *g = a + mn * LANES, *ev = g + k * k * LANES, *u = ev + k * LANES, *w = u + k * k * LANES;
     double *dinv = w + k * k * LANES, *dinv2 = dinv + k * LANES;
     for (Py_ssize_t b0 = 0; b0 < nb; b0 += LANES) {
         const int lanes = nb - b0 < LANES ? (int)(nb - b0) : LANES;
         int shift[LANES] = {0}, expo[LANES] = {0}, again = 0;
-        for (int l = 0; l < lanes; l++) load_lane(src, single, b0 + l, mn, l, 0, a);
+        for (int l = 0; l < lanes; l++) load_lane(src, b0 + l, m, n, l, 0, a);
         for (int l = lanes; l < LANES; l++) /* padding: a zero channel */
             for (Py_ssize_t e = 0; e < mn; e++) a[e * LANES + l] = 0.0;
         gram(a, m, n, g);
@@ -363,7 +373,7 @@ static int capacities(const void *src, int single, Py_ssize_t nb, Py_ssize_t m, 
                         big = v > big ? v : big;
                     }
                     frexp(big, &shift[l]);
-                    load_lane(src, single, b0 + l, mn, l, shift[l], a);
+                    load_lane(src, b0 + l, m, n, l, shift[l], a);
                     again = 1;
                     break;
                 }
@@ -438,7 +448,7 @@ static PyObject *py_gaussian_capacity(PyObject *self, PyObject *args) {
         return PyErr_Format(PyExc_ValueError, "noise (a variance) must be finite and > 0; got %R",
                             PyTuple_GET_ITEM(args, 2));
     Py_buffer in, out;
-    if (get_buffer(a_obj, &in, 0, "A") < 0) return NULL;
+    if (PyObject_GetBuffer(a_obj, &in, PyBUF_STRIDES | PyBUF_FORMAT) < 0) return NULL; /* any strides */
     if (get_buffer(out_obj, &out, 1, "out") < 0) {
         PyBuffer_Release(&in);
         return NULL;
@@ -454,6 +464,14 @@ static PyObject *py_gaussian_capacity(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "out must be float64 of shape (N,)");
         goto done;
     }
+    Batch batch = {(const char *)in.buf, fa == 'f', {0, 0, 0}};
+    for (int d = 0; d < 3; d++) {
+        if (in.strides[d] % in.itemsize) {
+            PyErr_SetString(PyExc_ValueError, "A's strides must be multiples of its item size");
+            goto done;
+        }
+        batch.st[d] = in.strides[d] / in.itemsize;
+    }
     if (k == 0) {
         memset(out.buf, 0, (size_t)nb * sizeof(double));
         result = Py_NewRef(Py_True);
@@ -466,7 +484,7 @@ static PyObject *py_gaussian_capacity(PyObject *self, PyObject *args) {
     }
     int finite;
     Py_BEGIN_ALLOW_THREADS
-    finite = capacities(in.buf, fa == 'f', nb, m, n, power, noise, shortcut && power > 0.0, (double *)out.buf, work);
+    finite = capacities(&batch, nb, m, n, power, noise, shortcut && power > 0.0, (double *)out.buf, work);
     Py_END_ALLOW_THREADS
     free(work);
     result = PyBool_FromLong(finite);

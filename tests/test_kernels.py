@@ -78,8 +78,10 @@ def test_capacity_kernel_float32_input_and_batch_independence():
     assert np.max(np.abs(ours - reference(A, 1.7, 0.3))) <= TOL
     one_by_one = np.array([kernels.gaussian_capacity(A[i:i + 1], 1.7, 0.3)[0] for i in range(len(A))])
     assert np.array_equal(ours, one_by_one)  # a lane's result does not depend on its neighbours
-    strided = np.swapaxes(rng.normal(size=(5, 8, 32)), -1, -2)  # not C-contiguous: copied, same meaning
-    assert np.max(np.abs(kernels.gaussian_capacity(strided, 1.0, 1.0) - reference(strided, 1.0, 1.0))) <= TOL
+    wide = rng.normal(size=(6, 9, 40))
+    for view in (np.swapaxes(wide, -1, -2), wide[::-2, 1:, ::3], wide[:, :, 8:]):
+        assert not view.flags.c_contiguous  # read in place through its strides
+        assert np.max(np.abs(kernels.gaussian_capacity(view, 1.0, 1.0) - reference(view, 1.0, 1.0))) <= TOL
 
 
 @needs_native
