@@ -23,7 +23,6 @@ from gymnasium import spaces
 
 from empbench.estimator import StateBatch
 from empbench.rendering import FrameRenderer, is_blank
-from empbench.scene import FULL as FULL_PHYSICS
 from empbench.scene import Scene
 
 IMAGE_SIZE = 64
@@ -39,8 +38,13 @@ class PixelRenderer:
         self.frames = scene.spec.frames
         self._data = mujoco.MjData(scene.model)
         self._renderer = FrameRenderer(scene.model, size=size, camera=scene.spec.camera)
-        self._pos_mask = np.array([c.kind == "pos" for c in scene.spec.state])
         self._vel_of_pos = self._velocity_partners()
+        # what poses() needs, worked out once: the positions that have a velocity, those velocities, and how
+        # far back (in seconds) each stacked frame looks
+        moved = np.flatnonzero(self._vel_of_pos >= 0)
+        self._moved, self._moved_vel = _as_index(moved), _as_index(self._vel_of_pos[moved])
+        self._any_moved = len(moved) > 0
+        self._back = ((self.frames - 1 - np.arange(self.frames)) * scene.spec.control_dt)[None, :, None]
 
     def _velocity_partners(self) -> np.ndarray:
         comps = self.scene.spec.state
@@ -59,31 +63,27 @@ class PixelRenderer:
     def poses(self, raw_states: np.ndarray) -> np.ndarray:
         """(n, d) raw states -> the (n, frames, d) poses their stacked frames show, oldest first: frame f is the
         state ``frames - 1 - f`` control steps back, positions moved back along their velocities."""
-        raw_states = np.atleast_2d(np.asarray(raw_states, dtype=np.float64))
-        back = (self.frames - 1 - np.arange(self.frames)) * self.scene.spec.control_dt  # (frames,)
-        poses = np.repeat(raw_states[:, None, :], self.frames, axis=1)
-        has_vel = self._vel_of_pos >= 0
-        if has_vel.any():
-            vel = raw_states[:, self._vel_of_pos[has_vel]]  # (n, positions with a velocity)
-            poses[:, :, has_vel] = raw_states[:, None, has_vel] - back[None, :, None] * vel[:, None, :]
+        raw_states = np.asarray(raw_states, dtype=np.float64)
+        if raw_states.ndim == 1:
+            raw_states = raw_states[None]
+        poses = np.empty((raw_states.shape[0], self.frames, raw_states.shape[1]))
+        poses[...] = raw_states[:, None, :]
+        if self._any_moved:
+            poses[:, :, self._moved] -= self._back * raw_states[:, None, self._moved_vel]
         return poses
 
     def render(self, raw_states: np.ndarray) -> np.ndarray:
         """(n, d) raw states -> (n, H, W, 3*frames) uint8, in one batch: the poses and MuJoCo state vectors of all
         frames are computed up front, then each frame is set (``mj_setState`` + ``mj_forward``, exactly as
-        :meth:`Scene.write_state`) and drawn by the one renderer into one reused buffer."""
+        :meth:`Scene.write_state`) and drawn by the one renderer straight into its place in the stack."""
         poses = self.poses(raw_states)
         n = len(poses)
-        out = np.empty((n,) + self.shape, dtype=np.uint8)
-        physics = self.scene.physics_states(poses.reshape(n * self.frames, -1)).reshape(n, self.frames, -1)
-        model, data = self.scene.model, self._data
         size = self._renderer.size
-        frame = np.empty((size, size, 3), dtype=np.uint8)
-        for i in range(n):
-            for f in range(self.frames):
-                mujoco.mj_setState(model, data, physics[i, f], FULL_PHYSICS)
-                mujoco.mj_forward(model, data)
-                out[i, :, :, 3 * f:3 * f + 3] = self._renderer.render(data, out=frame)
+        out = np.empty((n, size, size, 3 * self.frames), dtype=np.uint8)
+        physics = self.scene.physics_states(poses.reshape(n * self.frames, -1)).reshape(n, self.frames, -1)
+        # (n, frames, H, W, 3) view of the stack: frame f of state i is out[i, :, :, 3f:3f+3]
+        slots = out.reshape(n, size, size, self.frames, 3).transpose(0, 3, 1, 2, 4)
+        self._renderer.render_states(self._data, physics, slots)
         return out
 
     def close(self) -> None:
@@ -94,6 +94,13 @@ class PixelRenderer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _as_index(indices: np.ndarray) -> slice | np.ndarray:
+    """Indices as a slice where they are a run (cheaper to index with), else as they are."""
+    if len(indices) and np.array_equal(indices, np.arange(indices[0], indices[0] + len(indices))):
+        return slice(int(indices[0]), int(indices[0]) + len(indices))
+    return indices
 
 
 def evaluate_raw(estimator: Any, raw_states: np.ndarray, **options: Any) -> np.ndarray:
@@ -150,8 +157,8 @@ class EmpowermentEnv(gymnasium.Env):
         """Set the simulator exactly to a raw declared state (velocities of undeclared joints zero)."""
         self.scene.write_state(self._data, np.asarray(raw_state, dtype=np.float64))
 
-    def _observation(self) -> np.ndarray:
-        state = self.get_state()
+    def _observation(self, state: np.ndarray) -> np.ndarray:
+        """The observation of the raw state ``state`` (the env's current one)."""
         if self._pixels is not None:
             return self._pixels.render(state)[0]
         return self.scene.normalise(state).astype(np.float32)
@@ -170,7 +177,8 @@ class EmpowermentEnv(gymnasium.Env):
             start = self.scene.sample_reset(self.np_random, 1)[0]
         self.set_state(start)
         self._steps = 0
-        return self._observation(), {"state": self.get_state()}
+        state = self.get_state()
+        return self._observation(state), {"state": state}
 
     def step(self, action: np.ndarray):
         action = np.asarray(action, dtype=np.float64).reshape(self.scene.nu)
@@ -190,7 +198,7 @@ class EmpowermentEnv(gymnasium.Env):
         goal = self.scene.spec.goal
         reached = bool(goal is not None and goal.contains(state)) and not unstable
         truncated = self._steps >= self.scene.spec.episode_steps or unstable
-        return self._observation(), float(reached), reached, truncated, info
+        return self._observation(state), float(reached), reached, truncated, info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":

@@ -71,18 +71,45 @@ def missing_packages_message() -> str:
     return "\n".join(lines)
 
 
+_OWNED_GL: dict[type, type] = {}
+
+
+def _owned(gl_class: Any) -> Any:
+    """``gl_class`` without its finaliser: a FrameRenderer frees its GL context in close(), after the MjrContext
+    that lives in it; the context's own finaliser could run first under cyclic garbage collection."""
+    if not isinstance(gl_class, type):
+        return gl_class
+    if gl_class not in _OWNED_GL:
+        _OWNED_GL[gl_class] = type(f"_Owned{gl_class.__name__}", (gl_class,), {"__del__": lambda self: None})
+    return _OWNED_GL[gl_class]
+
+
 class FrameRenderer:
-    """An offscreen renderer for one model and camera; use as a context manager or call :meth:`close`."""
+    """An offscreen renderer for one model and camera; use as a context manager or call :meth:`close`.
+
+    It drives MuJoCo's own rendering calls directly (one GL context, one ``MjrContext``, one ``MjvScene`` and
+    one camera, all made once), so a frame costs ``mjv_updateScene`` + ``mjr_render`` + ``mjr_readPixels`` and
+    nothing else: the frames are those of ``mujoco.Renderer`` (same scene size, font scale and offscreen
+    buffer), without its per-frame Python (a camera object, a flag copy, making the context current, a
+    vertical flip through a temporary). :meth:`render_states` draws many states in one call.
+    """
 
     def __init__(self, model: Any, *, size: int = 64, camera: str | int | None = None) -> None:
         import mujoco
 
-        if model.vis.global_.offwidth < size or model.vis.global_.offheight < size:
-            model.vis.global_.offwidth = max(size, model.vis.global_.offwidth)
-            model.vis.global_.offheight = max(size, model.vis.global_.offheight)
+        self._gl: Any = None
+        self._context: Any = None
+        self._camera = self._fixed_camera(model, camera)  # a bad camera name fails before any GL is made
         try:
-            self._renderer = mujoco.Renderer(model, height=size, width=size)
+            self._gl = _owned(mujoco.GLContext)(size, size)
+            self._gl.make_current()
+            self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+            if self._context.offWidth < size or self._context.offHeight < size:
+                mujoco.mjr_resizeOffscreen(max(size, self._context.offWidth), max(size, self._context.offHeight),
+                                           self._context)
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._context)
         except Exception as exc:  # mujoco raises several types depending on the backend
+            self.close()
             if MUJOCO_IMPORTED_FIRST:
                 raise RenderingUnavailable(
                     f"could not start offscreen rendering: {exc}\nmujoco was imported before empbench, so it chose "
@@ -93,20 +120,89 @@ class FrameRenderer:
                 f"could not start offscreen rendering with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}: {exc}\n"
                 f"{missing_packages_message()}\n{INSTALL_HINT}"
             ) from exc
+        self._model = model
+        self._scene = mujoco.MjvScene(model, maxgeom=10000)  # mujoco.Renderer's default
+        self._option = mujoco.MjvOption()
+        self._rect = mujoco.MjrRect(0, 0, size, size)
+        self._pixels = np.empty((size, size, 3), dtype=np.uint8)  # what GL reads, bottom row first
         self.camera = -1 if camera is None else camera
         self.size = size
 
+    @staticmethod
+    def _fixed_camera(model: Any, camera: str | int | None) -> Any:
+        import mujoco
+
+        cam = mujoco.MjvCamera()
+        camera_id = -1 if camera is None else camera
+        if isinstance(camera_id, str):
+            camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera_id)
+            if camera_id == -1:
+                raise ValueError(f"the camera {camera!r} does not exist in this model (cameras: "
+                                 f"{[model.camera(i).name for i in range(model.ncam)]})")
+        if not -1 <= camera_id < model.ncam:
+            raise ValueError(f"camera id {camera_id} is out of range [-1, {model.ncam})")
+        if camera_id == -1:  # MuJoCo's default free camera, as mujoco.Renderer uses for camera=-1
+            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+            mujoco.mjv_defaultFreeCamera(model, cam)
+        else:
+            cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            cam.fixedcamid = camera_id
+        return cam
+
+    def _live_context(self) -> Any:
+        if self._context is None:
+            raise RuntimeError("this FrameRenderer is closed")
+        self._gl.make_current()  # another renderer may have made its own context current since
+        return self._context
+
+    def _draw_and_read(self, data: Any, out: np.ndarray, context: Any) -> None:
+        import mujoco
+
+        mujoco.mjv_updateScene(self._model, data, self._option, None, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL.value, self._scene)
+        mujoco.mjr_render(self._rect, self._scene, context)
+        mujoco.mjr_readPixels(self._pixels, None, self._rect, context)
+        flipped = self._pixels[::-1]  # GL's rows run bottom-up
+        if out.flags.c_contiguous:
+            out[...] = flipped
+        else:  # a frame's place in a stack of frames: numpy copies 3-byte pixels one by one, whole rows of a
+            for c in range(3):  # channel several times faster
+                out[..., c] = flipped[..., c]
+
     def render(self, data: Any, *, out: np.ndarray | None = None) -> np.ndarray:
         """Render the current state of ``data`` (positions must be up to date: call mj_forward/mj_kinematics),
-        into ``out`` (a C-contiguous (size, size, 3) uint8 array, reused) if given."""
-        self._renderer.update_scene(data, camera=self.camera)
-        return self._renderer.render(out=out)
+        into ``out`` (any (size, size, 3) uint8 array or view, reused) if given, else into a new array."""
+        if out is None:
+            out = np.empty((self.size, self.size, 3), dtype=np.uint8)
+        self._draw_and_read(data, out, self._live_context())
+        return out
+
+    def render_states(self, data: Any, physics_states: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Render full-physics MuJoCo state vectors ``(..., nstate)`` into ``out`` ``(..., size, size, 3)`` (any
+        uint8 array or view with the same leading shape): each is set into ``data`` with ``mj_setState`` and
+        ``mj_forward``, exactly as :meth:`empbench.scene.Scene.write_state` does, then drawn."""
+        import mujoco
+
+        lead = physics_states.shape[:-1]
+        if out.shape != lead + (self.size, self.size, 3):
+            raise ValueError(f"out has shape {out.shape}, expected {lead + (self.size, self.size, 3)}")
+        context = self._live_context()
+        full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        for index in np.ndindex(*lead):
+            mujoco.mj_setState(self._model, data, physics_states[index], full)
+            mujoco.mj_forward(self._model, data)
+            self._draw_and_read(data, out[index], context)
+        return out
 
     def close(self) -> None:
-        renderer = getattr(self, "_renderer", None)
-        if renderer is not None:
-            renderer.close()
-            self._renderer = None
+        context, gl = getattr(self, "_context", None), getattr(self, "_gl", None)
+        self._context = self._gl = None
+        if context is not None:
+            if gl is not None:
+                gl.make_current()
+            context.free()
+        if gl is not None:
+            gl.free()
 
     def __enter__(self) -> FrameRenderer:
         return self
