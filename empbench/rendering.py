@@ -9,6 +9,7 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -84,6 +85,34 @@ def _owned(gl_class: Any) -> Any:
     return _OWNED_GL[gl_class]
 
 
+def _current_check(gl_class: Any, gl: Any) -> Callable[[], bool] | None:
+    """A cheap test of whether ``gl`` is the GL context current in this thread, for MuJoCo's EGL and OSMesa
+    contexts (which keep their handle as ``_context``), or None where there is none. Making a context current
+    flushes the rasteriser's pipeline even when it already was, so a renderer asks first."""
+    ours = getattr(getattr(gl, "_context", None), "address", None)
+    if ours is None:
+        return None
+    try:
+        if gl_class.__module__ == "mujoco.egl":
+            from OpenGL import EGL
+
+            query = EGL.eglGetCurrentContext
+        elif gl_class.__module__ == "mujoco.osmesa":
+            from OpenGL import osmesa
+
+            query = osmesa.OSMesaGetCurrentContext
+        else:
+            return None
+    except Exception:  # no PyOpenGL binding for it: make the context current every time
+        return None
+
+    def is_current() -> bool:
+        current = query()
+        return bool(current) and current.address == ours
+
+    return is_current
+
+
 class FrameRenderer:
     """An offscreen renderer for one model and camera; use as a context manager or call :meth:`close`.
 
@@ -99,10 +128,12 @@ class FrameRenderer:
 
         self._gl: Any = None
         self._context: Any = None
+        self._is_current: Callable[[], bool] | None = None
         self._camera = self._fixed_camera(model, camera)  # a bad camera name fails before any GL is made
         try:
             self._gl = _owned(mujoco.GLContext)(size, size)
             self._gl.make_current()
+            self._is_current = _current_check(mujoco.GLContext, self._gl)
             self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
             if self._context.offWidth < size or self._context.offHeight < size:
                 mujoco.mjr_resizeOffscreen(max(size, self._context.offWidth), max(size, self._context.offHeight),
@@ -152,7 +183,8 @@ class FrameRenderer:
     def _live_context(self) -> Any:
         if self._context is None:
             raise RuntimeError("this FrameRenderer is closed")
-        self._gl.make_current()  # another renderer may have made its own context current since
+        if self._is_current is None or not self._is_current():  # another renderer may have made its own current
+            self._gl.make_current()
         return self._context
 
     def _draw_and_read(self, data: Any, out: np.ndarray, context: Any) -> None:

@@ -143,6 +143,9 @@ def test_interleaved_renderers_each_draw_their_own_scene(pendulum):
                 other.update_scene(datas[pendulum], camera=-1)
                 other.render()  # another context current in between
                 assert np.array_equal(r.render(datas[scene]), expected[scene][i])
+        other.close()  # no context current now
+        for scene, r in renderers.items():
+            assert np.array_equal(r.render(datas[scene]), expected[scene][1])
     finally:
         other.close()
         for r in renderers.values():
