@@ -182,7 +182,7 @@ class EmpowermentEnv(gymnasium.Env):
 
     def step(self, action: np.ndarray):
         action = np.asarray(action, dtype=np.float64).reshape(self.scene.nu)
-        if not np.all(np.isfinite(action)):
+        if not np.isfinite(action).all():
             raise ValueError(f"action must be finite, got {action}")
         self._data.ctrl[:] = self.scene.clip_actions(action)
         warnings_before = int(self._data.warning[BAD_QACC].number)
@@ -191,7 +191,7 @@ class EmpowermentEnv(gymnasium.Env):
         state = self.get_state()
         info: dict[str, Any] = {"state": state}
         # MuJoCo answers an unstable step by warning and silently resetting the state: that step is not data
-        unstable = int(self._data.warning[BAD_QACC].number) > warnings_before or not np.all(np.isfinite(state))
+        unstable = int(self._data.warning[BAD_QACC].number) > warnings_before or not np.isfinite(state).all()
         if unstable:
             self.unstable_steps += 1
             info["simulation_unstable"] = True
