@@ -1,18 +1,32 @@
-"""Env pixel path and grid rendering vs raw mujoco.Renderer on the same scene, in one run (ratios).
+"""Env pixel path and grid rendering vs raw mujoco.Renderer on the same scene, in one run (ratios): this tree and,
+in the same run, an older commit's code.
 
-    .venv/bin/python benchmarks/bench_render.py [--frames 2000] [--repeats 2]
+    .venv/bin/python benchmarks/bench_render.py [--frames 2000] [--repeats 2] [--baseline 5da043d]
 
-Raw: one mujoco.Renderer, mj_forward + update_scene + render per frame (the floor for any pixel pipeline).
-Env: EmpowermentEnv(obs="pixels").step(), i.e. physics substeps + the observation's frames. The pendulum's
-observation stacks two frames, so its env path renders twice per step: the script reports frames/s for both
-paths and the ratio per rendered frame. Grid: PixelRenderer.render over grid states in one batch (what evaluation
-renders), frames/s counting every stacked frame. Targets (issue 17): env >= 0.9x raw, grid >= 0.8x raw.
+Raw: one mujoco.Renderer, mj_setState + mj_forward + update_scene + render per frame (one frame per render call:
+the floor for any pixel pipeline). Env: EmpowermentEnv(obs="pixels").step(), i.e. physics substeps + the
+observation's frames. The pendulum's observation stacks two frames, so its env path renders twice per step: the
+script reports frames/s for both paths and the ratio per rendered frame. Grid: PixelRenderer.render over grid
+states in one batch (what evaluation renders), frames/s counting every stacked frame. Targets (issue 17): env
+>= 0.9x raw, grid >= 0.8x raw.
+
+Each tree is measured in a fresh process of its own (this tree as installed; the baseline exported with
+``git archive`` and put first on PYTHONPATH, as bench_main_job.py does), alternating, repeat by repeat. Within a
+process the three paths run in short alternating bursts (the shared machine's load comes and goes) and each
+figure is the median over the bursts; every path renders one frame before it is timed (the first draw in a GL
+context compiles its shaders). ``--baseline ""`` measures this tree only.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -23,73 +37,143 @@ from empbench.scenes import load_scene
 # isort: split
 import mujoco
 
+ROOT = Path(__file__).resolve().parents[1]
+SCENES = ("pendulum", "double_tunnel")
 
-def raw_fps(scene, n: int) -> float:
-    data = mujoco.MjData(scene.model)
-    renderer = mujoco.Renderer(scene.model, 64, 64)
-    rng = np.random.default_rng(0)
-    states = scene.sample_reset(rng, n)
-    try:
+
+class Raw:
+    """The limit: one mujoco.Renderer, one frame per render call."""
+
+    def __init__(self, scene) -> None:
+        self.scene = scene
+        self.data = mujoco.MjData(scene.model)
+        self.renderer = mujoco.Renderer(scene.model, 64, 64)
+        self.states = scene.sample_reset(np.random.default_rng(0), 4096)
+        self.camera = scene.spec.camera or -1
+        self.fps(1)
+
+    def fps(self, n: int) -> float:
+        states = self.states[:n]
         start = time.perf_counter()
         for s in states:
-            scene.write_state(data, s)
-            renderer.update_scene(data, camera=scene.spec.camera or -1)
-            renderer.render()
+            self.scene.write_state(self.data, s)
+            self.renderer.update_scene(self.data, camera=self.camera)
+            self.renderer.render()
         return n / (time.perf_counter() - start)
-    finally:
-        renderer.close()
+
+    def close(self) -> None:
+        self.renderer.close()
 
 
-def env_fps(scene, n: int) -> float:
-    env = EmpowermentEnv(scene, obs="pixels")
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    actions = [env.action_space.sample() for _ in range(n)]
-    try:
+class Env:
+    """EmpowermentEnv(obs="pixels").step(): physics substeps and the observation's stacked frames."""
+
+    def __init__(self, scene) -> None:
+        self.frames = scene.spec.frames
+        self.env = EmpowermentEnv(scene, obs="pixels")
+        self.env.reset(seed=0)  # renders the first observation
+        self.env.action_space.seed(0)
+        self.actions = [self.env.action_space.sample() for _ in range(4096)]
+
+    def fps(self, n: int) -> float:
+        actions = self.actions[:n]
         start = time.perf_counter()
         for a in actions:
-            _, _, term, trunc, _ = env.step(a)
+            _, _, term, trunc, _ = self.env.step(a)
             if term or trunc:
-                env.reset()
-        return n * scene.spec.frames / (time.perf_counter() - start)
-    finally:
-        env.close()
+                self.env.reset()
+        return n * self.frames / (time.perf_counter() - start)
+
+    def close(self) -> None:
+        self.env.close()
 
 
-def grid_fps(scene, n: int) -> float:
-    side = int(np.ceil(np.sqrt(n)))
-    grid = scene.grid((side, side))
-    states = grid.points[grid.mask.ravel()][:n]
-    r = PixelRenderer(scene)
-    try:
+class Grid:
+    """PixelRenderer.render over grid states in one batch (evaluation's rendering)."""
+
+    def __init__(self, scene) -> None:
+        self.frames = scene.spec.frames
+        grid = scene.grid((64, 64))
+        self.states = grid.points[grid.mask.ravel()]
+        self.renderer = PixelRenderer(scene)
+        self.renderer.render(self.states[:1])
+
+    def fps(self, n: int) -> float:
+        states = self.states[:n]
         start = time.perf_counter()
-        r.render(states)
-        return len(states) * scene.spec.frames / (time.perf_counter() - start)
-    finally:
-        r.close()
+        self.renderer.render(states)
+        return len(states) * self.frames / (time.perf_counter() - start)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def measure(frames: int, bursts: int) -> dict[str, dict[str, float]]:
+    """Median frames/s of the raw renderer, the env pixel path and grid rendering, per scene."""
+    out = {}
+    for name in SCENES:
+        scene = load_scene(name)
+        paths = {"raw": Raw(scene), "env": Env(scene), "grid": Grid(scene)}
+        burst = max(20, frames // bursts)
+        rates: dict[str, list[float]] = {key: [] for key in paths}
+        try:
+            for _ in range(bursts):
+                rates["raw"].append(paths["raw"].fps(burst))
+                rates["env"].append(paths["env"].fps(burst // scene.spec.frames))
+                rates["grid"].append(paths["grid"].fps(burst // scene.spec.frames))
+        finally:
+            for path in paths.values():
+                path.close()
+        out[name] = {key: float(np.median(v)) for key, v in rates.items()}
+    return out
+
+
+def run_measurement(args: argparse.Namespace, env: dict[str, str]) -> dict:
+    cmd = [sys.executable, __file__, "--measure", "--frames", str(args.frames), "--bursts", str(args.bursts)]
+    done = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({done.returncode}):\n{done.stdout}\n{done.stderr}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--frames", type=int, default=2000)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=2000, help="frames per path, scene and repeat")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--bursts", type=int, default=10, help="alternating bursts per repeat (medians)")
+    parser.add_argument("--baseline", default="5da043d",
+                        help="the commit to compare against (default: the last one whose FrameRenderer wrapped "
+                             "mujoco.Renderer); '' for this tree only")
+    parser.add_argument("--measure", action="store_true", help=argparse.SUPPRESS)  # one process's figures, JSON
     args = parser.parse_args()
-    print(f"MUJOCO_GL={empbench.GL_BACKEND}")
-    for name in ("pendulum", "double_tunnel"):
-        scene = load_scene(name)
-        raw_fps(scene, 50), env_fps(scene, 50), grid_fps(scene, 50)  # warm-up
+    if args.measure:
+        print(json.dumps({"code": str(Path(sys.modules[EmpowermentEnv.__module__].__file__ or "").parents[1]),
+                          "figures": measure(args.frames, args.bursts)}))
+        return
+    from bench_main_job import export  # the same export of an old commit as the main-job benchmark
+
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                          text=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--", "empbench", "benchmarks"],
+                           capture_output=True, text=True).stdout.strip()
+    print(f"MUJOCO_GL={empbench.GL_BACKEND}, {os.cpu_count()} cores, {args.frames} frames per path, scene and "
+          f"repeat, medians of {args.bursts} bursts")
+    with tempfile.TemporaryDirectory(prefix="empbench-bench-render-") as tmp:
+        base = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+        base.pop("PYTHONPATH", None)
+        trees = {f"this tree {head}{' (+uncommitted)' if dirty else ''}": dict(base)}
+        if args.baseline:
+            (Path(tmp) / "old").mkdir()
+            trees[f"baseline {args.baseline}"] = {**base, **export(args.baseline, Path(tmp) / "old")}
         for r in range(args.repeats):
-            # short alternating bursts, medians: the shared machine's load comes and goes in bursts
-            raws, envs, grids = [], [], []
-            burst = max(20, args.frames // args.bursts)
-            for _ in range(args.bursts):
-                raws.append(raw_fps(scene, burst))
-                envs.append(env_fps(scene, burst // scene.spec.frames))
-                grids.append(grid_fps(scene, burst // scene.spec.frames))
-            raw, env, grid = (float(np.median(x)) for x in (raws, envs, grids))
-            print(f"{name:<14} [{r + 1}] raw renderer {raw:7.0f} frames/s | env pixel path {env:7.0f} "
-                  f"({env / raw:.2f}x) | grid rendering {grid:7.0f} ({grid / raw:.2f}x)  (medians of {args.bursts})")
+            for label, env in trees.items():
+                load = os.getloadavg()[0]
+                result = run_measurement(args, env)
+                print(f"[{r + 1}] {label} (code in {result['code']}; load {load:.1f} -> {os.getloadavg()[0]:.1f})")
+                for name, f in result["figures"].items():
+                    raw, env_rate, grid = f["raw"], f["env"], f["grid"]
+                    print(f"    {name:<14} raw renderer {raw:6.0f} frames/s | env pixel path {env_rate:6.0f} "
+                          f"({env_rate / raw:.2f}x) | grid rendering {grid:6.0f} ({grid / raw:.2f}x)")
 
 
 if __name__ == "__main__":
