@@ -117,11 +117,12 @@ def main() -> None:
         data = mujoco.MjData(scene.model)
         try:
             # correctness first: every tile against one-by-one rendering, and a tile drawn alone
-            identical = {}
+            identical, worst = {}, {}
             for k, t in tiled.items():
                 got = np.empty_like(expected)
                 t.render(physics, got)
                 identical[k] = int(sum(np.array_equal(g, e) for g, e in zip(got, expected)))
+                worst[k] = int(np.abs(got.astype(np.int16) - expected).max())
             untouched = None
             if max(args.tiles) > 1:
                 t = tiled[max(args.tiles)]
@@ -154,7 +155,8 @@ def main() -> None:
             rate = medians[f"tiles {k}"]
             vs_one = f", {rate / one_per_read:.2f}x one frame per read" if one_per_read else ""
             print(f"  {k:>2} frame(s) per read: {rate:6.0f} frames/s = {rate / medians['raw']:.2f}x raw{vs_one}; "
-                  f"byte-identical to one-by-one: {identical[k]}/{len(expected)} frames")
+                  f"byte-identical to one-by-one: {identical[k]}/{len(expected)} frames (largest difference "
+                  f"{worst[k]} grey levels)")
 
 
 if __name__ == "__main__":
