@@ -41,9 +41,8 @@ class PixelRenderer:
         self._vel_of_pos = self._velocity_partners()
         # what poses() needs, worked out once: the positions that have a velocity, those velocities, and how
         # far back (in seconds) each stacked frame looks
-        moved = np.flatnonzero(self._vel_of_pos >= 0)
-        self._moved, self._moved_vel = _as_index(moved), _as_index(self._vel_of_pos[moved])
-        self._any_moved = len(moved) > 0
+        self._moved = np.flatnonzero(self._vel_of_pos >= 0)
+        self._moved_vel = self._vel_of_pos[self._moved]
         self._back = ((self.frames - 1 - np.arange(self.frames)) * scene.spec.control_dt)[None, :, None]
 
     def _velocity_partners(self) -> np.ndarray:
@@ -68,7 +67,7 @@ class PixelRenderer:
             raw_states = raw_states[None]
         poses = np.empty((raw_states.shape[0], self.frames, raw_states.shape[1]))
         poses[...] = raw_states[:, None, :]
-        if self._any_moved:
+        if len(self._moved):
             poses[:, :, self._moved] -= self._back * raw_states[:, None, self._moved_vel]
         return poses
 
@@ -94,13 +93,6 @@ class PixelRenderer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _as_index(indices: np.ndarray) -> slice | np.ndarray:
-    """Indices as a slice where they are a run (cheaper to index with), else as they are."""
-    if len(indices) and np.array_equal(indices, np.arange(indices[0], indices[0] + len(indices))):
-        return slice(int(indices[0]), int(indices[0]) + len(indices))
-    return indices
 
 
 def evaluate_raw(estimator: Any, raw_states: np.ndarray, **options: Any) -> np.ndarray:

@@ -188,3 +188,16 @@ def test_frame_renderer_refuses_a_missing_camera_and_use_after_close(pendulum):
     with pytest.raises(ValueError, match="out has shape"):
         with FrameRenderer(pendulum.model) as r2:
             r2.render_states(data, pendulum.physics_states(np.zeros((2, 2))), np.empty((3, 64, 64, 3), np.uint8))
+
+
+def test_stacked_poses_move_every_position_back_along_its_own_velocity():
+    """dm_control's cartpole stacks two frames of two positions (slider, hinge) with their two velocities."""
+    from empbench.scenes import load_scene
+
+    scene = load_scene("dmc:cartpole-balance")
+    states = scene.sample_reset(np.random.default_rng(0), 16)
+    with PixelRenderer(scene) as r:
+        poses = r.poses(states)
+        assert np.array_equal(r.poses(states[3]), poses[3:4])  # one state, as the env passes it
+    assert np.array_equal(poses, np.array([_stacked_poses(scene, s) for s in states]))
+    assert not np.array_equal(poses[:, 0], poses[:, 1])
