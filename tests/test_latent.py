@@ -344,6 +344,23 @@ def test_stochastic_encoder_draws_only_in_training_and_its_loss_decreases(pendul
     assert np.array_equal(v, est.evaluate(batch)) and np.all(np.isfinite(v))
 
 
+def test_a_network_weight_decay_shrinks_only_the_a_network(pendulum):
+    """a_weight_decay > 0 shrinks the A-network's weight matrices relative to the same fit without it (same seed,
+    same data, same steps); with 0 the fit is deterministic and draws nothing extra."""
+    def fit(wd: float) -> LatentEstimator:
+        est = LatentEstimator(pendulum, preset="tiny", observation="state", a_weight_decay=wd, steps=30)
+        est.fit(FitContext(scene=pendulum, seed=0, progress=False))
+        return est
+
+    def norm(est: LatentEstimator) -> float:
+        return float(sum(w.pow(2).sum() for w in est.model.a_net.parameters() if w.ndim > 1))
+
+    plain, again, decayed = fit(0.0), fit(0.0), fit(50.0)
+    assert plain.loss_history == again.loss_history
+    assert norm(decayed) < 0.9 * norm(plain)
+    assert np.all(np.isfinite(decayed.loss_history))
+
+
 def test_joint_steps_beyond_the_budget_is_refused(pendulum):
     with pytest.raises(ValueError, match="joint_steps"):
         LatentEstimator(pendulum, preset="tiny", joint_steps=10_000)

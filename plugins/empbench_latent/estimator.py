@@ -175,6 +175,8 @@ class LatentEstimator(CheckpointMixin):
                 self.optimizer.zero_grad(set_to_none=True)
                 terms["loss"].backward()
                 self.optimizer.step()
+                if p.a_weight_decay > 0:
+                    self._decay_a_network(p.a_weight_decay)
                 with torch.no_grad():
                     m = min(step, 999) / (min(step, 999) + 1)
                     self.model.b2_mean.mul_(m).add_((1 - m) * terms["b2"])
@@ -216,6 +218,15 @@ class LatentEstimator(CheckpointMixin):
         except Exception as exc:  # a diagnostic must never sink a fit (e.g. no GL backend)
             self.report["figure_error"] = float("nan")
             context.extras.setdefault("latent_figure_error", repr(exc))
+
+    @torch.no_grad()
+    def _decay_a_network(self, wd: float) -> None:
+        """Decoupled weight decay (AdamW's form) on the A-network's weight matrices, at the current learning rate
+        of the group that holds them (the first: the A-network never has the encoder's own rate)."""
+        lr = float(self.optimizer.param_groups[0]["lr"])
+        for w in self.model.a_net.parameters():
+            if w.ndim > 1:
+                w.mul_(1.0 - lr * wd)
 
     def _fit_pca(self, train: Any, n_max: int = 4096) -> float | None:
         """Fit the fixed PCA embedding (``encoder="pca"``), or the PCA start of the learned ``"pca-init"`` encoder and

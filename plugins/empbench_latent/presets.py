@@ -126,6 +126,8 @@ class Preset:
     code_batch_size: int | None = None              # batch size once training runs on frozen codes (None: batch_size)
     lr: float = 1e-3
     encoder_lr: float | None = None                 # learning rate of the pixel encoder and decoder (None: lr)
+    a_weight_decay: float = 0.0                     # decoupled weight decay on the A-network's weight matrices
+                                                    # (AdamW's form: w <- w (1 - lr * wd) after each step; 0: off)
     lr_schedule: str = "constant"                   # "constant" or "cosine" (decays to 0 over ``steps``)
     steps: int = 9_000                              # the training budget: a fixed number of steps (deterministic)
     joint_steps: int | None = None                  # learned pixel encoder: train end to end for this many steps,
