@@ -346,7 +346,7 @@ def test_stochastic_encoder_draws_only_in_training_and_its_loss_decreases(pendul
 
 def test_a_network_weight_decay_shrinks_only_the_a_network(pendulum):
     """a_weight_decay > 0 shrinks the A-network's weight matrices relative to the same fit without it (same seed,
-    same data, same steps); with 0 the fit is deterministic and draws nothing extra."""
+    same data, same steps), and with 0 two fits are identical."""
     def fit(wd: float) -> LatentEstimator:
         est = LatentEstimator(pendulum, preset="tiny", observation="state", a_weight_decay=wd, steps=30)
         est.fit(FitContext(scene=pendulum, seed=0, progress=False))
