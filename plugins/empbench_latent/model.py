@@ -310,7 +310,8 @@ class LatentModel(nn.Module):
         when ``posterior_std`` is 0 (then no random number is drawn, so deterministic presets keep their streams).
 
         With the channel's unit latent noise and ``posterior_std = 1`` the encoder's own noise is the channel's: the
-        transition is trained on latents as uncertain as the capacity assumes, which smooths A(z) over that scale."""
+        transition is trained on latents as uncertain as the capacity assumes. Measured on the `learned` preset it
+        fails (Spearman 0.22): isotropic noise in all d_z dimensions drowns the state (docs/latent.md)."""
         std = self.p.posterior_std
         if not self.training or std <= 0:
             return z
