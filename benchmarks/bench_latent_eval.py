@@ -138,9 +138,8 @@ def kernel_times(est, obs, fused, chunk, best_rate) -> None:
                 lines.append(f"pooled sums ({name}) {1e6 / rate:.2f}")
             A = model.transition(fused(obs[:chunk]))[0].numpy()
         else:
-            space = est.preset.space if est.preset.space != "auto" else (
-                "output" if est.observation == "pixels" else "latent")
-            A = model.channel(model.prep(torch.from_numpy(np.ascontiguousarray(obs[:chunk]))), space=space).numpy()
+            A = model.channel(model.prep(torch.from_numpy(np.ascontiguousarray(obs[:chunk]))),
+                              space=est.channel_space()).numpy()
     P, N = est.power(), est.preset.noise
     k = min(A.shape[1:])
     full = kernels.gaussian_capacity(A, P, N)

@@ -300,9 +300,7 @@ class LatentEstimator(CheckpointMixin):
         obs = batch.pixels if self.observation == "pixels" else batch.states
         n = len(obs)
         out = np.empty(n)
-        space = space or self.preset.space
-        if space == "auto":  # the cpu preset: the decoder's output space for pixels, A(z) for the state variant
-            space = "output" if self.observation == "pixels" else "latent"
+        space = self.channel_space(space)
         P = self.power()
         N = self.preset.output_noise if space == "output" else self.preset.noise
         fused = self.fused_pca_map() if space == "latent" and self.preset.cov == "none" else None
@@ -317,6 +315,14 @@ class LatentEstimator(CheckpointMixin):
                     A = self.model.channel(self.model.prep(x), space=space)
                 out[s:s + len(A)] = channel_capacity(A.cpu(), P, N)
         return np.maximum(np.nan_to_num(out, nan=0.0, posinf=0.0), 0.0)
+
+    def channel_space(self, space: str | None = None) -> str:
+        """The space ``evaluate`` water-fills in: ``space``, else the preset's; ``"auto"`` (the cpu preset) is the
+        decoder's output space for pixels and A(z) for the state variant."""
+        space = space or self.preset.space
+        if space == "auto":
+            return "output" if self.observation == "pixels" else "latent"
+        return space
 
     def fused_pca_map(self) -> FusedPCAMap | None:
         """The folded PCA embedding for frames on the CPU (None for other encoders, or before the PCA fit)."""
