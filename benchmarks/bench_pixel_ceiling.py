@@ -7,7 +7,7 @@ render the final frames, and fit them by least squares as linear in the actions 
 pixel-space channel, water-filled with unit (or 0.01) pixel noise, is what a perfect latent model read out in
 pixel space could reach; the same fit on the normalised final *states* is the analytic channel (a check). Prints
 Spearman against the Blahut-Arimoto reference for each pooling (``--pools``, default 2 and 4) and Gaussian blur
-0, 1, 2 px, the state at which each landscape (noise 1) peaks beside the reference's peak, and its roughness
+(``--blurs``, default 0, 1, 2 px), the state at which each landscape (noise 1) peaks beside the reference's peak, and its roughness
 (``empbench.metrics.roughness``) beside the reference's.
 """
 
@@ -46,6 +46,7 @@ def main() -> None:
     ap.add_argument("--sequences", type=int, default=48)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--pools", default="2,4", help="comma-separated pooling factors (1 = full 64x64: ~3 GB, slow)")
+    ap.add_argument("--blurs", default="0,1,2", help="comma-separated Gaussian blur std, in pooled pixels")
     a = ap.parse_args()
     scene = load_scene(a.env)
     grid = scene.grid()
@@ -71,14 +72,14 @@ def main() -> None:
     H = px.shape[2]
     for pool in (int(p) for p in a.pools.split(",")):
         f = px.reshape(n, M, H // pool, pool, H // pool, pool, -1).mean((3, 5), dtype=np.float32) / 255.0
-        for blur in (0, 1, 2):
+        for blur in (float(b) for b in a.blurs.split(",")):
             g = gaussian_filter(f, sigma=(0, 0, blur, blur, 0)) if blur else f
             J = fitted_channels(flat_acts, g.reshape(n, M, -1))
             lands = [capacity(J, P, N) for N in (1e-2, 1.0)]
             s = [spearmanr(v, ref[ok])[0] for v in lands]
             peak = np.round(pts[np.argmax(lands[1])], 2).tolist()
             rough = f", roughness {roughness(lands[1], grid.shape):.3f}" if full else ""
-            print(f"  pixels, pool {pool}, blur {blur} px: noise 0.01 {s[0]:+.3f}, noise 1 {s[1]:+.3f} "
+            print(f"  pixels, pool {pool}, blur {blur:g} px: noise 0.01 {s[0]:+.3f}, noise 1 {s[1]:+.3f} "
                   f"(peak at {peak}{rough})")
 
 
