@@ -33,7 +33,8 @@ def reference(A: np.ndarray, power: float, noise: float) -> np.ndarray:
 def cases() -> list[tuple[str, np.ndarray]]:
     rng = np.random.default_rng(0)
     out = []
-    for shape in ((9, 12, 3), (9, 3, 12), (17, 32, 8), (17, 64, 5), (9, 5, 64), (9, 1, 7), (9, 7, 1), (9, 6, 6)):
+    for shape in ((9, 12, 3), (9, 3, 12), (17, 32, 8), (17, 64, 5), (9, 5, 64), (9, 1, 7), (9, 7, 1), (9, 6, 6),
+                  (9, 2, 2), (9, 40, 32)):
         out.append((f"random {shape}", rng.normal(size=shape)))
     low = rng.normal(size=(17, 12, 2)) @ rng.normal(size=(17, 2, 6))  # rank 2 of 6
     out.append(("rank-deficient tall", low))
@@ -45,6 +46,9 @@ def cases() -> list[tuple[str, np.ndarray]]:
     u, _, vt = np.linalg.svd(rng.normal(size=(17, 10, 6)), full_matrices=False)
     out.append(("ill-conditioned (singular values 1 .. 1e-4)", u @ (np.logspace(0, -4, 6)[:, None] * vt)))
     out.append(("repeated singular values", u @ (np.array([2.0, 2.0, 2.0, 1.0, 1.0, 0.5])[:, None] * vt)))
+    out.append(("ill-conditioned (singular values 1 .. 1e-7)", u @ (np.logspace(0, -7, 6)[:, None] * vt)))
+    # one strong direction, the rest weak: at low power only the strongest channel is active (latent-state's case)
+    out.append(("one strong channel", u @ (np.array([1.0, 0.3, 0.2, 0.1, 0.05, 0.01])[:, None] * vt)))
     scales = 10.0 ** rng.uniform(-30, 30, size=(17, 1, 1))
     out.append(("large dynamic range across the batch (1e-30 .. 1e30)", rng.normal(size=(17, 8, 4)) * scales))
     out.append(("large dynamic range in one matrix (columns 1e-6 .. 1e6)",
@@ -60,7 +64,7 @@ def test_capacity_kernel_equals_eigvalsh_and_waterfill(name, A, shortcut):
     # noise relative to the matrices' size (absolute where the batch spans 60 orders of magnitude on purpose)
     size = 1.0 if "across" in name or not np.any(A) else float(np.max(np.abs(A))) ** 2
     values = []
-    for power, noise in ((1.7, 0.3), (50.0, 1e-2), (1e-3, 2.0), (0.0, 1.0)):
+    for power, noise in ((1.7, 0.3), (50.0, 1e-2), (1e-3, 2.0), (0.0, 1.0), (1e6, 1.0)):
         ours = kernels.gaussian_capacity(A, power, noise * size, shortcut=shortcut)
         assert np.max(np.abs(ours - reference(A, power, noise * size))) <= TOL, (power, noise)
         if power == 0.0 or not np.any(A):
@@ -74,10 +78,13 @@ def test_capacity_kernel_equals_eigvalsh_and_waterfill(name, A, shortcut):
 def test_capacity_kernel_float32_input_and_batch_independence():
     rng = np.random.default_rng(1)
     A = rng.normal(size=(37, 32, 8)).astype(np.float32)  # not a multiple of the kernel's 8 lanes
-    ours = kernels.gaussian_capacity(A, 1.7, 0.3)
-    assert np.max(np.abs(ours - reference(A, 1.7, 0.3))) <= TOL
-    one_by_one = np.array([kernels.gaussian_capacity(A[i:i + 1], 1.7, 0.3)[0] for i in range(len(A))])
-    assert np.array_equal(ours, one_by_one)  # a lane's result does not depend on its neighbours
+    A[5] *= np.logspace(0, -7, 8).astype(np.float32)  # an ill-conditioned lane among well-conditioned ones
+    for power, shortcut in ((1.7, True), (0.05, False)):  # every channel active (the shortcut's case), and few
+        ours = kernels.gaussian_capacity(A, power, 0.3, shortcut=shortcut)
+        assert np.max(np.abs(ours - reference(A, power, 0.3))) <= TOL
+        one_by_one = np.array([kernels.gaussian_capacity(A[i:i + 1], power, 0.3, shortcut=shortcut)[0]
+                               for i in range(len(A))])
+        assert np.array_equal(ours, one_by_one)  # a lane's result does not depend on its neighbours
     wide = rng.normal(size=(6, 9, 40))
     for view in (np.swapaxes(wide, -1, -2), wide[::-2, 1:, ::3], wide[:, :, 8:]):
         assert not view.flags.c_contiguous  # read in place through its strides
