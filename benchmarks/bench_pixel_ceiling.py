@@ -7,8 +7,8 @@ render the final frames, and fit them by least squares as linear in the actions 
 pixel-space channel, water-filled with unit (or 0.01) pixel noise, is what a perfect latent model read out in
 pixel space could reach; the same fit on the normalised final *states* is the analytic channel (a check). Prints
 Spearman against the Blahut-Arimoto reference for each pooling (``--pools``, default 2 and 4) and Gaussian blur
-(``--blurs``, default 0, 1, 2 px), the state at which each landscape (noise 1) peaks beside the reference's peak, and its roughness
-(``empbench.metrics.roughness``) beside the reference's.
+(``--blurs``, default 0, 1, 2 px), the state at which each landscape (noise 1) peaks beside the reference's peak,
+and its roughness (``empbench.metrics.roughness``) beside the reference's.
 """
 
 from __future__ import annotations

@@ -64,7 +64,10 @@ def check_identity(path: str | Path, meta: Mapping[str, str], *, estimator: str,
                               f"{meta.get('estimator')!r}/{meta.get('observation')!r})")
     saved = json.loads(meta["preset"])
     mine = json.loads(json.dumps(dataclasses.asdict(preset)))
-    bad = [a for a in arch_fields if saved.get(a) != mine.get(a)]
+    # a field the checkpoint predates had its default's meaning when it was written
+    defaults = json.loads(json.dumps({f.name: f.default for f in dataclasses.fields(preset)
+                                      if f.default is not dataclasses.MISSING}))
+    bad = [a for a in arch_fields if saved.get(a, defaults.get(a)) != mine.get(a)]
     if bad:
         raise CheckpointError(f"{path}: checkpoint was written by preset {saved.get('name')!r}, whose {bad} differ "
                               f"from preset {preset.name!r}; load it with the same preset")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -381,3 +382,78 @@ def test_pca_init_starts_at_the_fixed_embedding_as_an_isometry(pendulum, grid_pi
         assert learned.model.iso_target() == pytest.approx(float(fixed.model.encoder.scale) ** 2)
         assert float(learned.model.isometry_loss(z)) < 1e-6
     assert sum(t.numel() for t in learned.model.encoder.parameters()) > 0  # learned, not fixed
+
+
+@pytest.mark.parametrize("overrides", [{}, {"encoder": "pca-init", "blur": 1.0, "iso_weight": 10.0, "d_z": 4}],
+                         ids=["cnn", "pca-init"])
+def test_frames_prepared_once_train_exactly_as_frames_prepared_per_batch(pendulum, monkeypatch, overrides):
+    """End-to-end training from pixels pools and blurs every frame once instead of once per batch: the same loss
+    at every step and the same landscape, to the bit (the prepared frames are the same floats)."""
+    import empbench_latent.estimator as latent_estimator
+
+    def run(budget):
+        monkeypatch.setattr(latent_estimator, "PREPARED_FRAMES_BUDGET", budget)
+        est = LatentEstimator(pendulum, preset="tiny", **overrides)
+        data = {}
+        real = est._prepared_frames
+        est._prepared_frames = lambda d: data.setdefault("prepared", real(d))  # type: ignore[method-assign]
+        est.fit(FitContext(scene=pendulum, seed=0, progress=False))
+        return est, "prepared" in data
+
+    budget = latent_estimator.PREPARED_FRAMES_BUDGET
+    per_batch, used = run(0)
+    assert not used
+    once, used = run(budget)
+    assert used
+    assert once.loss_history == per_batch.loss_history
+    for a, b in zip(once.model.state_dict().values(), per_batch.model.state_dict().values()):
+        assert torch.equal(a, b)
+
+
+def test_a_network_ensemble_heads_train_apart_and_the_channel_is_their_mean(pendulum, grid_pixels):
+    """``a_heads``: independently initialised A-networks trained on the same batches, each on its own loss; the
+    channel evaluated is their mean A(z) (checked against the heads computed one by one), and one head is the
+    plain A-network (the same parameters and losses as without the option)."""
+    from empbench.nn import HeadsMLP
+
+    heads = LatentEstimator(pendulum, preset="tiny", a_heads=3, a_net=(8,))
+    assert isinstance(heads.model.a_net, HeadsMLP)
+    w0 = heads.model.a_net.weights[0].detach()
+    assert not torch.equal(w0[0], w0[1])  # own initialisations
+    heads.fit(FitContext(scene=pendulum, seed=0, progress=False))
+    assert heads.loss_history[-1] < heads.loss_history[0]
+    x = heads.model.prep(torch.from_numpy(grid_pixels[:5]))
+    with torch.no_grad():
+        z = heads.model.encode(x)
+        A_mean = heads.model.transition(z)[0]
+        A_heads = heads.model.head_transitions(z)[0].view(3, 5, *A_mean.shape[1:])
+        torch.testing.assert_close(A_mean, A_heads.mean(0))
+        assert float((A_heads[0] - A_heads[1]).abs().max()) > 1e-3  # still apart after training
+        # each head on its own: head 0's A from its own weights, as a plain MLP would compute it
+        h = z
+        for i, (w, b) in enumerate(zip(heads.model.a_net.weights, heads.model.a_net.biases)):
+            h = h @ w[0] + b[0]
+            h = torch.relu(h) if i < len(heads.model.a_net.weights) - 1 else h
+        torch.testing.assert_close(h[:, :A_mean.shape[1] * A_mean.shape[2]].reshape(A_heads[0].shape), A_heads[0])
+    one = LatentEstimator(pendulum, preset="tiny")
+    plain = LatentEstimator(pendulum, preset="tiny", a_heads=1)
+    assert [t.shape for t in one.model.parameters()] == [t.shape for t in plain.model.parameters()]
+    with pytest.raises(ValueError, match="a_heads"):
+        LatentEstimator(pendulum, preset="tiny", a_heads=2, cov="diag")
+
+
+def test_a_checkpoint_from_before_an_architecture_field_loads_as_its_default(pendulum):
+    """Checkpoints written before ``a_heads`` existed (the committed runs' estimators) carry no such field: it means
+    the field's default, one head, so they load into a one-head preset and are refused by an ensemble."""
+    from empbench.checkpoints import CheckpointError, check_identity
+
+    est = LatentEstimator(pendulum, preset="tiny")
+    stored = dataclasses.asdict(est.preset)
+    del stored["a_heads"]
+    meta = {"estimator": "latent", "observation": "pixels", "preset": json.dumps(stored)}
+    check_identity("old.safetensors", meta, estimator="latent", observation="pixels", preset=est.preset,
+                   arch_fields=LatentEstimator.arch_fields)
+    ensemble = LatentEstimator(pendulum, preset="tiny", a_heads=2).preset
+    with pytest.raises(CheckpointError, match="a_heads"):
+        check_identity("old.safetensors", meta, estimator="latent", observation="pixels", preset=ensemble,
+                       arch_fields=LatentEstimator.arch_fields)

@@ -21,11 +21,14 @@ from empbench_latent.model import LatentModel, PCAEncoder, StateFeatures
 from empbench_latent.presets import DEFAULT_PRESETS, Preset, get_preset
 
 CHECKPOINT = "latent_checkpoint.safetensors"
+# end-to-end training from pixels prepares (pools and blurs) every collected frame once, not once per batch,
+# where the prepared float32 frames take at most this many bytes (the learned preset's: about 0.5 GB)
+PREPARED_FRAMES_BUDGET = 2 * 2**30
 FIGURE = "latent_predictions.png"
 FORMAT_VERSION = "1"
 # preset fields that fix the networks' shapes: a checkpoint loads only into a preset that agrees on them
-ARCH_FIELDS = ("pool", "conv", "seed_conv", "d_z", "d_b", "act_enc", "act_dec", "a_net", "state_hidden", "offset",
-               "cov", "action_code", "encoder", "blur")
+ARCH_FIELDS = ("pool", "conv", "seed_conv", "d_z", "d_b", "act_enc", "act_dec", "a_net", "a_heads", "state_hidden",
+               "offset", "cov", "action_code", "encoder", "blur")
 
 torch.set_flush_denormal(True)  # denormals slowed CPU training 3x (GUIDE section 4)
 
@@ -153,6 +156,10 @@ class LatentEstimator(CheckpointMixin):
 
         if freeze_at is not None and step >= freeze_at:
             train, on_codes = to_codes(), True
+        prepared = False  # whether train's frames are the network inputs already (prepared once, not per batch)
+        if not on_codes and self._prepares_frames(data):
+            train = dataclasses.replace(data, frames=self._prepared_frames(data)).windows(k, slice(0, n_train))
+            prepared = True
         recorder = context.recorder or NullRecorder()
         self.model.train()
         start = time.perf_counter() - train_seconds
@@ -171,7 +178,7 @@ class LatentEstimator(CheckpointMixin):
                     terms = self.model.losses_from_codes(b["states_t"], b["actions"], b["states_tk"])
                 else:
                     obs_t, actions, obs_tk = self._batch(train, rng)
-                    terms = self.model.losses(obs_t, actions, obs_tk)
+                    terms = (self.model.losses_from_inputs if prepared else self.model.losses)(obs_t, actions, obs_tk)
                 self.optimizer.zero_grad(set_to_none=True)
                 terms["loss"].backward()
                 self.optimizer.step()
@@ -224,8 +231,8 @@ class LatentEstimator(CheckpointMixin):
         """Decoupled weight decay (AdamW's form) on the A-network's weight matrices, at the current learning rate
         of the group that holds them (the first: the A-network never has the encoder's own rate)."""
         lr = float(self.optimizer.param_groups[0]["lr"])
-        for w in self.model.a_net.parameters():
-            if w.ndim > 1:
+        for name, w in self.model.a_net.named_parameters():
+            if "weight" in name:  # nn.Linear's "<i>.weight", or HeadsMLP's "weights.<i>"; never a bias
                 w.mul_(1.0 - lr * wd)
 
     def _fit_pca(self, train: Any, n_max: int = 4096) -> float | None:
@@ -249,6 +256,28 @@ class LatentEstimator(CheckpointMixin):
         """The step at which a learned pixel encoder is frozen (``joint_steps``), or None (end to end throughout)."""
         p = self.preset
         return None if self.observation != "pixels" or p.joint_steps is None else int(p.joint_steps)
+
+    def _prepares_frames(self, data: Any) -> bool:
+        """Whether end-to-end training from pixels takes its inputs from :meth:`_prepared_frames` (every frame
+        prepared once), not from preparing each batch: where they fit :data:`PREPARED_FRAMES_BUDGET`."""
+        if self.observation != "pixels" or data.frames is None:
+            return False
+        n_frames = int(np.prod(data.frames.shape[:2]))
+        h, w, c = data.frames.shape[2:]
+        pool = self.preset.pool
+        return n_frames * c * (h // pool) * (w // pool) * 4 <= PREPARED_FRAMES_BUDGET
+
+    @torch.no_grad()
+    def _prepared_frames(self, data: Any) -> np.ndarray:
+        """(n, T+1, C, H/pool, W/pool) float32: :meth:`LatentModel.prep` of every collected frame, in chunks of the
+        training batch size, the shape each batch is prepared in otherwise (so the inputs are the same floats)."""
+        frames = data.frames.reshape(-1, *data.frames.shape[2:])
+        chunk = self.preset.batch_size
+        first = self.model.prep(torch.from_numpy(frames[:1]).to(self.device))
+        out = np.empty((len(frames), *first.shape[1:]), dtype=np.float32)
+        for s in range(0, len(frames), chunk):
+            out[s:s + chunk] = self.model.prep(torch.from_numpy(frames[s:s + chunk]).to(self.device)).cpu().numpy()
+        return out.reshape(*data.frames.shape[:2], *out.shape[1:])
 
     @torch.no_grad()
     def _frame_codes(self, data: Any, chunk: int = 2048) -> np.ndarray:

@@ -14,6 +14,7 @@ import torch
 from torch import nn
 
 from empbench.nn import (
+    HeadsMLP,
     PCAEncoder,
     PixelEncoder,
     StateFeatures,
@@ -198,7 +199,9 @@ class LatentModel(nn.Module):
             n_out += p.d_z * (p.d_z + 1) // 2
         elif p.cov != "none":
             raise ValueError(f"cov must be 'none', 'diag' or 'full'; got {p.cov!r}")
-        self.a_net = mlp([p.d_z, *p.a_net, n_out])
+        if p.a_heads > 1 and p.cov != "none":
+            raise ValueError("an ensemble of A-networks (a_heads > 1) learns no residual covariance; use cov='none'")
+        self.a_net = HeadsMLP(p.a_heads, [p.d_z, *p.a_net, n_out]) if p.a_heads > 1 else mlp([p.d_z, *p.a_net, n_out])
         lo = torch.as_tensor(np.asarray(action_low, dtype=np.float32))
         hi = torch.as_tensor(np.asarray(action_high, dtype=np.float32))
         k = action_dim // len(lo)
@@ -232,8 +235,20 @@ class LatentModel(nn.Module):
         return torch.tanh(self.act_decoder(b)) * self.act_half + self.act_mid
 
     def transition(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
-        """z (B, d_z) -> A (B, d_z, d_b), offset c (B, d_z) or None, covariance factor L (B, d_z, d_z) or None."""
+        """z (B, d_z) -> A (B, d_z, d_b), offset c (B, d_z) or None, covariance factor L (B, d_z, d_z) or None.
+        With an ensemble (``a_heads`` > 1), the heads' mean A and mean offset: the ensemble's channel."""
         out = self.a_net(z)
+        return self._transition_parts(out.mean(0) if self.p.a_heads > 1 else out)
+
+    def head_transitions(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """:meth:`transition` of every head, stacked head-major along the batch: z (B, d_z) -> A (heads B, d_z, d_b)
+        and c (heads B, d_z); what training fits, each head on its own predictions (one head: ``transition``)."""
+        if self.p.a_heads == 1:
+            return self.transition(z)
+        out = self.a_net(z)
+        return self._transition_parts(out.reshape(-1, out.shape[-1]))
+
+    def _transition_parts(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
         dz, db = self.d_z, self.d_b
         A = out[:, :dz * db].view(-1, dz, db)
         i = dz * db
@@ -246,7 +261,7 @@ class LatentModel(nn.Module):
         elif self.p.cov == "full":
             m = dz * (dz + 1) // 2
             v = out[:, i:i + m]
-            L = torch.zeros(len(z), dz, dz, dtype=z.dtype, device=z.device)
+            L = torch.zeros(len(out), dz, dz, dtype=out.dtype, device=out.device)
             L[:, self.tril_idx[0], self.tril_idx[1]] = v
             d = torch.diagonal(L, dim1=-2, dim2=-1)
             L = L - torch.diag_embed(d) + torch.diag_embed(torch.exp(d.clamp(-6, 4)))
@@ -272,30 +287,36 @@ class LatentModel(nn.Module):
 
     def losses(self, obs_t: torch.Tensor, actions: torch.Tensor, obs_tk: torch.Tensor) -> dict[str, torch.Tensor]:
         """The seed's loss terms (squared L2 norms summed over pixels / components, averaged over the batch)."""
+        return self.losses_from_inputs(self.prep(obs_t), actions, self.prep(obs_tk))
+
+    def losses_from_inputs(self, x_t: torch.Tensor, actions: torch.Tensor, x_tk: torch.Tensor
+                           ) -> dict[str, torch.Tensor]:
+        """:meth:`losses` from the network inputs :meth:`prep` made of the observations (for pixels a fixed
+        pooling and blur, which training can compute once for every frame instead of once per batch)."""
         p = self.p
-        x_t, x_tk = self.prep(obs_t), self.prep(obs_tk)
         B = x_t.shape[0]
         z_both = self.encode(torch.cat([x_t, x_tk]))
         z_t, z_tk = z_both[:B], z_both[B:]
         z_s = self.sample_posterior(z_t)  # z_t itself unless the preset's encoder is stochastic
         b = self.encode_actions(actions)
-        A, c, L = self.transition(z_s)
-        pred = self.predict(A, b, c)
+        A, c, L = self.head_transitions(z_s)
+        K = p.a_heads  # each head predicts every sample: the rows below are head-major, K B of them
+        pred = self.predict(A, self._per_head(b), c)
         target = z_tk.detach() if p.stop_grad_target else z_tk
         iso = p.iso_weight > 0  # one more decoded row per sample, at z_s + ISO_STEP v
         dec = self.decode(torch.cat([z_s, pred, z_s + ISO_STEP * self._iso_directions(z_s)] if iso else [z_s, pred]))
-        rec_t, rec_tk = dec[:B], dec[B:2 * B]
+        rec_t, rec_tk = dec[:B], dec[B:(K + 1) * B]
         sq = lambda u: u.pow(2).flatten(1).sum(1).mean()  # noqa: E731
         out = {
             "obs": sq(x_t - rec_t),
             "act": sq(actions - self.decode_actions(b)),
-            "org": sq(x_tk - rec_tk),
+            "org": sq(self._per_head(x_tk) - rec_tk),
             "reg_z": (1 - z_t.pow(2).sum(1) / p.d_z).abs().mean(),
             "reg_b": (1 - b.pow(2).sum(1) / p.d_b).abs().mean(),
         }
         if iso:
-            out["iso"] = isometry_penalty(rec_t, dec[2 * B:], self.iso_target())
-        r = target - pred
+            out["iso"] = isometry_penalty(rec_t, dec[(K + 1) * B:], self.iso_target())
+        r = self._per_head(target) - pred
         out["lat_sq"] = r.pow(2).sum(1).mean()
         if L is None:
             out["lat"] = out["lat_sq"]
@@ -304,6 +325,11 @@ class LatentModel(nn.Module):
             logdet = 2 * torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum(1)
             out["lat"] = (0.5 * (w.pow(2).sum(1) + logdet) + 0.5 * p.d_z * math.log(2 * math.pi)).mean()
         return self._total(out, b)
+
+    def _per_head(self, x: torch.Tensor) -> torch.Tensor:
+        """A batch repeated once per A-head, head-major (the rows of :meth:`head_transitions`); itself for one head."""
+        k = self.p.a_heads
+        return x if k == 1 else x.repeat(k, *([1] * (x.dim() - 1)))
 
     def sample_posterior(self, z: torch.Tensor) -> torch.Tensor:
         """A draw from the fixed-variance posterior N(z, posterior_std^2 I) in training; ``z`` itself in evaluation or
@@ -363,17 +389,18 @@ class LatentModel(nn.Module):
         z_t, perp_t = codes_t[:, :-1].float(), codes_t[:, -1].float()
         z_tk, perp_tk = codes_tk[:, :-1].float(), codes_tk[:, -1].float()
         b = self.encode_actions(actions)
-        A, c, _ = self.transition(self.sample_posterior(z_t))
-        pred = self.predict(A, b, c)
+        A, c, _ = self.head_transitions(self.sample_posterior(z_t))
+        pred = self.predict(A, self._per_head(b), c)
         s2 = self.encoder.scale.pow(2) if isinstance(self.encoder, PCAEncoder) else torch.tensor(self.iso_target())
+        miss2 = (self._per_head(z_tk) - pred).pow(2).sum(1)
         out = {
             "obs": perp_t.mean(),
             "act": (actions - self.decode_actions(b)).pow(2).sum(1).mean(),
-            "org": (perp_tk + s2 * (z_tk - pred).pow(2).sum(1)).mean(),
+            "org": (self._per_head(perp_tk) + s2 * miss2).mean(),
             "reg_z": (1 - z_t.pow(2).sum(1) / p.d_z).abs().mean(),
             "reg_b": (1 - b.pow(2).sum(1) / p.d_b).abs().mean(),
         }
-        out["lat_sq"] = out["lat"] = (z_tk - pred).pow(2).sum(1).mean()
+        out["lat_sq"] = out["lat"] = miss2.mean()
         return self._total(out, b)
 
     # --------------------------------------------------------------------------------------- channel
