@@ -32,25 +32,36 @@ class EncoderSpec(Protocol):
     def blur(self) -> float: ...  # Gaussian blur std of the frames before the encoder, in pooled pixels
 
 
-def mlp(sizes: list[int], *, last_act: bool = False) -> nn.Sequential:
+ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "silu": nn.SiLU, "tanh": nn.Tanh, "softplus": nn.Softplus}
+
+
+def activation(name: str) -> nn.Module:
+    """The hidden-layer nonlinearity called ``name`` (one of :data:`ACTIVATIONS`)."""
+    if name not in ACTIVATIONS:
+        raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}; got {name!r}")
+    return ACTIVATIONS[name]()
+
+
+def mlp(sizes: list[int], *, last_act: bool = False, act: str = "relu") -> nn.Sequential:
     layers: list[nn.Module] = []
     for i in range(len(sizes) - 1):
         layers.append(nn.Linear(sizes[i], sizes[i + 1]))
         if i < len(sizes) - 2 or last_act:
-            layers.append(nn.ReLU())
+            layers.append(activation(act))
     return nn.Sequential(*layers)
 
 
 class HeadsMLP(nn.Module):
-    """``heads`` independent MLPs of the same ``sizes`` (ReLU between layers), run as one batched product per layer:
+    """``heads`` independent MLPs of the same ``sizes`` (``act`` between layers), run as one batched product per layer:
     x (B, in) -> (heads, B, out). Each head is initialised as :func:`mlp`'s ``nn.Linear`` layers would be, from
     its own draws, so the heads start apart and, trained on the same batches, stay an ensemble."""
 
-    def __init__(self, heads: int, sizes: list[int]) -> None:
+    def __init__(self, heads: int, sizes: list[int], *, act: str = "relu") -> None:
         super().__init__()
         if heads < 1:
             raise ValueError(f"heads must be >= 1; got {heads}")
         self.heads = heads
+        self.act = activation(act)
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
@@ -64,7 +75,7 @@ class HeadsMLP(nn.Module):
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             h = torch.baddbmm(b, h, w)
             if i < last:
-                h = torch.relu(h)
+                h = self.act(h)
         return h
 
 

@@ -457,3 +457,16 @@ def test_a_checkpoint_from_before_an_architecture_field_loads_as_its_default(pen
     with pytest.raises(CheckpointError, match="a_heads"):
         check_identity("old.safetensors", meta, estimator="latent", observation="pixels", preset=ensemble,
                        arch_fields=LatentEstimator.arch_fields)
+
+
+@pytest.mark.parametrize("heads", [1, 2])
+def test_a_network_activation_is_the_presets(pendulum, heads):
+    """``a_activation``: the A-network's hidden nonlinearity, for one head and for an ensemble (a smooth one makes
+    A(z) smooth in z; ReLU's is piecewise linear); it trains; an unknown name is refused with the choices."""
+    est = LatentEstimator(pendulum, preset="tiny", a_activation="silu", a_heads=heads)
+    assert any(isinstance(m, torch.nn.SiLU) for m in est.model.a_net.modules())
+    assert not any(isinstance(m, torch.nn.ReLU) for m in est.model.a_net.modules())
+    est.fit(FitContext(scene=pendulum, seed=0, progress=False))
+    assert est.loss_history[-1] < est.loss_history[0]
+    with pytest.raises(ValueError, match="activation must be one of"):
+        LatentEstimator(pendulum, preset="tiny", a_activation="gelu6")

@@ -27,8 +27,8 @@ PREPARED_FRAMES_BUDGET = 2 * 2**30
 FIGURE = "latent_predictions.png"
 FORMAT_VERSION = "1"
 # preset fields that fix the networks' shapes: a checkpoint loads only into a preset that agrees on them
-ARCH_FIELDS = ("pool", "conv", "seed_conv", "d_z", "d_b", "act_enc", "act_dec", "a_net", "a_heads", "state_hidden",
-               "offset", "cov", "action_code", "encoder", "blur")
+ARCH_FIELDS = ("pool", "conv", "seed_conv", "d_z", "d_b", "act_enc", "act_dec", "a_net", "a_activation", "a_heads",
+               "state_hidden", "offset", "cov", "action_code", "encoder", "blur")
 
 torch.set_flush_denormal(True)  # denormals slowed CPU training 3x (GUIDE section 4)
 

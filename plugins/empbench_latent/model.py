@@ -201,7 +201,9 @@ class LatentModel(nn.Module):
             raise ValueError(f"cov must be 'none', 'diag' or 'full'; got {p.cov!r}")
         if p.a_heads > 1 and p.cov != "none":
             raise ValueError("an ensemble of A-networks (a_heads > 1) learns no residual covariance; use cov='none'")
-        self.a_net = HeadsMLP(p.a_heads, [p.d_z, *p.a_net, n_out]) if p.a_heads > 1 else mlp([p.d_z, *p.a_net, n_out])
+        sizes = [p.d_z, *p.a_net, n_out]
+        self.a_net = (HeadsMLP(p.a_heads, sizes, act=p.a_activation) if p.a_heads > 1
+                      else mlp(sizes, act=p.a_activation))
         lo = torch.as_tensor(np.asarray(action_low, dtype=np.float32))
         hi = torch.as_tensor(np.asarray(action_high, dtype=np.float32))
         k = action_dim // len(lo)

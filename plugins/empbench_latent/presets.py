@@ -90,6 +90,9 @@ class Preset:
                                                     # (b = the action sequence scaled to [-1, 1]; d_b = k * nu)
     act_dec: tuple[int, ...] = (64, 64)
     a_net: tuple[int, ...] = (128, 128)             # z -> A(z) hidden widths
+    a_activation: str = "relu"                      # the A-network's hidden nonlinearity: "relu" (the seed; A(z)
+                                                    # piecewise linear in z), or a smooth one: "silu", "tanh",
+                                                    # "softplus"
     a_heads: int = 1                                # an ensemble of this many A-networks (own initialisations, the
                                                     # same batches; each trained on its own loss); the channel is
                                                     # their mean A(z) (and mean offset)
