@@ -394,15 +394,17 @@ class LatentModel(nn.Module):
         A, c, _ = self.head_transitions(self.sample_posterior(z_t))
         pred = self.predict(A, self._per_head(b), c)
         s2 = self.encoder.scale.pow(2) if isinstance(self.encoder, PCAEncoder) else torch.tensor(self.iso_target())
-        miss2 = (self._per_head(z_tk) - pred).pow(2).sum(1)
+        z_tk = self._per_head(z_tk)
         out = {
             "obs": perp_t.mean(),
             "act": (actions - self.decode_actions(b)).pow(2).sum(1).mean(),
-            "org": (self._per_head(perp_tk) + s2 * miss2).mean(),
+            "org": (self._per_head(perp_tk) + s2 * (z_tk - pred).pow(2).sum(1)).mean(),
             "reg_z": (1 - z_t.pow(2).sum(1) / p.d_z).abs().mean(),
             "reg_b": (1 - b.pow(2).sum(1) / p.d_b).abs().mean(),
         }
-        out["lat_sq"] = out["lat"] = miss2.mean()
+        # (computed apart from the same square in "org": one shared node would sum the two gradients in another
+        # order, and the committed runs' training would no longer repeat to the bit)
+        out["lat_sq"] = out["lat"] = (z_tk - pred).pow(2).sum(1).mean()
         return self._total(out, b)
 
     # --------------------------------------------------------------------------------------- channel
