@@ -27,6 +27,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from empbench.scene import Scene
+from empbench.spec import Box
 
 __all__ = ["Dataset", "StartSets", "Windows", "collect", "start_sets"]
 
@@ -129,8 +130,10 @@ class Windows:
 
 
 def collect(scene: Scene, n_trajectories: int, steps_per_trajectory: int, *, seed: int = 0, pixels: bool = True,
-            progress: bool = True, process_noise: float = 0.0, render_size: int | None = None) -> Dataset:
-    """Collect ``n_trajectories`` random-policy trajectories of ``steps_per_trajectory`` control steps each.
+            progress: bool = True, process_noise: float = 0.0, render_size: int | None = None,
+            reset: Box | None = None) -> Dataset:
+    """Collect ``n_trajectories`` random-policy trajectories of ``steps_per_trajectory`` control steps each, from
+    starts uniform in the scene's reset box (or in ``reset``, raw state units).
 
     Seeded: the same (scene, sizes, seed, process_noise) gives identical states, actions and frames.
     ``process_noise`` is a standard deviation in the normalised state space (raw noise = it * state_scale),
@@ -147,7 +150,9 @@ def collect(scene: Scene, n_trajectories: int, steps_per_trajectory: int, *, see
     spec = scene.spec
     d, nu = scene.state_dim, scene.nu
     states = np.empty((n, T + 1, d))
-    states[:, 0] = scene.sample_reset(rng, n)
+    if reset is not None and (reset.low.shape != (d,) or reset.high.shape != (d,) or np.any(reset.low > reset.high)):
+        raise ValueError(f"reset must be a box of {d} components with low <= high; got {reset}")
+    states[:, 0] = scene.sample_reset(rng, n, reset)
     actions = rng.uniform(spec.action_low, spec.action_high, size=(n, T, nu))
     noise = rng.standard_normal((n, T, d)) * (process_noise * spec.state_scale) if process_noise > 0 else None
 

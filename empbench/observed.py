@@ -64,8 +64,12 @@ class ObservedScene(Scene):
     def states_from_physics(self, physics: np.ndarray) -> np.ndarray:
         return self.observe(super().states_from_physics(physics))
 
-    def sample_reset(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
-        """The declared scene's reset draws (the same ones, from the same generator), observed."""
+    def sample_reset(self, rng: np.random.Generator, n: int = 1, box: Any = None) -> np.ndarray:
+        """The declared scene's reset draws (the same ones, from the same generator), observed. A box of its own
+        would be a box in the warped coordinates, which the declared scene cannot draw from: refused."""
+        if box is not None:
+            raise EmpbenchError(f"{self.name}: collection from a reset box of its own is not supported for a warped "
+                                "observation; leave the estimator's reset_low / reset_high unset")
         return self.observe(self.declared.sample_reset(rng, n))
 
     def grid(self, shape: tuple[int, ...] | None = None) -> Grid:

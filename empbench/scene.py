@@ -350,9 +350,10 @@ class Scene:
             ok[i] = not any(d.contact[j].dist < -1e-6 for j in range(d.ncon))
         return ok
 
-    def sample_reset(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
-        """n states from the declared random-reset box (rejecting penetrating states when the grid masks them)."""
-        box = self.spec.reset
+    def sample_reset(self, rng: np.random.Generator, n: int = 1, box: Any = None) -> np.ndarray:
+        """n states from the declared random-reset box, or from ``box`` (a :class:`~empbench.spec.Box`) (rejecting
+        penetrating states when the grid masks them)."""
+        box = self.spec.reset if box is None else box
         out = np.empty((0, self.state_dim))
         for _ in range(100):
             draw = rng.uniform(box.low, box.high, size=(max(n, 8) * 2, self.state_dim))

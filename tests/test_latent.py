@@ -470,3 +470,19 @@ def test_a_network_activation_is_the_presets(pendulum, heads):
     assert est.loss_history[-1] < est.loss_history[0]
     with pytest.raises(ValueError, match="activation must be one of"):
         LatentEstimator(pendulum, preset="tiny", a_activation="gelu6")
+
+
+def test_collection_starts_from_the_presets_reset_box(pendulum):
+    """``reset_low`` / ``reset_high`` widen (or narrow) where collection starts, here the velocity beyond the
+    grid's edge; a box of the wrong size is refused by name."""
+    from empbench.collect import collect
+
+    est = LatentEstimator(pendulum, preset="tiny", reset_low=(-3.1416, -10.0), reset_high=(3.1416, 10.0))
+    box = est._reset_box()
+    data = collect(pendulum, 400, 1, seed=0, pixels=False, progress=False, reset=box)
+    starts = data.states[:, 0]
+    assert np.all(np.abs(starts[:, 1]) <= 10.0) and np.mean(np.abs(starts[:, 1]) > 8.0) > 0.1
+    assert LatentEstimator(pendulum, preset="tiny")._reset_box() is None
+    from empbench.spec import Box
+    with pytest.raises(ValueError, match="reset must be a box of 2 components"):
+        collect(pendulum, 4, 1, pixels=False, progress=False, reset=Box(np.zeros(3), np.ones(3)))

@@ -16,6 +16,7 @@ from empbench.checkpoints import CheckpointMixin
 from empbench.envs import evaluate_raw
 from empbench.estimator import FitContext, NullRecorder, StateBatch
 from empbench.scene import Scene
+from empbench.spec import Box
 from empbench_latent.evaluation import FusedPCAMap, channel_capacity
 from empbench_latent.model import LatentModel, PCAEncoder, StateFeatures
 from empbench_latent.presets import DEFAULT_PRESETS, Preset, get_preset
@@ -125,7 +126,7 @@ class LatentEstimator(CheckpointMixin):
         t0 = time.perf_counter()
         data = collect(self.scene, p.n_trajectories, p.steps_per_trajectory, seed=self.seed,
                        pixels=self.observation == "pixels", progress=context.progress,
-                       process_noise=p.process_noise)
+                       process_noise=p.process_noise, reset=self._reset_box())
         context.count_transitions(data.transitions)
         collect_seconds = time.perf_counter() - t0
         n_hold = max(1, int(round(p.heldout_fraction * data.n_trajectories)))
@@ -225,6 +226,15 @@ class LatentEstimator(CheckpointMixin):
         except Exception as exc:  # a diagnostic must never sink a fit (e.g. no GL backend)
             self.report["figure_error"] = float("nan")
             context.extras.setdefault("latent_figure_error", repr(exc))
+
+    def _reset_box(self) -> Box | None:
+        """The box collection starts from: the scene's, with the corners the preset overrides (None: the scene's)."""
+        p, box = self.preset, self.scene.spec.reset
+        if p.reset_low is None and p.reset_high is None:
+            return None
+        low = box.low if p.reset_low is None else np.asarray(p.reset_low, dtype=np.float64)
+        high = box.high if p.reset_high is None else np.asarray(p.reset_high, dtype=np.float64)
+        return Box(low, high)
 
     @torch.no_grad()
     def _decay_a_network(self, wd: float) -> None:

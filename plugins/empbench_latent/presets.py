@@ -126,6 +126,8 @@ class Preset:
     n_trajectories: int = 400
     steps_per_trajectory: int = 25
     process_noise: float = 0.0                      # std in the normalised state space, added every step
+    reset_low: tuple[float, ...] | None = None      # collection starts: uniform in [reset_low, reset_high] (raw
+    reset_high: tuple[float, ...] | None = None     # state units) instead of the scene's reset box (None: the box's)
     heldout_fraction: float = 0.1
     # --- training
     batch_size: int = 32
