@@ -486,3 +486,40 @@ def test_collection_starts_from_the_presets_reset_box(pendulum):
     from empbench.spec import Box
     with pytest.raises(ValueError, match="reset must be a box of 2 components"):
         collect(pendulum, 4, 1, pixels=False, progress=False, reset=Box(np.zeros(3), np.ones(3)))
+
+
+def test_gram_roughness_is_rotation_invariant_decreases_when_trained_and_joins_the_code_loss(pendulum):
+    """``gram_smooth_weight``: the change of A^T A over one control step. Zero for channels that differ by a
+    rotation of the latent space; training the A-network on it lowers it; in a fit it is logged, and in the loss,
+    only once training runs on frozen codes."""
+    from empbench_latent.model import gram_roughness
+
+    g = torch.Generator().manual_seed(0)
+    A = torch.randn(6, 8, 3, generator=g, dtype=torch.float64)
+    Q = torch.linalg.qr(torch.randn(8, 8, generator=g, dtype=torch.float64))[0]
+    assert float(gram_roughness(A, Q @ A)) < 1e-20
+    assert float(gram_roughness(A, 2 * A)) > 1.0
+
+    est = LatentEstimator(pendulum, preset="tiny", encoder="pca", d_z=4, gram_smooth_weight=1.0)
+    z, z_next = torch.randn(64, 4, generator=g), torch.randn(64, 4, generator=g)
+    opt = torch.optim.Adam(est.model.a_net.parameters(), lr=1e-2)
+    first = None
+    for _ in range(50):
+        loss = gram_roughness(est.model.transition(z)[0], est.model.transition(z_next)[0])
+        first = float(loss) if first is None else first
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert float(loss) < 0.5 * first
+
+    rec = ListRecorder()
+    est.fit(FitContext(scene=pendulum, seed=0, progress=False, recorder=rec))
+    logged = [vals for _, _, vals in rec.scalars if "latent/smooth" in vals]
+    assert logged and all(np.isfinite(v["latent/smooth"]) for v in logged)
+    for vals in logged:
+        total = (100 * vals["latent/obs"] + 10 * vals["latent/act"] + vals["latent/lat"] + 100 * vals["latent/org"]
+                 + vals["latent/reg_b"] + vals["latent/reg_z"] + 1.0 * vals["latent/smooth"])
+        assert vals["latent/loss"] == pytest.approx(total, rel=1e-5)
+    plain = LatentEstimator(pendulum, preset="tiny", encoder="pca", d_z=4)
+    plain.fit(FitContext(scene=pendulum, seed=0, progress=False))
+    assert plain.loss_history != est.loss_history

@@ -151,8 +151,12 @@ class LatentEstimator(CheckpointMixin):
         freeze_at = 0 if p.encoder == "pca" and self.observation == "pixels" else self._freeze_step()
         on_codes = False
 
+        codes: np.ndarray | None = None  # (n, T+1, d_z + 1) once on codes: every frame's code, for the next step's
+
         def to_codes() -> Any:  # the encoder is fixed from here on: train on the codes of every frame, once
-            coded = dataclasses.replace(data, states=self._frame_codes(data), frames=None)
+            nonlocal codes
+            codes = self._frame_codes(data)
+            coded = dataclasses.replace(data, states=codes, frames=None)
             return coded.windows(k, slice(0, n_train))
 
         if freeze_at is not None and step >= freeze_at:
@@ -174,7 +178,14 @@ class LatentEstimator(CheckpointMixin):
                         group["lr"] = group["base_lr"] * 0.5 * (1.0 + math.cos(math.pi * step / p.steps))
                 if freeze_at is not None and not on_codes and step >= freeze_at:
                     train, on_codes = to_codes(), True
-                if on_codes:
+                if on_codes and p.gram_smooth_weight > 0 and codes is not None:
+                    # the same draws as Windows.sample, plus each window's code one control step later
+                    idx = rng.integers(0, len(train), size=p.code_batch_size or p.batch_size)
+                    b = train.gather(idx, device=self.device, pixels=False)
+                    traj, when = train.index(idx)
+                    nxt = torch.from_numpy(np.ascontiguousarray(codes[traj, when + 1])).to(self.device)
+                    terms = self.model.losses_from_codes(b["states_t"], b["actions"], b["states_tk"], next_codes=nxt)
+                elif on_codes:
                     b = train.sample(rng, p.code_batch_size or p.batch_size, device=self.device, pixels=False)
                     terms = self.model.losses_from_codes(b["states_t"], b["actions"], b["states_tk"])
                 else:

@@ -27,7 +27,7 @@ from empbench.nn import (
 from empbench_latent.presets import Preset
 
 __all__ = ["PCAEncoder", "PixelEncoder", "StateFeatures", "mlp", "pool_frames", "LatentModel", "PCAInitEncoder",
-           "PCAInitDecoder", "isometry_penalty"]
+           "PCAInitDecoder", "isometry_penalty", "gram_roughness"]
 
 
 class PCADecoder(nn.Module):
@@ -147,6 +147,15 @@ def isometry_penalty(base: torch.Tensor, moved: torch.Tensor, c: float) -> torch
     GUIDE section 4). A random direction per row estimates the deviation of J^T J from c I without forming J."""
     jv2 = ((moved - base) / ISO_STEP).flatten(1).pow(2).sum(1)
     return ((jv2 - c) / c).pow(2).mean()
+
+
+def gram_roughness(A: torch.Tensor, A_next: torch.Tensor) -> torch.Tensor:
+    """E ||A^T A - A'^T A'||_F^2 between the channels A (B, m, n) at z_t and A' at the code one control step
+    later: how fast the channel's invariants (its Gram matrix, so its singular values) change along the data.
+    Invariant to a rotation of the latent space, which A may legitimately undergo between neighbouring states (in
+    the PCA start's coordinates A's columns turn with the pendulum's angle), unlike a penalty on A itself."""
+    gram = lambda a: a.transpose(1, 2) @ a  # noqa: E731
+    return (gram(A) - gram(A_next)).pow(2).sum((1, 2)).mean()
 
 
 class LatentModel(nn.Module):
@@ -283,6 +292,8 @@ class LatentModel(nn.Module):
                        + p.alpha_org * out["org"] + p.alpha_reg * reg)
         if "iso" in out:
             out["loss"] = out["loss"] + p.iso_weight * out["iso"]
+        if "smooth" in out:
+            out["loss"] = out["loss"] + p.gram_smooth_weight * out["smooth"]
         with torch.no_grad():
             out["b2"] = b.pow(2).sum(1).mean()
         return out
@@ -378,8 +389,8 @@ class LatentModel(nn.Module):
         perp2 = (x.flatten(1) - self.encoder.mean).pow(2).sum(1) - (self.encoder.scale * z).pow(2).sum(1)
         return torch.cat([z, perp2.clamp_min(0).unsqueeze(1)], dim=1)
 
-    def losses_from_codes(self, codes_t: torch.Tensor, actions: torch.Tensor, codes_tk: torch.Tensor
-                          ) -> dict[str, torch.Tensor]:
+    def losses_from_codes(self, codes_t: torch.Tensor, actions: torch.Tensor, codes_tk: torch.Tensor, *,
+                          next_codes: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """:meth:`losses` for the fixed PCA embedding, from precomputed :meth:`codes`; the same values as
         :meth:`losses` on the frames (the exact decoder makes ||S - dec(z')||^2 = perp^2 + scale^2 ||z - z'||^2),
         at a fraction of the cost (no frame is touched during training). For a frozen *learned* encoder trained with
@@ -391,7 +402,8 @@ class LatentModel(nn.Module):
         z_t, perp_t = codes_t[:, :-1].float(), codes_t[:, -1].float()
         z_tk, perp_tk = codes_tk[:, :-1].float(), codes_tk[:, -1].float()
         b = self.encode_actions(actions)
-        A, c, _ = self.head_transitions(self.sample_posterior(z_t))
+        z_s = self.sample_posterior(z_t)
+        A, c, _ = self.head_transitions(z_s)
         pred = self.predict(A, self._per_head(b), c)
         s2 = self.encoder.scale.pow(2) if isinstance(self.encoder, PCAEncoder) else torch.tensor(self.iso_target())
         z_tk = self._per_head(z_tk)
@@ -405,6 +417,8 @@ class LatentModel(nn.Module):
         # (computed apart from the same square in "org": one shared node would sum the two gradients in another
         # order, and the committed runs' training would no longer repeat to the bit)
         out["lat_sq"] = out["lat"] = (z_tk - pred).pow(2).sum(1).mean()
+        if next_codes is not None and p.gram_smooth_weight > 0:
+            out["smooth"] = gram_roughness(A, self.head_transitions(next_codes[:, :-1].float())[0])
         return self._total(out, b)
 
     # --------------------------------------------------------------------------------------- channel
