@@ -6,7 +6,9 @@ in the same run, an older commit's code.
 Raw: one mujoco.Renderer, mj_setState + mj_forward + update_scene + render per frame (one frame per render call:
 the floor for any pixel pipeline). Env: EmpowermentEnv(obs="pixels").step(), i.e. physics substeps + the
 observation's frames. The pendulum's observation stacks two frames, so its env path renders twice per step: the
-script reports frames/s for both paths and the ratio per rendered frame. Grid: PixelRenderer.render over grid
+script reports frames/s for both paths and the ratio per rendered frame. Physics: the env step's mj_step alone,
+which with the raw rate bounds the env path (``physics_bound``: a step's physics and frames run one after the
+other), printed beside the env ratio. Grid: PixelRenderer.render over grid
 states in one batch (what evaluation renders), frames/s counting every stacked frame. Targets (issue 17): env
 >= 0.9x raw, grid >= 0.8x raw.
 
@@ -88,6 +90,30 @@ class Env:
         self.env.close()
 
 
+class Physics:
+    """The env step's physics alone: mj_step over the scene's substeps from random reset states (steps/s). With
+    the raw renderer's rate it bounds the env pixel path: a step costs at least its physics plus its frames."""
+
+    def __init__(self, scene) -> None:
+        self.scene = scene
+        self.data = mujoco.MjData(scene.model)
+        rng = np.random.default_rng(0)
+        self.states = scene.sample_reset(rng, 4096)
+        self.ctrl = rng.uniform(scene.spec.action_low, scene.spec.action_high, size=(4096, scene.nu))
+
+    def fps(self, n: int) -> float:
+        start = time.perf_counter()
+        for i in range(n):
+            if i % 64 == 0:  # a fresh start now and then, as episodes reset
+                self.scene.write_state(self.data, self.states[i % len(self.states)])
+            self.data.ctrl[:] = self.ctrl[i % len(self.ctrl)]
+            mujoco.mj_step(self.scene.model, self.data, nstep=self.scene.n_substeps)
+        return n / (time.perf_counter() - start)
+
+    def close(self) -> None:
+        pass
+
+
 class Grid:
     """PixelRenderer.render over grid states in one batch (evaluation's rendering)."""
 
@@ -113,7 +139,7 @@ def measure(frames: int, bursts: int) -> dict[str, dict[str, float]]:
     out = {}
     for name in SCENES:
         scene = load_scene(name)
-        paths = {"raw": Raw(scene), "env": Env(scene), "grid": Grid(scene)}
+        paths = {"raw": Raw(scene), "env": Env(scene), "grid": Grid(scene), "physics": Physics(scene)}
         burst = max(20, frames // bursts)
         rates: dict[str, list[float]] = {key: [] for key in paths}
         try:
@@ -121,11 +147,20 @@ def measure(frames: int, bursts: int) -> dict[str, dict[str, float]]:
                 rates["raw"].append(paths["raw"].fps(burst))
                 rates["env"].append(paths["env"].fps(burst // scene.spec.frames))
                 rates["grid"].append(paths["grid"].fps(burst // scene.spec.frames))
+                rates["physics"].append(paths["physics"].fps(burst // scene.spec.frames))
         finally:
             for path in paths.values():
                 path.close()
         out[name] = {key: float(np.median(v)) for key, v in rates.items()}
+        out[name]["frames_per_step"] = float(scene.spec.frames)
     return out
+
+
+def physics_bound(raw: float, physics: float, frames_per_step: float) -> float:
+    """The most the env pixel path can reach, as a fraction of the raw renderer's frames/s: a step renders
+    ``frames_per_step`` frames at the raw rate and runs its physics at ``physics`` steps/s, one after the other
+    (the next step's physics needs the policy's next action, so the two cannot overlap)."""
+    return (frames_per_step / (frames_per_step / raw + 1.0 / physics)) / raw
 
 
 def run_measurement(args: argparse.Namespace, env: dict[str, str]) -> dict:
@@ -172,8 +207,10 @@ def main() -> None:
                 print(f"[{r + 1}] {label} (code in {result['code']}; load {load:.1f} -> {os.getloadavg()[0]:.1f})")
                 for name, f in result["figures"].items():
                     raw, env_rate, grid = f["raw"], f["env"], f["grid"]
+                    bound = physics_bound(raw, f["physics"], f["frames_per_step"])
                     print(f"    {name:<14} raw renderer {raw:6.0f} frames/s | env pixel path {env_rate:6.0f} "
-                          f"({env_rate / raw:.2f}x) | grid rendering {grid:6.0f} ({grid / raw:.2f}x)")
+                          f"({env_rate / raw:.2f}x; physics alone {f['physics']:6.0f} steps/s bounds it at "
+                          f"{bound:.2f}x) | grid rendering {grid:6.0f} ({grid / raw:.2f}x)")
 
 
 if __name__ == "__main__":
