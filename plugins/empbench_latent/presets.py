@@ -49,6 +49,9 @@
   c = the PCA start's scale^2). 3,000 end-to-end steps of batch 256 (encoder and decoder at lr 1e-4, the rest 1e-3,
   cosine decay), then the encoder is frozen (``joint_steps``) and the A-network trains on its codes for the rest of
   the 20,000 steps (batch 512). Development runs and the committed rows: docs/latent.md.
+* ``learned-smooth``: ``learned`` plus the Gram-smoothness term on frozen codes (``gram_smooth_weight`` 0.25:
+  :func:`~empbench_latent.model.gram_roughness`, the change of A^T A over one control step along the data), which
+  at weight 1 pulled the pendulum's peak next to upright on two seeds but cost 0.1 of Spearman (docs/latent.md).
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
@@ -167,6 +170,11 @@ PRESETS: dict[str, Preset] = {
                       a_net=(512, 512), residual_hidden=(64,), reg_z=False, iso_weight=100.0, iso_scale=1.0,
                       n_trajectories=3200, batch_size=256, code_batch_size=512, lr=1e-3, encoder_lr=1e-4,
                       lr_schedule="cosine", steps=20_000, joint_steps=3_000, threads=1, space="latent"),
+    "learned-smooth": Preset(name="learned-smooth", encoder="pca-init", pool=4, blur=1.0, d_z=64,
+                             action_code="identity", d_b=5, a_net=(512, 512), residual_hidden=(64,), reg_z=False,
+                             iso_weight=100.0, iso_scale=1.0, gram_smooth_weight=0.25, n_trajectories=3200,
+                             batch_size=256, code_batch_size=512, lr=1e-3, encoder_lr=1e-4, lr_schedule="cosine",
+                             steps=20_000, joint_steps=3_000, threads=1, space="latent"),
     "tiny": Preset(
         name="tiny", pool=4, conv=(4, 8), d_z=4, d_b=3, act_enc=(16,), act_dec=(16,), a_net=(16,),
         state_hidden=(16,), n_trajectories=12, steps_per_trajectory=8, batch_size=16, lr=3e-3, steps=20,
