@@ -21,6 +21,7 @@ import numpy as np
 
 from empbench.errors import EmpbenchError
 from empbench.scene import Grid, Scene
+from empbench.spec import Box
 from empbench.warps import Warp, warp_named
 
 
@@ -64,7 +65,7 @@ class ObservedScene(Scene):
     def states_from_physics(self, physics: np.ndarray) -> np.ndarray:
         return self.observe(super().states_from_physics(physics))
 
-    def sample_reset(self, rng: np.random.Generator, n: int = 1, box: Any = None) -> np.ndarray:
+    def sample_reset(self, rng: np.random.Generator, n: int = 1, box: Box | None = None) -> np.ndarray:
         """The declared scene's reset draws (the same ones, from the same generator), observed. A box of its own
         would be a box in the warped coordinates, which the declared scene cannot draw from: refused."""
         if box is not None:

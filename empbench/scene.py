@@ -22,6 +22,7 @@ from empbench.errors import EmpbenchError
 from empbench.spec import (
     FIELDS,
     OPTIONAL_FIELDS,
+    Box,
     ChannelSpec,
     ChannelSpecError,
     raw_fields_from_model,
@@ -350,9 +351,9 @@ class Scene:
             ok[i] = not any(d.contact[j].dist < -1e-6 for j in range(d.ncon))
         return ok
 
-    def sample_reset(self, rng: np.random.Generator, n: int = 1, box: Any = None) -> np.ndarray:
-        """n states from the declared random-reset box, or from ``box`` (a :class:`~empbench.spec.Box`) (rejecting
-        penetrating states when the grid masks them)."""
+    def sample_reset(self, rng: np.random.Generator, n: int = 1, box: Box | None = None) -> np.ndarray:
+        """n states from the declared random-reset box, or from ``box`` (rejecting penetrating states when the grid
+        masks them)."""
         box = self.spec.reset if box is None else box
         out = np.empty((0, self.state_dim))
         for _ in range(100):

@@ -178,16 +178,14 @@ class LatentEstimator(CheckpointMixin):
                         group["lr"] = group["base_lr"] * 0.5 * (1.0 + math.cos(math.pi * step / p.steps))
                 if freeze_at is not None and not on_codes and step >= freeze_at:
                     train, on_codes = to_codes(), True
-                if on_codes and p.gram_smooth_weight > 0 and codes is not None:
-                    # the same draws as Windows.sample, plus each window's code one control step later
-                    idx = rng.integers(0, len(train), size=p.code_batch_size or p.batch_size)
+                if on_codes:
+                    idx = rng.integers(0, len(train), size=p.code_batch_size or p.batch_size)  # Windows.sample's draw
                     b = train.gather(idx, device=self.device, pixels=False)
-                    traj, when = train.index(idx)
-                    nxt = torch.from_numpy(np.ascontiguousarray(codes[traj, when + 1])).to(self.device)
+                    nxt = None  # the Gram-smoothness term's codes, one control step after each window's start
+                    if p.gram_smooth_weight > 0 and codes is not None:
+                        traj, when = train.index(idx)
+                        nxt = torch.from_numpy(np.ascontiguousarray(codes[traj, when + 1])).to(self.device)
                     terms = self.model.losses_from_codes(b["states_t"], b["actions"], b["states_tk"], next_codes=nxt)
-                elif on_codes:
-                    b = train.sample(rng, p.code_batch_size or p.batch_size, device=self.device, pixels=False)
-                    terms = self.model.losses_from_codes(b["states_t"], b["actions"], b["states_tk"])
                 else:
                     obs_t, actions, obs_tk = self._batch(train, rng)
                     terms = (self.model.losses_from_inputs if prepared else self.model.losses)(obs_t, actions, obs_tk)

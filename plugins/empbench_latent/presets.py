@@ -170,16 +170,12 @@ PRESETS: dict[str, Preset] = {
                       a_net=(512, 512), residual_hidden=(64,), reg_z=False, iso_weight=100.0, iso_scale=1.0,
                       n_trajectories=3200, batch_size=256, code_batch_size=512, lr=1e-3, encoder_lr=1e-4,
                       lr_schedule="cosine", steps=20_000, joint_steps=3_000, threads=1, space="latent"),
-    "learned-smooth": Preset(name="learned-smooth", encoder="pca-init", pool=4, blur=1.0, d_z=64,
-                             action_code="identity", d_b=5, a_net=(512, 512), residual_hidden=(64,), reg_z=False,
-                             iso_weight=100.0, iso_scale=1.0, gram_smooth_weight=0.25, n_trajectories=3200,
-                             batch_size=256, code_batch_size=512, lr=1e-3, encoder_lr=1e-4, lr_schedule="cosine",
-                             steps=20_000, joint_steps=3_000, threads=1, space="latent"),
     "tiny": Preset(
         name="tiny", pool=4, conv=(4, 8), d_z=4, d_b=3, act_enc=(16,), act_dec=(16,), a_net=(16,),
         state_hidden=(16,), n_trajectories=12, steps_per_trajectory=8, batch_size=16, lr=3e-3, steps=20,
         seconds=None, log_every=5, checkpoint_every=10, eval_chunk=512),
 }
+PRESETS["learned-smooth"] = dataclasses.replace(PRESETS["learned"], name="learned-smooth", gram_smooth_weight=0.25)
 # the default preset per observation: from pixels the fixed-embedding preset (the learned CNN's cpu preset ranks
 # pendulum states at about -0.08; see docs/latent.md), from the state the seed's form
 DEFAULT_PRESETS: dict[str, str] = {"pixels": "cpu-pca", "state": "cpu"}
