@@ -12,7 +12,10 @@ other), printed beside the env ratio. Grid: PixelRenderer.render over grid
 states in one batch (what evaluation renders), frames/s counting every stacked frame. Targets (issue 17): env
 >= 0.9x raw, grid >= 0.8x raw.
 
-Each tree is measured in a fresh process of its own (this tree as installed; the baseline exported with
+Each tree runs with the ``LP_NUM_THREADS`` its user would have: the caller's, or, where the caller set none,
+whatever that tree's ``import empbench`` chooses (this tree: 0, Mesa's rasteriser drawing in the calling thread;
+a commit before that: Mesa's default worker threads). The label says which. Each tree is measured in a fresh
+process of its own (this tree as installed; the baseline exported with
 ``git archive`` and put first on PYTHONPATH, as bench_main_job.py does), alternating, repeat by repeat. Within a
 process the three paths run in short alternating bursts (the shared machine's load comes and goes) and each
 figure is the median over the bursts; every path renders one frame before it is timed (the first draw in a GL
@@ -32,12 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
-import empbench  # noqa: F401  (selects the GL backend: mujoco must be imported after it)
-from empbench.envs import EmpowermentEnv, PixelRenderer
-from empbench.scenes import load_scene
+# the caller's own choice, read before importing empbench sets its default (each tree runs as its user would run it)
+USER_RASTERISER_THREADS = os.environ.get("LP_NUM_THREADS")
+
+import empbench  # noqa: E402,F401  (selects the GL backend: mujoco must be imported after it)
+from empbench.envs import EmpowermentEnv, PixelRenderer  # noqa: E402
+from empbench.scenes import load_scene  # noqa: E402
 
 # isort: split
-import mujoco
+import mujoco  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ("pendulum", "double_tunnel")
@@ -183,6 +189,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.measure:
         print(json.dumps({"code": str(Path(sys.modules[EmpowermentEnv.__module__].__file__ or "").parents[1]),
+                          "rasteriser_threads": os.environ.get("LP_NUM_THREADS"),
                           "figures": measure(args.frames, args.bursts)}))
         return
     from bench_main_job import export  # the same export of an old commit as the main-job benchmark
@@ -196,6 +203,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="empbench-bench-render-") as tmp:
         base = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
         base.pop("PYTHONPATH", None)
+        if USER_RASTERISER_THREADS is None:  # this tree sets LP_NUM_THREADS on import; an older one may not
+            base.pop("LP_NUM_THREADS", None)
         trees = {f"this tree {head}{' (+uncommitted)' if dirty else ''}": dict(base)}
         if args.baseline:
             (Path(tmp) / "old").mkdir()
@@ -204,7 +213,8 @@ def main() -> None:
             for label, env in trees.items():
                 load = os.getloadavg()[0]
                 result = run_measurement(args, env)
-                print(f"[{r + 1}] {label} (code in {result['code']}; load {load:.1f} -> {os.getloadavg()[0]:.1f})")
+                print(f"[{r + 1}] {label} (code in {result['code']}; LP_NUM_THREADS="
+                      f"{result.get('rasteriser_threads')}; load {load:.1f} -> {os.getloadavg()[0]:.1f})")
                 for name, f in result["figures"].items():
                     raw, env_rate, grid = f["raw"], f["env"], f["grid"]
                     bound = physics_bound(raw, f["physics"], f["frames_per_step"])

@@ -1,13 +1,15 @@
 """empbench: a benchmark and plugin framework for estimating empowerment in MuJoCo scenes.
 
-Importing empbench picks a headless OpenGL backend for MuJoCo (EGL, then OSMesa, unless ``MUJOCO_GL`` is set)
-and registers the gymnasium ids ``empbench/Pendulum-v0`` and ``empbench/DoubleTunnel-v0``.
+Importing empbench picks a headless OpenGL backend for MuJoCo (EGL, then OSMesa, unless ``MUJOCO_GL`` is set),
+lets Mesa's software rasteriser draw in the calling thread (``LP_NUM_THREADS=0`` unless set) and registers the
+gymnasium ids ``empbench/Pendulum-v0`` and ``empbench/DoubleTunnel-v0``.
 All empowerment values are in nats.
 """
 
-from empbench.rendering import choose_gl_backend
+from empbench.rendering import choose_gl_backend, draw_in_calling_thread
 
 GL_BACKEND = choose_gl_backend()  # must run before the first `import mujoco`
+draw_in_calling_thread()  # before the first GL context: small frames draw ~3x faster without llvmpipe's threads
 
 from empbench.envs import register_gymnasium_envs  # noqa: E402
 from empbench.hookspecs import hookimpl  # noqa: E402

@@ -136,6 +136,8 @@ class EmpowermentEnv(gymnasium.Env):
         else:
             self.observation_space = spaces.Box(-np.inf, np.inf, (scene.state_dim,), dtype=np.float32)
         self._data = mujoco.MjData(scene.model)
+        self._nu = scene.nu
+        self._bad_qacc = self._data.warning[BAD_QACC]  # a live view of the counter (read twice a step)
         self._steps = 0
         self.unstable_steps = 0  # steps MuJoCo found unstable (each ends its episode, flagged in info)
         self._render_view: PixelRenderer | None = None
@@ -173,17 +175,17 @@ class EmpowermentEnv(gymnasium.Env):
         return self._observation(state), {"state": state}
 
     def step(self, action: np.ndarray):
-        action = np.asarray(action, dtype=np.float64).reshape(self.scene.nu)
+        action = np.asarray(action, dtype=np.float64).reshape(self._nu)
         if not np.isfinite(action).all():
             raise ValueError(f"action must be finite, got {action}")
         self._data.ctrl[:] = self.scene.clip_actions(action)
-        warnings_before = int(self._data.warning[BAD_QACC].number)
+        warnings_before = self._bad_qacc.number
         mujoco.mj_step(self.scene.model, self._data, nstep=self.scene.n_substeps)
         self._steps += 1
         state = self.get_state()
         info: dict[str, Any] = {"state": state}
         # MuJoCo answers an unstable step by warning and silently resetting the state: that step is not data
-        unstable = int(self._data.warning[BAD_QACC].number) > warnings_before or not np.isfinite(state).all()
+        unstable = self._bad_qacc.number > warnings_before or not np.isfinite(state).all()
         if unstable:
             self.unstable_steps += 1
             info["simulation_unstable"] = True

@@ -1,12 +1,15 @@
 """Headless OpenGL for MuJoCo: pick a backend before mujoco is imported, and render frames that are never blank.
 
 MuJoCo reads ``MUJOCO_GL`` once, when ``mujoco`` is first imported, so :func:`choose_gl_backend` runs from
-``empbench/__init__.py`` before anything imports mujoco. An explicit ``MUJOCO_GL`` always wins.
+``empbench/__init__.py`` before anything imports mujoco. An explicit ``MUJOCO_GL`` always wins. The same import
+asks Mesa's software rasteriser to draw in the calling thread (:func:`draw_in_calling_thread`), unless told
+otherwise.
 """
 
 from __future__ import annotations
 
 import ctypes
+import itertools
 import os
 import sys
 from collections.abc import Callable
@@ -60,6 +63,20 @@ def choose_gl_backend() -> str | None:
                 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
             return backend
     return None
+
+
+# Mesa's software rasteriser (llvmpipe, what EGL and OSMesa run without a GPU) spreads every frame over worker
+# threads. A 64 x 64 frame is a handful of tiles, and handing them to the workers and waiting for them costs more
+# than drawing them: drawing in the calling thread made a frame about 3x faster on the 2-core development machine
+# (docs/performance.md), with the same pixels to the bit (tests/test_envs.py). A GPU driver ignores the variable.
+RASTERISER_THREADS_VARIABLE = "LP_NUM_THREADS"
+
+
+def draw_in_calling_thread() -> str:
+    """Set ``LP_NUM_THREADS=0`` (llvmpipe draws in the thread that asks) unless already set; returns the value in
+    force. Mesa reads it when the first GL context starts, so this runs on ``import empbench``, like
+    :func:`choose_gl_backend`; an explicit value (e.g. ``LP_NUM_THREADS=4`` for large frames) always wins."""
+    return os.environ.setdefault(RASTERISER_THREADS_VARIABLE, "0")
 
 
 def missing_packages_message() -> str:
@@ -220,7 +237,7 @@ class FrameRenderer:
             raise ValueError(f"out has shape {out.shape}, expected {lead + (self.size, self.size, 3)}")
         context = self._live_context()
         full = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        for index in np.ndindex(*lead):
+        for index in itertools.product(*map(range, lead)):  # np.ndindex's order, without its setup cost
             mujoco.mj_setState(self._model, data, physics_states[index], full)
             mujoco.mj_forward(self._model, data)
             self._draw_and_read(data, out[index], context)

@@ -244,7 +244,8 @@ class Scene:
     def physics_states(self, raw: np.ndarray) -> np.ndarray:
         """Raw states (n, d) -> full-physics MuJoCo state vectors (n, nstate) for :func:`mujoco.rollout`."""
         raw = np.atleast_2d(np.asarray(raw, dtype=np.float64))
-        out = np.repeat(self._template[None], raw.shape[0], axis=0)
+        out = np.empty((raw.shape[0], self._nstate))
+        out[:] = self._template
         out[:, self._state_index] = raw
         return out
 
@@ -263,7 +264,8 @@ class Scene:
         return self.states_from_physics(full)
 
     def clip_actions(self, actions: np.ndarray) -> np.ndarray:
-        return np.clip(actions, self.spec.action_low, self.spec.action_high)
+        # np.clip's values, without its Python wrapper (the env calls this every step)
+        return np.minimum(np.maximum(actions, self.spec.action_low), self.spec.action_high)
 
     # ------------------------------------------------------------------------------------------- rollouts
     @cached_property

@@ -134,3 +134,37 @@ def test_both_headless_backends_render_real_frames(backend):
         env["PYOPENGL_PLATFORM"] = "osmesa"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert f"GL {backend} OK" in out.stdout, out.stdout + out.stderr
+
+
+_FRAMES_CODE = ("import os, sys, hashlib, numpy as np, empbench\nfrom empbench.envs import PixelRenderer\n"
+                "from empbench.scenes import load_scene\nh = hashlib.sha256()\n"
+                "for name in ('pendulum', 'double_tunnel'):\n"
+                "    scene = load_scene(name)\n"
+                "    states = np.concatenate([scene.grid().points[::7],\n"
+                "                             scene.sample_reset(np.random.default_rng(3), 40)])\n"
+                "    with PixelRenderer(scene) as r:\n        h.update(r.render(states).tobytes())\n"
+                "print('THREADS', os.environ.get('LP_NUM_THREADS'), 'FRAMES', h.hexdigest())\n")
+
+
+def _frames_digest(threads: str | None) -> tuple[str, str]:
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "LP_NUM_THREADS"}
+    if threads is not None:
+        env["LP_NUM_THREADS"] = threads
+    out = subprocess.run([sys.executable, "-c", _FRAMES_CODE], capture_output=True, text=True, env=env, timeout=300)
+    words = out.stdout.split()
+    assert "FRAMES" in words, out.stdout + out.stderr
+    return words[words.index("THREADS") + 1], words[words.index("FRAMES") + 1]
+
+
+def test_the_rasteriser_draws_in_the_calling_thread_with_the_same_frames():
+    """Importing empbench sets LP_NUM_THREADS=0 (llvmpipe without worker threads, ~3x faster at 64 x 64) unless the
+    user set it, and the frames are those of the threaded rasteriser to the bit, on both scenes."""
+    default_threads, default_frames = _frames_digest(None)
+    threaded, threaded_frames = _frames_digest("2")
+    assert default_threads == "0"
+    assert threaded == "2"  # an explicit value wins
+    assert default_frames == threaded_frames
