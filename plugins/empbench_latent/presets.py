@@ -52,6 +52,10 @@
 * ``learned-smooth``: ``learned`` plus the Gram-smoothness term on frozen codes (``gram_smooth_weight`` 0.25:
   :func:`~empbench_latent.model.gram_roughness`, the change of A^T A over one control step along the data), which
   at weight 1 pulled the pendulum's peak next to upright on two seeds but cost 0.1 of Spearman (docs/latent.md).
+* ``learned-smooth-6400``: ``learned-smooth`` on twice the data (6,400 trajectories, the step budget unchanged). The
+  two directions that helped apart, combined: twice the data gave ``learned`` its best Spearman (0.870 +- 0.013)
+  but left two seeds' peaks far from upright; the Gram term brought the peaks near upright at some cost in
+  Spearman. Its rows: docs/latent.md.
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
@@ -176,6 +180,8 @@ PRESETS: dict[str, Preset] = {
         seconds=None, log_every=5, checkpoint_every=10, eval_chunk=512),
 }
 PRESETS["learned-smooth"] = dataclasses.replace(PRESETS["learned"], name="learned-smooth", gram_smooth_weight=0.25)
+PRESETS["learned-smooth-6400"] = dataclasses.replace(PRESETS["learned-smooth"], name="learned-smooth-6400",
+                                                     n_trajectories=6400)
 # the default preset per observation: from pixels the fixed-embedding preset (the learned CNN's cpu preset ranks
 # pendulum states at about -0.08; see docs/latent.md), from the state the seed's form
 DEFAULT_PRESETS: dict[str, str] = {"pixels": "cpu-pca", "state": "cpu"}
