@@ -85,7 +85,7 @@ class Box:
 
     def contains(self, states: np.ndarray) -> np.ndarray:
         """Boolean (...,) mask of the states (..., d) inside the box (bounds included)."""
-        return ((states >= self.low) & (states <= self.high)).all(axis=-1)
+        return np.all((states >= self.low) & (states <= self.high), axis=-1)
 
 
 @dataclasses.dataclass(frozen=True)
