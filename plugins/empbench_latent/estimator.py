@@ -165,6 +165,9 @@ class LatentEstimator(CheckpointMixin):
         if not on_codes and self._prepares_frames(data):
             train = dataclasses.replace(data, frames=self._prepared_frames(data)).windows(k, slice(0, n_train))
             prepared = True
+            # the memory layout prep() hands the encoder (channels-last for pooled frames): a convolution may pick
+            # another algorithm, and round otherwise, for another layout of the same floats (it did on AMD EPYC)
+            layout = self._prep_layout(data)
         recorder = context.recorder or NullRecorder()
         self.model.train()
         start = time.perf_counter() - train_seconds
@@ -188,6 +191,8 @@ class LatentEstimator(CheckpointMixin):
                     terms = self.model.losses_from_codes(b["states_t"], b["actions"], b["states_tk"], next_codes=nxt)
                 else:
                     obs_t, actions, obs_tk = self._batch(train, rng)
+                    if prepared:
+                        obs_t, obs_tk = (x.contiguous(memory_format=layout) for x in (obs_t, obs_tk))
                     terms = (self.model.losses_from_inputs if prepared else self.model.losses)(obs_t, actions, obs_tk)
                 self.optimizer.zero_grad(set_to_none=True)
                 terms["loss"].backward()
@@ -297,6 +302,14 @@ class LatentEstimator(CheckpointMixin):
         for s in range(0, len(frames), chunk):
             out[s:s + chunk] = self.model.prep(torch.from_numpy(frames[s:s + chunk]).to(self.device)).cpu().numpy()
         return out.reshape(*data.frames.shape[:2], *out.shape[1:])
+
+    @torch.no_grad()
+    def _prep_layout(self, data: Any) -> torch.memory_format:
+        """The memory format of :meth:`LatentModel.prep`'s output for a batch of these frames."""
+        x = self.model.prep(torch.from_numpy(data.frames[0, :2]).to(self.device))
+        if x.is_contiguous():
+            return torch.contiguous_format
+        return torch.channels_last if x.is_contiguous(memory_format=torch.channels_last) else torch.contiguous_format
 
     @torch.no_grad()
     def _frame_codes(self, data: Any, chunk: int = 2048) -> np.ndarray:
