@@ -31,7 +31,10 @@ def test_pendulum_reference_peaks_upright_and_is_lowest_hanging(data_dir):
     upright = value[np.argmin(np.abs(theta)), np.argmin(np.abs(vel))]
     hanging = value[np.argmin(np.abs(theta - np.pi)), np.argmin(np.abs(vel))]
     rest = value[:, np.argmin(np.abs(vel))]
-    assert upright == rest.max() and hanging == rest.min()
+    # theta = -pi and +pi are the same hanging state: their values may differ in the last bit (they did on an AMD
+    # EPYC), so "lowest" is up to rounding
+    assert upright == rest.max() and hanging <= rest.min() + 1e-12
+    assert abs(rest[0] - rest[-1]) <= 1e-12
     assert upright > hanging + 0.2
     assert np.all(land.lower <= land.value + 1e-12) and np.all(land.value <= land.upper + 1e-12)
 
