@@ -115,12 +115,15 @@ def estimators() -> None:
 @click.option("--power", type=float, default=None, help="Override the env's action power P.")
 @click.option("--timeout", type=float, default=None, help="Fail the run (with error.json) if fitting and "
               "evaluating take longer than this many seconds.")
+@click.option("--threads", type=int, default=None, help="CPU threads the fit may use (default: the estimator's "
+              "preset; the latent presets use 1, so that two runs share 2 cores). A speed setting: the latent "
+              "presets on a fixed embedding or a PCA-started encoder give the same result for any value.")
 @click.option("--metric", "shown", multiple=True, help="Print only this metric (repeatable; metrics.json always "
               "holds every metric). See `empbench metrics`.")
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, device: str,
         leaderboard: Path | None, horizon: int | None, noise_std: float | None, power: float | None,
-        timeout: float | None, shown: tuple[str, ...], no_progress: bool) -> None:
+        timeout: float | None, threads: int | None, shown: tuple[str, ...], no_progress: bool) -> None:
     """Fit ESTIMATOR on ENV, evaluate it on the env's grid and score it against the reference.
 
     Writes OUT/<run-id>/ with metrics.json, landscape.npz, landscape.png and run.rrd.
@@ -133,7 +136,8 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
         get_plugins().metric(name)
     result = do_run(RunConfig(estimator=estimator, env=env, seed=seed, preset=preset, out=out, device=device,
                               progress=not no_progress, leaderboard=leaderboard, command=_command_line(),
-                              horizon=horizon, noise_std=noise_std, power=power, timeout=timeout))
+                              horizon=horizon, noise_std=noise_std, power=power, timeout=timeout,
+                              threads=threads))
     flat = flat_metrics(result.metrics)
     click.echo(f"run folder: {result.run_dir}")
     keys = [k for k in flat if k in shown or k.startswith(tuple(f"{m}_" for m in shown))] if shown else [

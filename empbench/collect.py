@@ -131,19 +131,23 @@ class Windows:
 
 def collect(scene: Scene, n_trajectories: int, steps_per_trajectory: int, *, seed: int = 0, pixels: bool = True,
             progress: bool = True, process_noise: float = 0.0, render_size: int | None = None,
-            reset: Box | None = None) -> Dataset:
+            reset: Box | None = None, render_workers: int = 1) -> Dataset:
     """Collect ``n_trajectories`` random-policy trajectories of ``steps_per_trajectory`` control steps each, from
     starts uniform in the scene's reset box (or in ``reset``, raw state units).
 
     Seeded: the same (scene, sizes, seed, process_noise) gives identical states, actions and frames.
     ``process_noise`` is a standard deviation in the normalised state space (raw noise = it * state_scale),
-    added after every control step. Renderers are closed before returning.
+    added after every control step. With ``pixels``, ``render_workers`` threads render contiguous shares of the
+    trajectories, each with its own renderer (MuJoCo draws without the GIL, and each frame depends only on its
+    state, so the frames are the same for any number of workers). Renderers are closed before returning.
     """
     from tqdm.auto import tqdm
 
     n, T = int(n_trajectories), int(steps_per_trajectory)
     if n < 1 or T < 1:
         raise ValueError(f"need at least one trajectory of at least one step; got {n} x {T}")
+    if isinstance(render_workers, bool) or not isinstance(render_workers, int) or render_workers < 1:
+        raise ValueError(f"render_workers must be a whole number of threads >= 1; got {render_workers!r}")
     if process_noise < 0 or not np.isfinite(process_noise):
         raise ValueError(f"process_noise must be a finite standard deviation >= 0; got {process_noise}")
     rng = np.random.default_rng(seed)
@@ -173,17 +177,47 @@ def collect(scene: Scene, n_trajectories: int, steps_per_trajectory: int, *, see
         if not alive.all():  # an unstable rollout is never data: drop those trajectories, and say so
             states, actions = states[alive], actions[alive]
         if pixels:
-            from empbench.envs import IMAGE_SIZE, PixelRenderer
-
-            with PixelRenderer(scene, size=render_size or IMAGE_SIZE) as renderer:
-                frames = np.empty((len(states), T + 1) + renderer.shape, dtype=np.uint8)
-                bar.reset(total=len(states))
-                bar.set_description(f"render {scene.name}")
-                for i in range(len(states)):
-                    frames[i] = renderer.render(states[i])
-                    bar.update(1)
+            bar.reset(total=len(states))
+            bar.set_description(f"render {scene.name}")
+            frames = _render_trajectories(scene, states, render_size, render_workers, bar.update)
     return Dataset(scene_name=scene.name, states=states, actions=actions, frames=frames, seed=int(seed),
                    process_noise=float(process_noise), dropped_unstable=int(n - len(states)))
+
+
+def _render_trajectories(scene: Scene, states: np.ndarray, size: int | None, workers: int,
+                         done: Any) -> np.ndarray:
+    """(n, T+1, d) raw states -> (n, T+1, H, W, C) uint8 frames, trajectory by trajectory, on ``workers`` threads
+    that each render a contiguous share with a renderer of their own; ``done(1)`` after each trajectory."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from empbench.envs import IMAGE_SIZE, PixelRenderer
+
+    size = size or IMAGE_SIZE
+    shares = [share for share in np.array_split(np.arange(len(states)), min(workers, len(states))) if len(share)]
+    frames: np.ndarray | None = None
+
+    def render_share(share: np.ndarray, renderer: PixelRenderer) -> None:
+        assert frames is not None
+        for i in share:
+            frames[i] = renderer.render(states[i])
+            done(1)
+
+    with PixelRenderer(scene, size=size) as first:  # made here, so a missing GL backend fails before any thread
+        frames = np.empty((len(states), states.shape[1]) + first.shape, dtype=np.uint8)
+        if len(shares) == 1:
+            render_share(shares[0], first)
+            return frames
+
+        def own_renderer(share: np.ndarray) -> None:
+            with PixelRenderer(scene, size=size) as renderer:
+                render_share(share, renderer)
+
+        with ThreadPoolExecutor(max_workers=len(shares) - 1) as pool:
+            pending = [pool.submit(own_renderer, share) for share in shares[1:]]
+            render_share(shares[0], first)
+            for job in pending:
+                job.result()  # a worker's error surfaces here
+    return frames
 
 
 @dataclasses.dataclass

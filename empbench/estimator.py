@@ -107,6 +107,10 @@ class FitContext:
     work_dir: Path | None = None
     recorder: Recorder = dataclasses.field(default_factory=NullRecorder)
     progress: bool = True
+    # CPU threads the fit may use (``empbench run --threads``); None leaves it to the estimator (its preset). A
+    # speed setting, never a knob on the estimate: a seed fixes the result at a given thread count, and where an
+    # estimator's result also does not depend on the count, its docs say so
+    threads: int | None = None
     transitions: int = 0
     extras: dict[str, Any] = dataclasses.field(default_factory=dict)
 

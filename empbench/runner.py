@@ -51,6 +51,7 @@ class RunConfig:
     noise_std: float | None = None
     power: float | None = None
     timeout: float | None = None  # seconds for fit + evaluation; past it the run fails with error.json
+    threads: int | None = None  # CPU threads the fit may use (FitContext.threads; None: the estimator's own choice)
 
     def validate(self) -> None:
         """Reject out-of-range values before anything is written, naming the flag and the fix."""
@@ -64,6 +65,10 @@ class RunConfig:
             if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise EmpbenchError(f"{flag} must be a finite number > 0, got {value!r} (the channel needs "
                                     "positive noise and power for its capacity to be finite and non-trivial)")
+        if self.threads is not None and (isinstance(self.threads, bool) or not isinstance(self.threads, int)
+                                         or self.threads < 1):
+            raise EmpbenchError(f"--threads must be a whole number of CPU threads >= 1, got {self.threads!r} (leave "
+                                "it out to use the estimator's own setting)")
         if self.timeout is not None and not (math.isfinite(self.timeout) and self.timeout > 0):
             raise EmpbenchError(f"--timeout must be a number of seconds > 0, got {self.timeout!r}")
         if self.leaderboard is not None and self.channel_overrides:
@@ -188,7 +193,7 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
     estimator = info.build(seen, preset=preset, seed=config.seed, device=config.device)
     work_dir = staging / "work"
     context = FitContext(scene=seen, seed=config.seed, device=config.device, work_dir=work_dir,
-                         recorder=recording, progress=config.progress)
+                         recorder=recording, progress=config.progress, threads=config.threads)
     work_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     staged.stage = "fit"
@@ -251,7 +256,7 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
         "landscape": landscape_block(estimate, grid.axes, grid.labels),  # the leaderboard's gallery thumbnail
         "channel": scene.spec.as_dict(),
         "channel_overrides": config.channel_overrides,
-        "provenance": runs.provenance(config.command or sys.argv),
+        "provenance": runs.provenance(config.command or sys.argv, threads=config.threads),
     }
     metrics["cost"]["wall_seconds"] = time.perf_counter() - started
 

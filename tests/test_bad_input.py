@@ -62,6 +62,7 @@ def _value_cases(tmp_path: Path) -> dict[str, tuple[list[str], str]]:
         "NaN power": (["analytic", env, "--power", "nan"], "--power"),
         "zero timeout": (["analytic", env, "--timeout", "0"], "--timeout"),
         "unknown device": (["analytic", env, "--device", "tpu"], "--device"),
+        "zero threads": (["analytic", env, "--threads", "0"], "--threads"),
         "override with leaderboard": (["analytic", env, "--horizon", "2", "--leaderboard", str(tmp_path / "lb")],
                                       "leaderboard rows"),
         "results folder not writable": (["analytic", env, "--out", str(blocker / "runs")], "not writable"),
@@ -79,7 +80,8 @@ SCENE_CASES = ("not XML", "empty file", "unknown attribute", "missing actuator",
                "inconsistent channel block", "include loop", "binary file", "missing file")
 VALUE_CASES = ("unknown estimator", "unknown env", "unknown preset", "unknown metric", "negative seed", "horizon 0",
                "zero noise", "negative noise", "non-finite power", "NaN power", "zero timeout", "unknown device",
-               "override with leaderboard", "results folder not writable", "leaderboard folder not writable")
+               "zero threads", "override with leaderboard", "results folder not writable",
+               "leaderboard folder not writable")
 
 
 @pytest.mark.parametrize("case", SCENE_CASES)

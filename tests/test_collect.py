@@ -34,6 +34,19 @@ def test_seeded_collection_is_reproducible(pendulum, data):
     assert other.frames is None
 
 
+def test_frames_are_the_same_on_several_render_workers(pendulum, data):
+    for workers in (2, 4, 9):  # 9 workers for 6 trajectories: one each, no empty share
+        again = collect(pendulum, 6, 10, seed=3, progress=False, render_workers=workers)
+        assert np.array_equal(again.frames, data.frames), workers
+        assert np.array_equal(again.states, data.states)
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, True])
+def test_render_workers_must_be_a_whole_positive_number(pendulum, workers):
+    with pytest.raises(ValueError, match="render_workers"):
+        collect(pendulum, 2, 2, seed=0, progress=False, render_workers=workers)
+
+
 def test_windows_are_views_not_copies(data):
     w = data.windows(5)
     assert w.shape == (6, 6) and len(w) == 36

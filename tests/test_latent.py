@@ -169,6 +169,40 @@ def test_threads_only_when_the_preset_asks(pendulum):
         torch.set_num_threads(before)
 
 
+def test_fit_context_threads_override_the_preset(pendulum):
+    before = torch.get_num_threads()
+    try:
+        est = LatentEstimator(pendulum, preset="tiny", seed=0, steps=2, threads=1)
+        est.fit(FitContext(scene=pendulum, seed=0, progress=False, threads=2))
+        assert torch.get_num_threads() == 2 and est.report["fit_threads"] == 2
+    finally:
+        torch.set_num_threads(before)
+
+
+@pytest.mark.parametrize("preset", ["learned-smooth", "cpu-pca"])
+def test_fit_is_the_same_on_one_and_two_threads(pendulum, preset):
+    # `empbench run --threads 2` is a speed setting: on the fixed-embedding and learned presets (PCA-started
+    # encoder, MLP A-network on codes, the Gram term) the whole fit, collection rendered on two threads included,
+    # must repeat to the bit. At the presets' own layer widths and batch sizes, where the BLAS splits the work
+    # across threads. (The CNN presets' convolutions do not: `cpu` differed from its 9th step on.)
+    before = torch.get_num_threads()
+    runs = []
+    try:
+        for threads in (1, 2):
+            est = LatentEstimator(pendulum, preset=preset, seed=1, n_trajectories=24, steps=24,
+                                  **({"joint_steps": 12} if preset != "cpu-pca" else {}), checkpoint_every=10**6)
+            est.fit(FitContext(scene=pendulum, seed=1, progress=False, threads=threads))
+            assert est.report["fit_threads"] == threads
+            runs.append(est)
+    finally:
+        torch.set_num_threads(before)
+    one, two = runs
+    assert len(one.loss_history) == 24 and one.loss_history == two.loss_history
+    with PixelRenderer(pendulum) as r:
+        batch = pixel_batch(pendulum, r.render(pendulum.grid((5, 5)).points))
+    assert np.array_equal(one.evaluate(batch), two.evaluate(batch))
+
+
 def test_state_variant(pendulum):
     est = get_plugins().estimator("latent-state").build(pendulum, preset="tiny", seed=0)
     est.fit(FitContext(scene=pendulum, seed=0, progress=False))

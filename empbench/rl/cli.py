@@ -47,7 +47,8 @@ def _beta(value: str | None) -> float | None:
                    "tunnel).")
 @click.option("--gamma", type=float, default=None, help="PPO discount (default: the task's).")
 @click.option("--n-envs", type=int, default=None, help="Parallel envs (default: the task's).")
-@click.option("--threads", type=int, default=1, show_default=True, help="torch threads.")
+@click.option("--threads", type=int, default=1, show_default=True,
+              help="CPU threads: torch's for PPO, and the estimator's fit (as `empbench run --threads`).")
 @click.option("--estimator-from", type=click.Path(path_type=Path), default=None,
               help="Reuse the estimator fitted by this finished `empbench run` folder (same estimator, env, preset "
                    "and seed): it resumes from that run's checkpoint instead of training again.")

@@ -192,7 +192,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     estimator = info.build(scene, preset=preset, seed=config.seed)
     work_dir = staging / "work"
     context = FitContext(scene=scene, seed=config.seed, work_dir=work_dir, recorder=recording,
-                         progress=config.progress)
+                         progress=config.progress, threads=config.threads)
     if config.estimator_from is not None:  # the estimator resumes from that run's finished checkpoint
         shutil.copytree(fitted_run_work(config), work_dir, dirs_exist_ok=True)
     work_dir.mkdir(parents=True, exist_ok=True)

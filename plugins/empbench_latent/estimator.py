@@ -119,14 +119,15 @@ class LatentEstimator(CheckpointMixin):
         from empbench.collect import collect
 
         p = self.preset
-        if p.threads is not None:  # only when the preset asks: never change global thread counts otherwise
-            torch.set_num_threads(int(p.threads))
+        threads = p.threads if context.threads is None else int(context.threads)
+        if threads is not None:  # only when asked: never change global thread counts otherwise
+            torch.set_num_threads(threads)
         torch.manual_seed(self.seed)
         rng = np.random.default_rng(self.seed)
         t0 = time.perf_counter()
         data = collect(self.scene, p.n_trajectories, p.steps_per_trajectory, seed=self.seed,
                        pixels=self.observation == "pixels", progress=context.progress,
-                       process_noise=p.process_noise, reset=self._reset_box())
+                       process_noise=p.process_noise, reset=self._reset_box(), render_workers=threads or 1)
         context.count_transitions(data.transitions)
         collect_seconds = time.perf_counter() - t0
         n_hold = max(1, int(round(p.heldout_fraction * data.n_trajectories)))
@@ -226,6 +227,7 @@ class LatentEstimator(CheckpointMixin):
             "train_steps": float(step),
             "train_seconds": float(train_seconds),
             "collect_seconds": float(collect_seconds),
+            "fit_threads": float(torch.get_num_threads()),
             "transitions": float(data.transitions),
             "dropped_unstable_trajectories": float(data.dropped_unstable),
             "n_parameters": float(self.n_parameters),

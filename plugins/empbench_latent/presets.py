@@ -65,6 +65,11 @@ Every preset stops on a fixed number of ``steps`` (deterministic under a seed on
 ``threads``: when set, :meth:`LatentEstimator.fit` calls ``torch.set_num_threads(threads)`` (process-wide, and
 left so for the evaluation that follows); ``None`` leaves torch's setting alone. The cpu presets use 1: on the
 2-core development machine, with another process on the other core, 2 torch threads made a step ~30x slower.
+``empbench run --threads N`` (``FitContext.threads``) overrides it for one fit, and collection then renders its frames
+on N threads as well. On ``cpu-pca`` and the ``learned*`` presets the result is the same to the bit for any N (a test;
+the whole ``learned-smooth-6400`` seed-0 fit gave the same landscape on 1 and 2 threads), so ``--threads 2`` on a
+quiet machine is only faster (docs/performance.md). The CNN presets' convolutions round differently with another
+thread count (``cpu`` differed from its 9th step on), so their results hold for one thread count.
 
 Any preset field can be overridden for experiments: ``LatentEstimator(scene, preset="cpu", space="output")``.
 ``space="output"`` water-fills the channel seen through the decoder, J_dec(z0) A(z) (a pixel-space channel for
