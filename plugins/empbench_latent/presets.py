@@ -56,7 +56,8 @@
   two directions that helped apart, combined: twice the data gave ``learned`` its best Spearman (0.870 +- 0.013)
   but left two seeds' peaks far from upright; the Gram term brought the peaks near upright at some cost in
   Spearman. Committed rows (seeds 0-2 at 47514f4): pendulum 0.853 +- 0.007 (0.847, 0.861, 0.852), argmax error 0,
-  0.361, 0.283, fit 912-950 s two at a time; PPO swing-up with its reward alone: upright fraction 0.178, 1.0, 1.0
+  0.361, 0.283, fit 912-950 s two at a time; PPO swing-up with its reward alone: upright fraction 0.178, 1.0, 1.0.
+  On an AMD EPYC (the same code): 0.848 +- 0.007, swing-up 0.0, 0.24, 0.37, so that result is fragile
   (docs/latent.md).
 * ``tiny``: for tests, a few seconds.
 
