@@ -522,6 +522,34 @@ def test_collection_starts_from_the_presets_reset_box(pendulum):
         collect(pendulum, 4, 1, pixels=False, progress=False, reset=Box(np.zeros(3), np.ones(3)))
 
 
+@pytest.mark.parametrize("heads", [1, 2])
+def test_gram_batch_takes_the_term_over_the_batch_first_samples(pendulum, heads):
+    from empbench_latent.model import gram_roughness
+
+    est = LatentEstimator(pendulum, preset="tiny", encoder="pca", d_z=4, gram_smooth_weight=1.0, a_heads=heads)
+    g = torch.Generator().manual_seed(1)
+    codes_t, codes_tk, nxt = (torch.randn(16, 5, generator=g) for _ in range(3))
+    actions = torch.rand(16, pendulum.action_dim, generator=g) * 2 - 1
+    whole = est.model.losses_from_codes(codes_t, actions, codes_tk, next_codes=nxt)
+    first = est.model.losses_from_codes(codes_t, actions, codes_tk, next_codes=nxt[:6])
+    A = est.model.head_transitions(codes_t[:, :-1])[0].view(heads, 16, 4, -1)
+    A_next = est.model.head_transitions(nxt[:6, :-1])[0]
+    expected = gram_roughness(A[:, :6].flatten(0, 1), A_next)
+    assert torch.allclose(first["smooth"], expected) and not torch.allclose(first["smooth"], whole["smooth"])
+    assert torch.equal(first["lat"], whole["lat"])  # the other terms still see the whole batch
+
+
+def test_gram_batch_of_the_whole_batch_is_the_default_and_bad_sizes_are_refused(pendulum):
+    runs = [LatentEstimator(pendulum, preset="tiny", encoder="pca", d_z=4, gram_smooth_weight=1.0, gram_batch=g)
+            for g in (None, 16)]
+    for est in runs:
+        est.fit(FitContext(scene=pendulum, seed=0, progress=False))
+    assert runs[0].loss_history == runs[1].loss_history
+    for bad in (0, 17):
+        with pytest.raises(ValueError, match="gram_batch must be in"):
+            LatentEstimator(pendulum, preset="tiny", gram_smooth_weight=1.0, gram_batch=bad)
+
+
 def test_gram_roughness_is_rotation_invariant_decreases_when_trained_and_joins_the_code_loss(pendulum):
     """``gram_smooth_weight``: the change of A^T A over one control step. Zero for channels that differ by a
     rotation of the latent space; training the A-network on it lowers it; in a fit it is logged, and in the loss,

@@ -59,6 +59,10 @@ class LatentEstimator(CheckpointMixin):
         if self.preset.joint_steps is not None and not 0 <= self.preset.joint_steps <= self.preset.steps:
             raise ValueError(f"joint_steps must be in [0, steps = {self.preset.steps}] (or None: end to end "
                              f"throughout); got {self.preset.joint_steps}")
+        code_batch = self.preset.code_batch_size or self.preset.batch_size
+        if self.preset.gram_batch is not None and not 1 <= self.preset.gram_batch <= code_batch:
+            raise ValueError(f"gram_batch must be in [1, {code_batch}] (the code batch size), or None for the whole "
+                             f"batch; got {self.preset.gram_batch}")
         self.seed = int(seed)
         self.device = torch.device(device)
         self.observation = observation
@@ -187,7 +191,7 @@ class LatentEstimator(CheckpointMixin):
                     b = train.gather(idx, device=self.device, pixels=False)
                     nxt = None  # the Gram-smoothness term's codes, one control step after each window's start
                     if p.gram_smooth_weight > 0 and codes is not None:
-                        traj, when = train.index(idx)
+                        traj, when = train.index(idx[:p.gram_batch])  # None: the whole batch
                         nxt = torch.from_numpy(np.ascontiguousarray(codes[traj, when + 1])).to(self.device)
                     terms = self.model.losses_from_codes(b["states_t"], b["actions"], b["states_tk"], next_codes=nxt)
                 else:

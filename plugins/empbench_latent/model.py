@@ -418,7 +418,9 @@ class LatentModel(nn.Module):
         # order, and the committed runs' training would no longer repeat to the bit)
         out["lat_sq"] = out["lat"] = (z_tk - pred).pow(2).sum(1).mean()
         if next_codes is not None and p.gram_smooth_weight > 0:
-            out["smooth"] = gram_roughness(A, self.head_transitions(next_codes[:, :-1].float())[0])
+            g = len(next_codes)  # the next codes of the batch's first g samples (the preset's gram_batch)
+            A_g = A if g == len(codes_t) else A.view(p.a_heads, len(codes_t), *A.shape[1:])[:, :g].flatten(0, 1)
+            out["smooth"] = gram_roughness(A_g, self.head_transitions(next_codes[:, :-1].float())[0])
         return self._total(out, b)
 
     # --------------------------------------------------------------------------------------- channel

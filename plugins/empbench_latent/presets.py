@@ -129,6 +129,9 @@ class Preset:
     iso_scale: float = 1.0                          # its target: J_dec^T J_dec = iso_scale * I
     gram_smooth_weight: float = 0.0                 # on frozen codes: weight of model.gram_roughness, the change of
                                                     # A^T A over one control step along the data (0: off)
+    gram_batch: int | None = None                   # the Gram term on the first this-many samples of each code
+                                                    # batch (their next codes; None: the whole batch): one more
+                                                    # A-network forward on fewer rows
     posterior_std: float = 0.0                      # a stochastic encoder with a fixed posterior N(mu(x), std^2 I):
                                                     # in training the transition (and, end to end, the decoder)
                                                     # sees z_t = mu(x_t) + std * eps; targets and evaluation use
