@@ -193,17 +193,15 @@ def _render_trajectories(scene: Scene, states: np.ndarray, size: int | None, wor
     from empbench.envs import IMAGE_SIZE, PixelRenderer
 
     size = size or IMAGE_SIZE
-    shares = [share for share in np.array_split(np.arange(len(states)), min(workers, len(states))) if len(share)]
-    frames: np.ndarray | None = None
-
-    def render_share(share: np.ndarray, renderer: PixelRenderer) -> None:
-        assert frames is not None
-        for i in share:
-            frames[i] = renderer.render(states[i])
-            done(1)
-
+    shares = np.array_split(np.arange(len(states)), min(workers, len(states)))  # none empty: collect keeps >= 1
     with PixelRenderer(scene, size=size) as first:  # made here, so a missing GL backend fails before any thread
         frames = np.empty((len(states), states.shape[1]) + first.shape, dtype=np.uint8)
+
+        def render_share(share: np.ndarray, renderer: PixelRenderer) -> None:
+            for i in share:
+                frames[i] = renderer.render(states[i])
+                done(1)
+
         if len(shares) == 1:
             render_share(shares[0], first)
             return frames

@@ -58,17 +58,15 @@ class RunConfig:
         runs.check_seed(self.seed)
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise EmpbenchError(f"--device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
-        if self.horizon is not None and (isinstance(self.horizon, bool) or not isinstance(self.horizon, int)
-                                         or self.horizon < 1):
-            raise EmpbenchError(f"--horizon must be a whole number of agent steps >= 1, got {self.horizon!r}")
+        if self.horizon is not None:
+            runs.check_whole("--horizon", self.horizon, unit="agent steps")
         for flag, value in (("--noise-std", self.noise_std), ("--power", self.power)):
             if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise EmpbenchError(f"{flag} must be a finite number > 0, got {value!r} (the channel needs "
                                     "positive noise and power for its capacity to be finite and non-trivial)")
-        if self.threads is not None and (isinstance(self.threads, bool) or not isinstance(self.threads, int)
-                                         or self.threads < 1):
-            raise EmpbenchError(f"--threads must be a whole number of CPU threads >= 1, got {self.threads!r} (leave "
-                                "it out to use the estimator's own setting)")
+        if self.threads is not None:
+            runs.check_whole("--threads", self.threads, unit="CPU threads",
+                             hint="leave it out to use the estimator's own setting")
         if self.timeout is not None and not (math.isfinite(self.timeout) and self.timeout > 0):
             raise EmpbenchError(f"--timeout must be a number of seconds > 0, got {self.timeout!r}")
         if self.leaderboard is not None and self.channel_overrides:

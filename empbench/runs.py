@@ -45,6 +45,13 @@ def check_seed(seed: Any, flag: str = "--seed") -> None:
                             "pass a smaller seed, e.g. 0")
 
 
+def check_whole(flag: str, value: Any, lo: int = 1, *, unit: str = "", hint: str = "") -> None:
+    """A count flag is a whole number >= ``lo`` (not a bool); anything else is refused naming the flag."""
+    if not isinstance(value, int) or isinstance(value, bool) or value < lo:
+        raise EmpbenchError(f"{flag} must be a whole number{f' of {unit}' if unit else ''} >= {lo}, got {value!r}"
+                            + (f" ({hint})" if hint else ""))
+
+
 # ---------------------------------------------------------------------------------------------- slugs
 def env_slug(env: str) -> str:
     """A file-system-safe name for an env (``dmc:pendulum-swingup`` -> ``dmc-pendulum-swingup``)."""

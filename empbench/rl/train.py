@@ -74,8 +74,7 @@ class RLConfig:
         from empbench.rl.wrapper import INTRINSIC_FORMS
 
         def whole(name: str, v: Any, lo: int) -> None:
-            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
-                raise EmpbenchError(f"--{name} must be a whole number >= {lo}, got {v!r}")
+            runs.check_whole(f"--{name}", v, lo)
 
         runs.check_seed(self.seed)
         whole("steps", self.steps, 1)

@@ -313,9 +313,8 @@ class LatentEstimator(CheckpointMixin):
     def _prep_layout(self, data: Any) -> torch.memory_format:
         """The memory format of :meth:`LatentModel.prep`'s output for a batch of these frames."""
         x = self.model.prep(torch.from_numpy(data.frames[0, :2]).to(self.device))
-        if x.is_contiguous():
-            return torch.contiguous_format
-        return torch.channels_last if x.is_contiguous(memory_format=torch.channels_last) else torch.contiguous_format
+        channels_last = not x.is_contiguous() and x.is_contiguous(memory_format=torch.channels_last)
+        return torch.channels_last if channels_last else torch.contiguous_format
 
     @torch.no_grad()
     def _frame_codes(self, data: Any, chunk: int = 2048) -> np.ndarray:
