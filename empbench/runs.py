@@ -77,6 +77,12 @@ def intrinsic_slug(form: str) -> str:
     return "" if form == "raw" else f"-{form}"
 
 
+def ppo_seed_slug(seed: int, ppo_seed: int | None) -> str:
+    """The file-name part of an RL run's own PPO seed: empty when it is the estimator's seed (older names stay
+    valid), else ``-ppo<N>``."""
+    return "" if ppo_seed is None or ppo_seed == seed else f"-ppo{ppo_seed}"
+
+
 def cell_key(env: str, estimator: str, preset: str, seed: int) -> str:
     """``<env-slug>/<estimator>/<preset>-seed<N>``: a sweep cell and the accuracy result file it writes."""
     return f"{env_slug(env)}/{estimator}/{preset}-seed{seed}"
@@ -88,7 +94,8 @@ def result_path(root: Path, metrics: dict[str, Any]) -> Path:
         key = cell_key(metrics["env_slug"], metrics["estimator"], metrics["preset"], metrics["seed"])
         return Path(root) / "results" / f"{key}.json"
     name = (f"{metrics['reward_source']}-{metrics['preset']}{intrinsic_slug(metrics.get('intrinsic') or 'raw')}"
-            f"-beta{beta_label(metrics['beta']).replace('/', 'over')}-seed{metrics['seed']}")
+            f"-beta{beta_label(metrics['beta']).replace('/', 'over')}-seed{metrics['seed']}"
+            f"{ppo_seed_slug(metrics['seed'], metrics.get('ppo_seed'))}")
     return Path(root) / "results" / "rl" / metrics["env_slug"] / metrics["estimator"] / f"{name}.json"
 
 

@@ -264,3 +264,29 @@ def test_estimator_from_reuses_a_fitted_run_instead_of_training_again(tmp_path, 
         train(RLConfig(**{**cfg, "seed": 3}, estimator_from=fitted.run_dir))
     with pytest.raises(EmpbenchError, match="not a finished `empbench run` folder"):
         train(RLConfig(**cfg, estimator_from=tmp_path))
+
+
+def test_ppo_seed_trains_again_on_the_same_landscape(tmp_path, data_dir):
+    """`--ppo-seed N` with `--estimator-from RUN`: the landscape is the run's, bit for bit, PPO's episodes are not
+    those of the estimator's seed, and the result file and the tables name both seeds."""
+    from empbench.runner import RunConfig, run
+
+    env = str(data_dir / "pendulum_9x9.xml")
+    fitted = run(RunConfig(estimator="latent-state", env=env, preset="tiny", seed=2, out=tmp_path / "runs",
+                           progress=False))
+    cfg = dict(estimator="latent-state", env=env, preset="tiny", beta=1.0, steps=256, seed=2, n_envs=1, n_steps=128,
+               batch_size=128, eval_episodes=1, evals=0, lookup_refine=1, out=tmp_path / "rl", progress=False,
+               estimator_from=fitted.run_dir, leaderboard=tmp_path / "board")
+    same, other = train(RLConfig(**cfg)), train(RLConfig(**cfg, ppo_seed=5))
+    with np.load(same.run_dir / "trajectories.npz") as a, np.load(other.run_dir / "trajectories.npz") as b:
+        assert np.array_equal(a["landscape"], b["landscape"], equal_nan=True)
+        assert not np.array_equal(a["episode_0"], b["episode_0"])
+    assert (same.metrics["seed"], same.metrics["ppo_seed"]) == (2, 2)
+    assert (other.metrics["seed"], other.metrics["ppo_seed"]) == (2, 5)
+    assert other.run_dir.name.endswith("-seed2-ppo5") and same.run_dir.name.endswith("-seed2")
+    names = sorted(p.name for p in (tmp_path / "board").rglob("*.json"))
+    assert names == ["lookup-tiny-beta1-seed2-ppo5.json", "lookup-tiny-beta1-seed2.json"]
+    text = regenerate_downstream(tmp_path / "board").read_text()
+    assert "| 2,2/p5 |" in text and "| 2/p5 | `" in text
+    r = CliRunner().invoke(main, ["rl", "analytic", "pendulum", "--ppo-seed", "-1", "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "--ppo-seed must be a whole number" in r.output

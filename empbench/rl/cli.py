@@ -29,7 +29,11 @@ def _beta(value: str | None) -> float | None:
 @click.option("--beta", default=None, help="Weight of the intrinsic reward, e.g. 1 or 1/800 (default: the task's: "
                                            "1 for the pendulum, 1/800 for the tunnel).")
 @click.option("--steps", type=int, default=200_000, show_default=True, help="PPO env steps.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed for the estimator, PPO and evaluation.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed for the estimator, and for PPO and evaluation unless --ppo-seed is given.")
+@click.option("--ppo-seed", type=int, default=None,
+              help="Seed for PPO, its training envs and the evaluation episodes (default: --seed). With "
+                   "--estimator-from, trains again on the same landscape: how much of a result is PPO's own luck.")
 @click.option("--preset", default=None, help="Estimator preset (default: the estimator's own default).")
 @click.option("--reward-source", type=click.Choice(["lookup", "direct"]), default="lookup", show_default=True,
               help="lookup: evaluate the estimator once on a fine grid and interpolate; direct: call it every step.")
@@ -57,10 +61,10 @@ def _beta(value: str | None) -> float | None:
 @click.option("--leaderboard", type=click.Path(path_type=Path), default=None,
               help="Also write the result into LEADERBOARD/results/rl/<env>/<estimator>/...json.")
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
-def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, preset: str | None, reward_source: str,
-       intrinsic: str, lookup_refine: int, eval_episodes: int, evals: int, train_reset: str | None, gamma: float | None,
-       n_envs: int | None, threads: int, estimator_from: Path | None, out: Path, leaderboard: Path | None,
-       no_progress: bool) -> None:
+def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, ppo_seed: int | None, preset: str | None,
+       reward_source: str, intrinsic: str, lookup_refine: int, eval_episodes: int, evals: int,
+       train_reset: str | None, gamma: float | None, n_envs: int | None, threads: int, estimator_from: Path | None,
+       out: Path, leaderboard: Path | None, no_progress: bool) -> None:
     """Train PPO on ENV with reward r_ext + BETA * E(s) (or BETA * (E(s) - E_max), --intrinsic penalty) from
     ESTIMATOR, and evaluate it on the env's task.
 
@@ -72,7 +76,7 @@ def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, preset
     from empbench.rl.train import RLConfig, train
 
     result = train(RLConfig(
-        estimator=estimator, env=env, beta=_beta(beta), steps=steps, seed=seed, preset=preset,
+        estimator=estimator, env=env, beta=_beta(beta), steps=steps, seed=seed, ppo_seed=ppo_seed, preset=preset,
         reward_source=reward_source, intrinsic=intrinsic, lookup_refine=lookup_refine,
         eval_episodes=eval_episodes, evals=evals,
         train_reset=train_reset, gamma=gamma, n_envs=n_envs, threads=threads, estimator_from=estimator_from,

@@ -15,7 +15,7 @@ from empbench.leaderboard import mean_std
 from empbench.runs import read_result_files, result_path
 
 RESULT_KEYS = ("run_id", "kind", "task", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug",
-               "scene_hash", "seed", "preset", "beta", "beta_label", "reward_source", "intrinsic",
+               "scene_hash", "seed", "ppo_seed", "preset", "beta", "beta_label", "reward_source", "intrinsic",
                "empowerment_max", "empowerment_offset", "units", "headline",
                "metrics", "deterministic", "episodes", "deterministic_episode", "learning_curve", "source", "ppo",
                "cost", "provenance")
@@ -51,6 +51,18 @@ def _cell(values: list[float]) -> str:
     return mean_std([float(v) for v in values])
 
 
+def _seed_label(result: dict[str, Any]) -> str:
+    """A run's seed as the tables show it: the estimator's seed, with ``/pN`` where PPO ran on its own seed N (the
+    same landscape trained on again: ``empbench rl --ppo-seed``)."""
+    ppo = result.get("ppo_seed")
+    return str(result["seed"]) + (f"/p{ppo}" if ppo is not None and ppo != result["seed"] else "")
+
+
+def _seed_order(result: dict[str, Any]) -> tuple[int, int]:
+    ppo = result.get("ppo_seed")
+    return result["seed"], -1 if ppo is None or ppo == result["seed"] else ppo
+
+
 def _first_above(group: list[dict[str, Any]], key: str, level: float = 0.5) -> str:
     """Per seed, the first evaluation step of the learning curve at which ``key`` exceeds ``level`` ("never")."""
     out = []
@@ -70,7 +82,8 @@ def render(results: list[dict[str, Any]]) -> str:
         "estimator named. `lookup`: E interpolated in the estimator's landscape evaluated once on a fine grid "
         "(see `source`); `direct`: the estimator called at every step. Metrics over the evaluation episodes from "
         "the fixed start, actions sampled from the policy (mean ± sample std over seeds); `det.` = the single "
-        "deterministic-policy episode.",
+        "deterministic-policy episode. A seed `S/pN` is the landscape of seed S with PPO on its own seed N "
+        "(`--ppo-seed N`).",
         "",
         "Reproduce a row: the command in its Provenance line, then `empbench leaderboard`.",
     ]
@@ -93,8 +106,8 @@ def render(results: list[dict[str, Any]]) -> str:
                   f"|---|---|---|{form_rule}---|---|---|" + "---|" * len(headline) + "---|---|---|---|"]
         order = sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][3], kv[0][4]))
         for (est, src, preset, form, _beta), g in order:
-            g = sorted(g, key=lambda r: r["seed"])
-            seeds = ",".join(str(r["seed"]) for r in g)
+            g = sorted(g, key=_seed_order)
+            seeds = ",".join(_seed_label(r) for r in g)
             steps = ",".join(sorted({str(r["ppo"]["total_timesteps"]) for r in g}))
             cells = [_cell([r["metrics"].get(m, float("nan")) for r in g]) for m in headline]
             det = _cell([r["deterministic"].get(headline[0], float("nan")) for r in g])
@@ -108,7 +121,7 @@ def render(results: list[dict[str, Any]]) -> str:
                   f"lookup grid | {e_max_head}wall s | versions | hardware |",
                   f"|---|---|{form_rule}---|---|---|---|---|{e_max_rule}---|---|---|"]
         for (est, src, _preset, form, _beta), g in order:
-            for r in sorted(g, key=lambda r: r["seed"]):
+            for r in sorted(g, key=_seed_order):
                 p = r["provenance"]
                 v = p["versions"]
                 versions = ", ".join(f"{k} {v[k]}" for k in ("empbench", "stable-baselines3", "torch", "mujoco")
@@ -122,8 +135,9 @@ def render(results: list[dict[str, Any]]) -> str:
                 form_cell = f"{form} | " if forms else ""
                 e_max = r.get("empowerment_max")
                 e_max_cell = ((f"{e_max:.3f} | " if e_max is not None else "— | ") if forms else "")
-                lines.append(f"| {est} | {src} | {form_cell}{r['beta_label']} | {r['seed']} | `{command}` | {commit} | "
-                             f"{grid} | {e_max_cell}{r['cost']['wall_seconds']:.0f} | {versions} | {hardware} |")
+                lines.append(f"| {est} | {src} | {form_cell}{r['beta_label']} | {_seed_label(r)} | `{command}` | "
+                             f"{commit} | {grid} | {e_max_cell}{r['cost']['wall_seconds']:.0f} | {versions} | "
+                             f"{hardware} |")
     return "\n".join(lines) + "\n"
 
 

@@ -14,8 +14,9 @@ the evaluation episodes, the learning curve, PPO settings, cost, provenance), ``
 landscape, evaluation curves), ``trajectories.npz`` and ``run.rrd`` (learning curves under ``train/``, the
 landscape under ``landscape/estimate`` with every evaluation trajectory drawn over it as Points2D + LineStrips2D).
 
-Everything is seeded: the estimator, PPO (``seed``), the training envs and the evaluation episodes; with one
-torch thread (the default here) a run is reproducible on CPU.
+Everything is seeded: the estimator (``seed``), and PPO, the training envs and the evaluation episodes (``ppo_seed``,
+which defaults to ``seed``); with one torch thread (the default here) a run is reproducible on CPU. With
+``estimator_from``, a run of another ``ppo_seed`` trains again on the very same landscape.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ class RLConfig:
     beta: float | None = None
     steps: int = DEFAULT_STEPS
     seed: int = 0
+    ppo_seed: int | None = None  # PPO's, its envs' and the evaluation's seed (None: ``seed``)
     preset: str | None = None
     reward_source: str = "lookup"
     intrinsic: str = "raw"
@@ -68,6 +70,11 @@ class RLConfig:
     progress: bool = True
     command: list[str] | None = None
 
+    @property
+    def agent_seed(self) -> int:
+        """The seed of PPO, its training envs and the evaluation episodes: ``ppo_seed``, or ``seed`` when unset."""
+        return self.seed if self.ppo_seed is None else self.ppo_seed
+
     def validate(self) -> None:
         """Raise :class:`EmpbenchError` naming the bad flag."""
         from empbench.rl.sources import REWARD_SOURCES
@@ -77,6 +84,8 @@ class RLConfig:
             runs.check_whole(f"--{name}", v, lo)
 
         runs.check_seed(self.seed)
+        if self.ppo_seed is not None:
+            runs.check_seed(self.ppo_seed, flag="--ppo-seed")
         whole("steps", self.steps, 1)
         whole("eval-episodes", self.eval_episodes, 1)
         whole("evals", self.evals, 0)
@@ -146,13 +155,15 @@ def train(config: RLConfig) -> RLResult:
     task = task_for(scene)
     beta = task.default_beta if config.beta is None else float(config.beta)
     name = (f"rl-{info.name}-{env_slug(config.env)}-{config.reward_source}-{preset}{intrinsic_slug(config.intrinsic)}"
-            f"-beta{beta_label(beta).replace('/', 'over')}-seed{config.seed}")
+            f"-beta{beta_label(beta).replace('/', 'over')}"
+            f"-seed{config.seed}{runs.ppo_seed_slug(config.seed, config.ppo_seed)}")
     with runs.staged(config.out, name, command=config.command or sys.argv, layout="rl",
                      description=f"PPO on {config.env} ({task.name}) with intrinsic reward "
                                  f"{reward_label(beta, config.intrinsic)}, E = {info.name} empowerment "
-                                 f"({config.reward_source}), seed {config.seed}",
+                                 f"({config.reward_source}), seed {config.seed}"
+                                 + (f", PPO seed {config.agent_seed}" if config.agent_seed != config.seed else ""),
                      error_fields={"kind": "rl", "estimator": info.name, "plugin": info.plugin, "env": config.env,
-                                   "seed": config.seed, "preset": preset, "beta": beta,
+                                   "seed": config.seed, "ppo_seed": config.agent_seed, "preset": preset, "beta": beta,
                                    "reward_source": config.reward_source, "intrinsic": config.intrinsic}) as staged:
         metrics = _stages(config, info, preset, scene, task, beta, staged, time.perf_counter())
     if config.leaderboard is not None:
@@ -220,12 +231,14 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     settings = dataclasses.replace(settings, **overrides)
     if settings.batch_size > settings.n_steps * settings.n_envs:
         settings = dataclasses.replace(settings, batch_size=settings.n_steps * settings.n_envs)
-    venv = EmpowermentReward(make_venv(scene, settings, config.seed), source, beta=beta, scene=scene,
+    # the agent's own seed: the estimator (and so the landscape) depends on config.seed only
+    agent_seed = config.agent_seed
+    venv = EmpowermentReward(make_venv(scene, settings, agent_seed), source, beta=beta, scene=scene,
                              offset=offset)
-    model = PPO("MlpPolicy", venv, seed=config.seed, device="cpu", verbose=0, **settings.ppo_kwargs())
+    model = PPO("MlpPolicy", venv, seed=agent_seed, device="cpu", verbose=0, **settings.ppo_kwargs())
     every = max(1, config.steps // config.evals) if config.evals else 0
     log = TrainingLog(task, scene, source, recording, eval_every=every, eval_episodes=min(config.eval_episodes, 5),
-                      seed=config.seed, sde_sample_freq=settings.sde_sample_freq, echo=config.progress)
+                      seed=agent_seed, sde_sample_freq=settings.sde_sample_freq, echo=config.progress)
     t0 = time.perf_counter()
     model.learn(total_timesteps=config.steps, callback=log, progress_bar=False)
     train_seconds = time.perf_counter() - t0 - log.eval_seconds
@@ -234,7 +247,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
 
     # 3. final evaluation from the fixed start
     t0 = time.perf_counter()
-    episodes, greedy = evaluate_policy(model, scene, source, episodes=config.eval_episodes, seed=config.seed,
+    episodes, greedy = evaluate_policy(model, scene, source, episodes=config.eval_episodes, seed=agent_seed,
                                        sde_sample_freq=settings.sde_sample_freq)
     eval_seconds = time.perf_counter() - t0
     scores = task.metrics(episodes)
@@ -244,7 +257,8 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     metrics: dict[str, Any] = {
         "run_id": staged.run_id, "kind": "rl", "task": task.name, "estimator": info.name, "plugin": info.plugin,
         "observation": info.observation, "needs_simulator": info.needs_simulator, "env": config.env,
-        "env_slug": env_slug(config.env), "scene_hash": scene.content_hash, "seed": config.seed, "preset": preset,
+        "env_slug": env_slug(config.env), "scene_hash": scene.content_hash, "seed": config.seed, "ppo_seed": agent_seed,
+        "preset": preset,
         "beta": beta, "beta_label": beta_label(beta), "reward_source": config.reward_source,
         "intrinsic": config.intrinsic, "empowerment_max": e_max, "empowerment_offset": offset,
         "units": "nats", "headline": list(task.headline),
@@ -255,7 +269,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
         "source": source.describe(),
         "ppo": {"algorithm": "PPO (stable-baselines3)", "policy": "MlpPolicy", "observation": "state",
                 "total_timesteps": env_steps, "eval_episodes": config.eval_episodes,
-                "evaluation": "actions sampled from the policy, episode i seeded seed*1000+i; fixed start",
+                "evaluation": "actions sampled from the policy, episode i seeded ppo_seed*1000+i; fixed start",
                 **dataclasses.asdict(settings)},
         "cost": {"fit_seconds": fit_seconds, "source_seconds": source_seconds, "train_seconds": train_seconds,
                  "env_steps": env_steps, "env_steps_per_s": env_steps / train_seconds if train_seconds > 0 else 0.0,
@@ -277,7 +291,8 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     atomic.write_bytes(staging / "rl.png", rl_figure(
         scene, land_grid, land_values, episodes, greedy, log.curve, task.curve_keys,
         title=f"PPO, {info.name} empowerment ({config.reward_source}), reward {reward_label(beta, config.intrinsic)} "
-              f"on {config.env}, {env_steps} steps, seed {config.seed}"))
+              f"on {config.env}, {env_steps} steps, seed {config.seed}"
+              + (f", PPO seed {agent_seed}" if agent_seed != config.seed else "")))
     _record(recording, scene, land_grid, land_values, episodes, greedy, metrics)
     atomic.write_json(staging / "metrics.json", metrics)
     return metrics
