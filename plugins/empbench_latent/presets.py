@@ -59,6 +59,10 @@
   0.361, 0.283, fit 912-950 s two at a time; PPO swing-up with its reward alone: upright fraction 0.178, 1.0, 1.0.
   On an AMD EPYC (the same code): 0.848 +- 0.007, swing-up 0.0, 0.24, 0.37, so that result is fragile
   (docs/latent.md).
+* ``learned-smooth-6400-g128``: ``learned-smooth-6400`` with the Gram term on the first 128 of each code batch's
+  512 samples (``gram_batch``): the same loss estimated on a quarter of the rows, so a code step costs about 25%
+  less. A development row on the AMD EPYC (seed 0) put the peak at upright rest; rows and swing-up in
+  docs/latent.md.
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
@@ -193,6 +197,8 @@ PRESETS: dict[str, Preset] = {
 PRESETS["learned-smooth"] = dataclasses.replace(PRESETS["learned"], name="learned-smooth", gram_smooth_weight=0.25)
 PRESETS["learned-smooth-6400"] = dataclasses.replace(PRESETS["learned-smooth"], name="learned-smooth-6400",
                                                      n_trajectories=6400)
+PRESETS["learned-smooth-6400-g128"] = dataclasses.replace(PRESETS["learned-smooth-6400"],
+                                                          name="learned-smooth-6400-g128", gram_batch=128)
 # the default preset per observation: from pixels the fixed-embedding preset (the learned CNN's cpu preset ranks
 # pendulum states at about -0.08; see docs/latent.md), from the state the seed's form
 DEFAULT_PRESETS: dict[str, str] = {"pixels": "cpu-pca", "state": "cpu"}
