@@ -14,6 +14,7 @@ registered too, as ``empbench/dmc-<task>-v0`` (e.g. ``empbench/dmc-cartpole-bala
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium
@@ -65,6 +66,8 @@ class PixelRenderer:
         raw_states = np.asarray(raw_states, dtype=np.float64)
         if raw_states.ndim == 1:
             raw_states = raw_states[None]
+        if self.frames == 1:  # the frame shows the state itself
+            return raw_states[:, None, :].copy()
         poses = np.empty((raw_states.shape[0], self.frames, raw_states.shape[1]))
         poses[...] = raw_states[:, None, :]
         if len(self._moved):
@@ -176,21 +179,22 @@ class EmpowermentEnv(gymnasium.Env):
 
     def step(self, action: np.ndarray):
         action = np.asarray(action, dtype=np.float64).reshape(self._nu)
-        if not np.isfinite(action).all():
+        if not all(map(math.isfinite, action.tolist())):  # (plain Python: cheaper than numpy on a few values)
             raise ValueError(f"action must be finite, got {action}")
         self._data.ctrl[:] = self.scene.clip_actions(action)
         warnings_before = self._bad_qacc.number
         mujoco.mj_step(self.scene.model, self._data, nstep=self.scene.n_substeps)
         self._steps += 1
         state = self.get_state()
+        values = state.tolist()
         info: dict[str, Any] = {"state": state}
         # MuJoCo answers an unstable step by warning and silently resetting the state: that step is not data
-        unstable = self._bad_qacc.number > warnings_before or not np.isfinite(state).all()
+        unstable = self._bad_qacc.number > warnings_before or not all(map(math.isfinite, values))
         if unstable:
             self.unstable_steps += 1
             info["simulation_unstable"] = True
         goal = self.scene.spec.goal
-        reached = bool(goal is not None and goal.contains(state)) and not unstable
+        reached = goal is not None and not unstable and goal.holds(values)
         truncated = self._steps >= self.scene.spec.episode_steps or unstable
         return self._observation(state), float(reached), reached, truncated, info
 

@@ -114,6 +114,14 @@ def _current_check(gl_class: Any, gl: Any) -> Callable[[], bool] | None:
             from OpenGL import EGL
 
             query = EGL.eglGetCurrentContext
+            library = getattr(query, "DLL", None)
+            if library is not None:  # the same C function without PyOpenGL's wrapper (~5x cheaper per frame)
+                bare = ctypes.CFUNCTYPE(ctypes.c_void_p)(("eglGetCurrentContext", library))
+
+                def bare_is_current() -> bool:
+                    return bare() == ours
+
+                return bare_is_current
         elif gl_class.__module__ == "mujoco.osmesa":
             from OpenGL import osmesa
 

@@ -10,7 +10,8 @@ reported together with all the others in one :class:`ChannelSpecError` that says
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+import functools
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import mujoco
@@ -86,6 +87,15 @@ class Box:
     def contains(self, states: np.ndarray) -> np.ndarray:
         """Boolean (...,) mask of the states (..., d) inside the box (bounds included)."""
         return np.all((states >= self.low) & (states <= self.high), axis=-1)
+
+    @functools.cached_property
+    def _bounds(self) -> tuple[tuple[float, float], ...]:
+        return tuple(zip(self.low.tolist(), self.high.tolist(), strict=True))
+
+    def holds(self, state: Sequence[float]) -> bool:
+        """Whether one state (d floats, e.g. ``array.tolist()``) is inside the box: :meth:`contains` for a single
+        state in plain Python, which an env step calls without numpy's per-call cost (NaN is outside)."""
+        return all(lo <= x <= hi for x, (lo, hi) in zip(state, self._bounds, strict=True))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -92,6 +92,22 @@ def test_tunnel_goal_gives_reward_and_ends_episode():
     env.close()
 
 
+def test_one_state_goal_check_agrees_with_the_batched_one(tunnel):
+    """Box.holds (the env step's plain-Python check of one state) says what Box.contains says, bounds and NaN
+    included."""
+    goal = tunnel.spec.goal
+    rng = np.random.default_rng(0)
+    span = goal.high - goal.low
+    states = goal.low + span * rng.uniform(-0.5, 1.5, (2000, len(span)))
+    states[:50] = goal.low  # on the bounds
+    states[50:100] = goal.high
+    states[100:110, 0] = np.nan
+    states[110:120] = np.nextafter(goal.high, np.inf)  # just past them
+    expected = goal.contains(states)
+    assert 0 < expected.sum() < len(states) - 100  # both answers occur
+    assert [goal.holds(s.tolist()) for s in states] == expected.tolist()
+
+
 def test_gl_backend_selected():
     assert empbench.GL_BACKEND in ("egl", "osmesa", "glfw", "glx") or empbench.GL_BACKEND is not None
 
