@@ -2,7 +2,10 @@
 
     python benchmarks/bench_latent_eval.py [--preset P] [--scene pendulum] [--n 10000] [--observation pixels]
 
-The network weights do not change the cost, so an estimator fitted for one step is timed. Printed beside the
+By default an estimator fitted for one step on a few trajectories is timed: the network's cost does not depend on
+its weights. The capacity kernel's does: where every eigen-channel is active it takes a closed form (a Cholesky
+factor), else Jacobi rotations, and a one-step network's weak channels leave most inactive. ``--trained`` fits the
+preset's whole budget first (``--seed``), so the channels are those a user evaluates. Printed beside the
 figure, in the same run: the limit, a bare torch forward of the same network (input to A's raw output, no
 water-filling) and, for a PCA encoder, the same network with the embedding folded into one matrix as evaluate()
 runs it. Target (issue 17): >= 40,000 states/s on one thread (``--threads 1``) and >= 0.7x the bare forward.
@@ -30,7 +33,7 @@ import numpy as np
 import torch
 
 import empbench  # noqa: F401
-from empbench import kernels
+from empbench import channel, kernels
 from empbench.envs import PixelRenderer
 from empbench.estimator import FitContext, StateBatch
 from empbench.scenes import load_scene
@@ -49,6 +52,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=None, help="override the preset's step budget (with --fit)")
     ap.add_argument("--fit-seconds", type=float, default=None, help="optional wall-clock cap (implies --fit)")
     ap.add_argument("--against", default="reference", choices=["reference", "standin"])
+    ap.add_argument("--trained", action="store_true",
+                    help="time a network fitted on the preset's whole budget (default: one step; see above)")
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads first")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
@@ -61,12 +66,19 @@ def main() -> None:
     side = int(np.ceil(np.sqrt(args.n)))
     states = scene.grid((side, side)).points[:args.n] if scene.state_dim == 2 else scene.sample_reset(
         np.random.default_rng(0), args.n)
-    est = LatentEstimator(scene, preset=args.preset, seed=0, observation=args.observation, steps=1,
-                          n_trajectories=min(40, LatentEstimator(scene, preset=args.preset,
-                                                                 observation=args.observation).preset.n_trajectories))
-    # one training step on a few trajectories: the cost of evaluation does not depend on the weights, but a PCA
-    # encoder must be fitted before the evaluation path can fold it into one matrix
-    est.fit(FitContext(scene=scene, seed=0, progress=False))
+    if args.trained:
+        est = LatentEstimator(scene, preset=args.preset, seed=args.seed, observation=args.observation)
+    else:
+        # one training step on a few trajectories: the network's cost does not depend on the weights, but a PCA
+        # encoder must be fitted before the evaluation path can fold it into one matrix
+        est = LatentEstimator(scene, preset=args.preset, seed=0, observation=args.observation, steps=1,
+                              n_trajectories=min(40, LatentEstimator(scene, preset=args.preset,
+                                                                     observation=args.observation).preset.n_trajectories))
+    t = time.perf_counter()
+    est.fit(FitContext(scene=scene, seed=args.seed if args.trained else 0, progress=False))
+    if args.trained:
+        print(f"fitted {est.preset.name} (seed {args.seed}, {est.preset.steps} steps) in "
+              f"{time.perf_counter() - t:.0f} s")
     if args.observation == "pixels":
         with PixelRenderer(scene) as r:
             t = time.perf_counter()
@@ -143,6 +155,9 @@ def kernel_times(est, obs, fused, chunk, best_rate) -> None:
     P, N = est.power(), est.preset.noise
     k = min(A.shape[1:])
     full = kernels.gaussian_capacity(A, P, N)
+    sv2 = np.linalg.svd(A.astype(np.float64), compute_uv=False) ** 2  # sigma^2: the gains are sigma^2 / N
+    alloc, _ = channel.waterfill(sv2 / N, P)
+    all_active = float(np.mean((alloc > 0).sum(axis=-1) == k))
     for name, ctx, kw in (("compiled", contextlib.nullcontext, {}), ("compiled, Jacobi only", contextlib.nullcontext,
                                                                       {"shortcut": False}),
                           ("numpy", kernels.numpy_fallback, {})):
@@ -150,7 +165,8 @@ def kernel_times(est, obs, fused, chunk, best_rate) -> None:
             rate = best_rate(lambda: kernels.gaussian_capacity(A, P, N, **kw)) * len(A) / len(obs)
         lines.append(f"capacity ({name}) {1e6 / rate:.2f}")
     print(f"  kernels alone, us per state ({len(A)} channels A {A.shape[1]} x {A.shape[2]}, {k} x {k} Gram; "
-          f"mean capacity {full.mean():.3f} nats): " + "; ".join(lines))
+          f"mean capacity {full.mean():.3f} nats; every eigen-channel active, the closed form, in {all_active:.0%} of "
+          f"them): " + "; ".join(lines))
 
 
 def score(scene, args) -> None:
