@@ -61,8 +61,9 @@
   (docs/latent.md).
 * ``learned-smooth-6400-g128``: ``learned-smooth-6400`` with the Gram term on the first 128 of each code batch's
   512 samples (``gram_batch``): the same loss estimated on a quarter of the rows, so a code step costs about 25%
-  less. A development row on the AMD EPYC (seed 0) put the peak at upright rest; rows and swing-up in
-  docs/latent.md.
+  less. Committed rows (seeds 0-2, AMD EPYC): pendulum 0.848 +- 0.009, argmax error 0.0, 0.141, 0.361 (the first
+  preset within 0.15 of upright rest on two seeds of three); fit 658 s on 2 threads. Its swing-up depends on PPO's
+  seed as much as on the landscape (2 of 9 runs balance; docs/latent.md).
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
