@@ -83,6 +83,12 @@ def ppo_seed_slug(seed: int, ppo_seed: int | None) -> str:
     return "" if ppo_seed is None or ppo_seed == seed else f"-ppo{ppo_seed}"
 
 
+def ppo_changes_slug(changes: dict[str, Any] | None) -> str:
+    """The file-name part of an RL run's changes to its task's PPO settings: empty for none (older names stay
+    valid), else ``-<field>-<value>`` for each, e.g. ``-train-reset-random``."""
+    return "".join(f"-{key.replace('_', '-')}-{value}" for key, value in sorted((changes or {}).items()))
+
+
 def cell_key(env: str, estimator: str, preset: str, seed: int) -> str:
     """``<env-slug>/<estimator>/<preset>-seed<N>``: a sweep cell and the accuracy result file it writes."""
     return f"{env_slug(env)}/{estimator}/{preset}-seed{seed}"
@@ -94,7 +100,8 @@ def result_path(root: Path, metrics: dict[str, Any]) -> Path:
         key = cell_key(metrics["env_slug"], metrics["estimator"], metrics["preset"], metrics["seed"])
         return Path(root) / "results" / f"{key}.json"
     name = (f"{metrics['reward_source']}-{metrics['preset']}{intrinsic_slug(metrics.get('intrinsic') or 'raw')}"
-            f"-beta{beta_label(metrics['beta']).replace('/', 'over')}-seed{metrics['seed']}"
+            f"{ppo_changes_slug(metrics.get('ppo_changes'))}-beta{beta_label(metrics['beta']).replace('/', 'over')}"
+            f"-seed{metrics['seed']}"
             f"{ppo_seed_slug(metrics['seed'], metrics.get('ppo_seed'))}")
     return Path(root) / "results" / "rl" / metrics["env_slug"] / metrics["estimator"] / f"{name}.json"
 

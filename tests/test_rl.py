@@ -207,6 +207,31 @@ def test_downstream_leaderboard_regenerates_identically(tiny_run):
     assert path.read_text() == text
 
 
+def test_changed_ppo_settings_are_their_own_row(tmp_path, data_dir):
+    """A run that changes its task's PPO settings (--train-reset random on the swing-up) records the change, writes
+    its own result file and gets its own downstream row; asking for the task's own value is no change."""
+    cfg = dict(estimator="analytic", env=str(data_dir / "pendulum_9x9.xml"), beta=1.0, steps=256, seed=3, n_envs=2,
+               n_steps=128, batch_size=128, eval_episodes=1, evals=0, lookup_refine=1, out=tmp_path / "rl",
+               progress=False, leaderboard=tmp_path / "board")
+    same = train(RLConfig(**cfg, train_reset="start"))  # the swing-up's own setting
+    changed = train(RLConfig(**cfg, train_reset="random"))
+    small = {"n_envs": 2, "n_steps": 128, "batch_size": 128}  # this test's own small PPO, a change too
+    assert same.metrics["ppo_changes"] == small
+    assert changed.metrics["ppo_changes"] == {**small, "train_reset": "random"}
+    assert changed.metrics["ppo"]["train_reset"] == "random" and same.metrics["ppo"]["train_reset"] == "start"
+    small_slug = "-batch-size-128-n-envs-2-n-steps-128"
+    assert same.run_dir.name.endswith(f"-default{small_slug}-beta1-seed3")
+    assert changed.run_dir.name.endswith(f"-default{small_slug}-train-reset-random-beta1-seed3")
+    names = sorted(p.name for p in (tmp_path / "board").rglob("*.json"))
+    assert names == [f"lookup-default{small_slug}-beta1-seed3.json",
+                     f"lookup-default{small_slug}-train-reset-random-beta1-seed3.json"]
+    text = regenerate_downstream(tmp_path / "board").read_text()
+    small_label = "batch_size=128, n_envs=2, n_steps=128"
+    assert "| PPO changes |" in text
+    assert f"| analytic | lookup | default | {small_label} | 1 | 3 |" in text
+    assert f"| analytic | lookup | default | {small_label}, train_reset=random | 1 | 3 |" in text
+
+
 def test_tunnel_run_from_the_cli_with_direct_rewards(tmp_path):
     res = CliRunner().invoke(main, ["rl", "analytic", "double_tunnel", "--beta", "1/800", "--steps", "256",
                                     "--n-envs", "1", "--reward-source", "direct", "--eval-episodes", "2",
@@ -285,7 +310,8 @@ def test_ppo_seed_trains_again_on_the_same_landscape(tmp_path, data_dir):
     assert (other.metrics["seed"], other.metrics["ppo_seed"]) == (2, 5)
     assert other.run_dir.name.endswith("-seed2-ppo5") and same.run_dir.name.endswith("-seed2")
     names = sorted(p.name for p in (tmp_path / "board").rglob("*.json"))
-    assert names == ["lookup-tiny-beta1-seed2-ppo5.json", "lookup-tiny-beta1-seed2.json"]
+    small = "-batch-size-128-n-envs-1-n-steps-128"  # this test's own small PPO (a change of the task's settings)
+    assert names == [f"lookup-tiny{small}-beta1-seed2-ppo5.json", f"lookup-tiny{small}-beta1-seed2.json"]
     text = regenerate_downstream(tmp_path / "board").read_text()
     assert "| 2,2/p5 |" in text and "| 2/p5 | `" in text
     r = CliRunner().invoke(main, ["rl", "analytic", "pendulum", "--ppo-seed", "-1", "--out", str(tmp_path / "x")])

@@ -134,7 +134,7 @@ def test_e_max_is_recorded_and_forms_do_not_collide(tmp_path):
     res = _cli_run(tmp_path, board, "--intrinsic", "penalty")
     assert "E_max" in res.output
     runs = sorted(p for p in (tmp_path / "runs").iterdir() if p.is_dir())
-    assert len(runs) == 2 and sum("-penalty-beta1over800-" in p.name for p in runs) == 1
+    assert len(runs) == 2 and sum("-penalty-n-envs-1-beta1over800-" in p.name for p in runs) == 1
     by_form = {}
     for run in runs:
         m = json.loads((run / "metrics.json").read_text())
@@ -144,21 +144,22 @@ def test_e_max_is_recorded_and_forms_do_not_collide(tmp_path):
         assert m["empowerment_max"] == pytest.approx(m["source"]["lookup_value_range"][1])
     assert by_form["raw"]["empowerment_offset"] == 0.0
     assert by_form["penalty"]["empowerment_offset"] == by_form["penalty"]["empowerment_max"] > 1.0
-    # two result files side by side; the raw one keeps its old name
+    # two result files side by side; the raw one without a form in its name (--n-envs 1 is in both: a PPO change)
     names = sorted(p.name for p in (board / "results" / "rl" / "double_tunnel" / "analytic").iterdir())
-    assert names == ["lookup-default-beta1over800-seed0.json", "lookup-default-penalty-beta1over800-seed0.json"]
+    assert names == ["lookup-default-n-envs-1-beta1over800-seed0.json",
+                     "lookup-default-penalty-n-envs-1-beta1over800-seed0.json"]
     assert result_path(board, by_form["penalty"]).name == names[1]
     results = load_results(board)
     assert {r["intrinsic"] for r in results} == {"raw", "penalty"}
     text = render(results)
-    assert "| estimator | source | preset | intrinsic | beta |" in text
-    assert "| analytic | lookup | default | penalty | 1/800 | 0 |" in text
-    assert "| analytic | lookup | default | raw | 1/800 | 0 |" in text
+    assert "| estimator | source | preset | intrinsic | PPO changes | beta |" in text  # (--n-envs 1)
+    assert "| analytic | lookup | default | penalty | n_envs=1 | 1/800 | 0 |" in text
+    assert "| analytic | lookup | default | raw | n_envs=1 | 1/800 | 0 |" in text
     assert f"{by_form['penalty']['empowerment_max']:.3f}" in text
     # without the penalty row the table is the raw-only one: no intrinsic column
     raw_only = render([r for r in results if r["intrinsic"] == "raw"])
     assert "intrinsic |" not in raw_only and "E_max" not in raw_only
-    assert "| analytic | lookup | default | 1/800 | 0 |" in raw_only
+    assert "| analytic | lookup | default | n_envs=1 | 1/800 | 0 |" in raw_only
 
 
 def test_direct_source_evaluates_the_lookup_grid_for_e_max(tmp_path, tunnel):

@@ -15,7 +15,8 @@ from empbench.leaderboard import mean_std
 from empbench.runs import read_result_files, result_path
 
 RESULT_KEYS = ("run_id", "kind", "task", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug",
-               "scene_hash", "seed", "ppo_seed", "preset", "beta", "beta_label", "reward_source", "intrinsic",
+               "scene_hash", "seed", "ppo_seed", "ppo_changes", "preset", "beta", "beta_label", "reward_source",
+               "intrinsic",
                "empowerment_max", "empowerment_offset", "units", "headline",
                "metrics", "deterministic", "episodes", "deterministic_episode", "learning_curve", "source", "ppo",
                "cost", "provenance")
@@ -58,6 +59,11 @@ def _seed_label(result: dict[str, Any]) -> str:
     return str(result["seed"]) + (f"/p{ppo}" if ppo is not None and ppo != result["seed"] else "")
 
 
+def _changes_label(result: dict[str, Any]) -> str:
+    """A run's changes to its task's PPO settings as the tables show them (``train_reset=random``), "" for none."""
+    return ", ".join(f"{k}={v}" for k, v in sorted((result.get("ppo_changes") or {}).items()))
+
+
 def _seed_order(result: dict[str, Any]) -> tuple[int, int]:
     ppo = result.get("ppo_seed")
     return result["seed"], -1 if ppo is None or ppo == result["seed"] else ppo
@@ -95,24 +101,31 @@ def render(results: list[dict[str, Any]]) -> str:
         headline = list(rs[0]["headline"])
         groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
         for r in rs:
-            groups[(r["estimator"], r["reward_source"], r["preset"], intrinsic_form(r), r["beta"])].append(r)
+            groups[(r["estimator"], r["reward_source"], r["preset"], intrinsic_form(r), r["beta"],
+                    _changes_label(r))].append(r)
         # the intrinsic column appears only when a non-default form is present (raw-only tables stay as they were)
         forms = any(key[3] != "raw" for key in groups)
         form_head, form_rule = ("intrinsic | ", "---|") if forms else ("", "")
+        # and the PPO-changes column only when some run changed its task's PPO settings
+        changed = any(key[5] for key in groups)
+        change_head, change_rule = ("PPO changes | ", "---|") if changed else ("", "")
         lines += ["", f"## {rs[0]['env']} ({task})", "", TASK_TEXT.get(task, "")
                   + (" " + INTRINSIC_TEXT if forms else ""), "",
-                  f"| estimator | source | preset | {form_head}beta | seeds | PPO steps | " + " | ".join(headline) +
+                  f"| estimator | source | preset | {form_head}{change_head}beta | seeds | PPO steps | "
+                  + " | ".join(headline) +
                   " | det. " + headline[0] + f" | first step {headline[0]} > 0.5 | train s | steps/s |",
-                  f"|---|---|---|{form_rule}---|---|---|" + "---|" * len(headline) + "---|---|---|---|"]
-        order = sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][3], kv[0][4]))
-        for (est, src, preset, form, _beta), g in order:
+                  f"|---|---|---|{form_rule}{change_rule}---|---|---|" + "---|" * len(headline) + "---|---|---|---|"]
+        order = sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][3], kv[0][4], kv[0][5]))
+        for (est, src, preset, form, _beta, change), g in order:
             g = sorted(g, key=_seed_order)
             seeds = ",".join(_seed_label(r) for r in g)
             steps = ",".join(sorted({str(r["ppo"]["total_timesteps"]) for r in g}))
             cells = [_cell([r["metrics"].get(m, float("nan")) for r in g]) for m in headline]
             det = _cell([r["deterministic"].get(headline[0], float("nan")) for r in g])
             form_cell = f"{form} | " if forms else ""
-            lines.append(f"| {est} | {src} | {preset} | {form_cell}{g[0]['beta_label']} | {seeds} | {steps} | "
+            change_cell = f"{change or '—'} | " if changed else ""
+            lines.append(f"| {est} | {src} | {preset} | {form_cell}{change_cell}{g[0]['beta_label']} | {seeds} | "
+                         f"{steps} | "
                          + " | ".join(cells) + f" | {det} | {_first_above(g, headline[0])} | "
                          f"{_cell([r['cost']['train_seconds'] for r in g])} | "
                          f"{_cell([r['cost']['env_steps_per_s'] for r in g])} |")
@@ -120,7 +133,7 @@ def render(results: list[dict[str, Any]]) -> str:
         lines += ["", "Provenance:", "", f"| estimator | source | {form_head}beta | seed | command | git commit | "
                   f"lookup grid | {e_max_head}wall s | versions | hardware |",
                   f"|---|---|{form_rule}---|---|---|---|---|{e_max_rule}---|---|---|"]
-        for (est, src, _preset, form, _beta), g in order:
+        for (est, src, _preset, form, _beta, _change), g in order:
             for r in sorted(g, key=_seed_order):
                 p = r["provenance"]
                 v = p["versions"]

@@ -40,6 +40,7 @@ from empbench.scenes import load_scene
 
 DEFAULT_STEPS = 200_000
 DEFAULT_EVALS = 10  # evaluations during training (the learning curve)
+PPO_FLAGS = ("train_reset", "gamma", "n_envs", "n_steps", "batch_size")  # RLConfig fields that override the task's PPO
 
 
 @dataclasses.dataclass
@@ -136,6 +137,14 @@ class RLResult:
     metrics: dict[str, Any]
 
 
+def ppo_changes(config: RLConfig, task: Any) -> dict[str, Any]:
+    """The PPO settings this run changes from its task's (``--train-reset``, ``--gamma``, ``--n-envs``, ...), by
+    field name: a flag set to the task's own value is no change. Runs that change them are other rows."""
+    base = task.ppo()
+    asked = {k: getattr(config, k) for k in PPO_FLAGS if getattr(config, k) is not None}
+    return {k: v for k, v in asked.items() if getattr(base, k) != v}
+
+
 def reward_label(beta: float, form: str) -> str:
     """How the intrinsic reward reads in titles: ``1/800 x E`` or ``1/800 x (E - E_max)``."""
     return f"{beta_label(beta)} x " + ("E" if form == "raw" else "(E - E_max)")
@@ -154,8 +163,9 @@ def train(config: RLConfig) -> RLResult:
     scene = load_scene(config.env)
     task = task_for(scene)
     beta = task.default_beta if config.beta is None else float(config.beta)
+    changes = ppo_changes(config, task)
     name = (f"rl-{info.name}-{env_slug(config.env)}-{config.reward_source}-{preset}{intrinsic_slug(config.intrinsic)}"
-            f"-beta{beta_label(beta).replace('/', 'over')}"
+            f"{runs.ppo_changes_slug(changes)}-beta{beta_label(beta).replace('/', 'over')}"
             f"-seed{config.seed}{runs.ppo_seed_slug(config.seed, config.ppo_seed)}")
     with runs.staged(config.out, name, command=config.command or sys.argv, layout="rl",
                      description=f"PPO on {config.env} ({task.name}) with intrinsic reward "
@@ -165,7 +175,7 @@ def train(config: RLConfig) -> RLResult:
                      error_fields={"kind": "rl", "estimator": info.name, "plugin": info.plugin, "env": config.env,
                                    "seed": config.seed, "ppo_seed": config.agent_seed, "preset": preset, "beta": beta,
                                    "reward_source": config.reward_source, "intrinsic": config.intrinsic}) as staged:
-        metrics = _stages(config, info, preset, scene, task, beta, staged, time.perf_counter())
+        metrics = _stages(config, info, preset, scene, task, beta, changes, staged, time.perf_counter())
     if config.leaderboard is not None:
         from empbench.rl.leaderboard import write_result
 
@@ -187,8 +197,8 @@ def make_venv(scene: Any, settings: Any, seed: int):
     return venv
 
 
-def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, beta: float, staged: runs.StagedRun,
-            started: float) -> dict[str, Any]:
+def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, beta: float, changes: dict[str, Any],
+            staged: runs.StagedRun, started: float) -> dict[str, Any]:
     from stable_baselines3 import PPO
 
     from empbench.rl.callback import TrainingLog
@@ -225,10 +235,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     shutil.rmtree(work_dir, ignore_errors=True)  # checkpoints of the estimator are not part of the result
 
     # 2. PPO on the wrapped vector env
-    settings = task.ppo()
-    overrides = {k: getattr(config, k) for k in ("train_reset", "gamma", "n_envs", "n_steps", "batch_size")
-                 if getattr(config, k) is not None}
-    settings = dataclasses.replace(settings, **overrides)
+    settings = dataclasses.replace(task.ppo(), **changes)
     if settings.batch_size > settings.n_steps * settings.n_envs:
         settings = dataclasses.replace(settings, batch_size=settings.n_steps * settings.n_envs)
     # the agent's own seed: the estimator (and so the landscape) depends on config.seed only
@@ -258,7 +265,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
         "run_id": staged.run_id, "kind": "rl", "task": task.name, "estimator": info.name, "plugin": info.plugin,
         "observation": info.observation, "needs_simulator": info.needs_simulator, "env": config.env,
         "env_slug": env_slug(config.env), "scene_hash": scene.content_hash, "seed": config.seed, "ppo_seed": agent_seed,
-        "preset": preset,
+        "preset": preset, "ppo_changes": changes,
         "beta": beta, "beta_label": beta_label(beta), "reward_source": config.reward_source,
         "intrinsic": config.intrinsic, "empowerment_max": e_max, "empowerment_offset": offset,
         "units": "nats", "headline": list(task.headline),
