@@ -89,6 +89,14 @@ def ppo_changes_slug(changes: dict[str, Any] | None) -> str:
     return "".join(f"-{key.replace('_', '-')}-{value}" for key, value in sorted((changes or {}).items()))
 
 
+def rl_name(reward_source: str, preset: str, intrinsic: str, changes: dict[str, Any] | None, beta: float, seed: int,
+            ppo_seed: int | None) -> str:
+    """What names one RL experiment, in its run folder (after ``rl-<estimator>-<env>-``) and its result file:
+    ``lookup-<preset>[-<form>][-<changes>]-beta<B>-seed<S>[-ppo<N>]``."""
+    return (f"{reward_source}-{preset}{intrinsic_slug(intrinsic)}{ppo_changes_slug(changes)}"
+            f"-beta{beta_label(beta).replace('/', 'over')}-seed{seed}{ppo_seed_slug(seed, ppo_seed)}")
+
+
 def cell_key(env: str, estimator: str, preset: str, seed: int) -> str:
     """``<env-slug>/<estimator>/<preset>-seed<N>``: a sweep cell and the accuracy result file it writes."""
     return f"{env_slug(env)}/{estimator}/{preset}-seed{seed}"
@@ -99,10 +107,8 @@ def result_path(root: Path, metrics: dict[str, Any]) -> Path:
     if metrics.get("kind") != "rl":
         key = cell_key(metrics["env_slug"], metrics["estimator"], metrics["preset"], metrics["seed"])
         return Path(root) / "results" / f"{key}.json"
-    name = (f"{metrics['reward_source']}-{metrics['preset']}{intrinsic_slug(metrics.get('intrinsic') or 'raw')}"
-            f"{ppo_changes_slug(metrics.get('ppo_changes'))}-beta{beta_label(metrics['beta']).replace('/', 'over')}"
-            f"-seed{metrics['seed']}"
-            f"{ppo_seed_slug(metrics['seed'], metrics.get('ppo_seed'))}")
+    name = rl_name(metrics["reward_source"], metrics["preset"], metrics.get("intrinsic") or "raw",
+                   metrics.get("ppo_changes"), metrics["beta"], metrics["seed"], metrics.get("ppo_seed"))
     return Path(root) / "results" / "rl" / metrics["env_slug"] / metrics["estimator"] / f"{name}.json"
 
 

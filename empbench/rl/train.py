@@ -35,7 +35,7 @@ from empbench import atomic, runs
 from empbench.errors import EmpbenchError
 from empbench.estimator import FitContext
 from empbench.plugins import get_plugins
-from empbench.runs import DEFAULT_OUT, beta_label, env_slug, intrinsic_slug, peak_rss_mb, provenance, seed_everything
+from empbench.runs import DEFAULT_OUT, beta_label, env_slug, peak_rss_mb, provenance, seed_everything
 from empbench.scenes import load_scene
 
 DEFAULT_STEPS = 200_000
@@ -164,9 +164,8 @@ def train(config: RLConfig) -> RLResult:
     task = task_for(scene)
     beta = task.default_beta if config.beta is None else float(config.beta)
     changes = ppo_changes(config, task)
-    name = (f"rl-{info.name}-{env_slug(config.env)}-{config.reward_source}-{preset}{intrinsic_slug(config.intrinsic)}"
-            f"{runs.ppo_changes_slug(changes)}-beta{beta_label(beta).replace('/', 'over')}"
-            f"-seed{config.seed}{runs.ppo_seed_slug(config.seed, config.ppo_seed)}")
+    name = f"rl-{info.name}-{env_slug(config.env)}-" + runs.rl_name(
+        config.reward_source, preset, config.intrinsic, changes, beta, config.seed, config.ppo_seed)
     with runs.staged(config.out, name, command=config.command or sys.argv, layout="rl",
                      description=f"PPO on {config.env} ({task.name}) with intrinsic reward "
                                  f"{reward_label(beta, config.intrinsic)}, E = {info.name} empowerment "
