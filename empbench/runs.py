@@ -77,10 +77,16 @@ def intrinsic_slug(form: str) -> str:
     return "" if form == "raw" else f"-{form}"
 
 
+def distinct_ppo_seed(seed: int, ppo_seed: int | None) -> int | None:
+    """An RL run's PPO seed where it differs from its estimator's seed, else None (one seed for both, the default)."""
+    return None if ppo_seed is None or ppo_seed == seed else ppo_seed
+
+
 def ppo_seed_slug(seed: int, ppo_seed: int | None) -> str:
     """The file-name part of an RL run's own PPO seed: empty when it is the estimator's seed (older names stay
     valid), else ``-ppo<N>``."""
-    return "" if ppo_seed is None or ppo_seed == seed else f"-ppo{ppo_seed}"
+    own = distinct_ppo_seed(seed, ppo_seed)
+    return "" if own is None else f"-ppo{own}"
 
 
 def ppo_changes_slug(changes: dict[str, Any] | None) -> str:

@@ -12,7 +12,7 @@ from typing import Any
 
 from empbench import atomic
 from empbench.leaderboard import mean_std
-from empbench.runs import read_result_files, result_path
+from empbench.runs import distinct_ppo_seed, read_result_files, result_path
 
 RESULT_KEYS = ("run_id", "kind", "task", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug",
                "scene_hash", "seed", "ppo_seed", "ppo_changes", "preset", "beta", "beta_label", "reward_source",
@@ -55,8 +55,8 @@ def _cell(values: list[float]) -> str:
 def _seed_label(result: dict[str, Any]) -> str:
     """A run's seed as the tables show it: the estimator's seed, with ``/pN`` where PPO ran on its own seed N (the
     same landscape trained on again: ``empbench rl --ppo-seed``)."""
-    ppo = result.get("ppo_seed")
-    return str(result["seed"]) + (f"/p{ppo}" if ppo is not None and ppo != result["seed"] else "")
+    own = distinct_ppo_seed(result["seed"], result.get("ppo_seed"))
+    return str(result["seed"]) + ("" if own is None else f"/p{own}")
 
 
 def _changes_label(result: dict[str, Any]) -> str:
@@ -65,8 +65,8 @@ def _changes_label(result: dict[str, Any]) -> str:
 
 
 def _seed_order(result: dict[str, Any]) -> tuple[int, int]:
-    ppo = result.get("ppo_seed")
-    return result["seed"], -1 if ppo is None or ppo == result["seed"] else ppo
+    own = distinct_ppo_seed(result["seed"], result.get("ppo_seed"))
+    return result["seed"], -1 if own is None else own
 
 
 def _first_above(group: list[dict[str, Any]], key: str, level: float = 0.5) -> str:

@@ -145,6 +145,12 @@ def ppo_changes(config: RLConfig, task: Any) -> dict[str, Any]:
     return {k: v for k, v in asked.items() if getattr(base, k) != v}
 
 
+def ppo_seed_note(config: RLConfig) -> str:
+    """``, PPO seed N`` for titles where PPO ran on its own seed, else ""."""
+    own = runs.distinct_ppo_seed(config.seed, config.ppo_seed)
+    return "" if own is None else f", PPO seed {own}"
+
+
 def reward_label(beta: float, form: str) -> str:
     """How the intrinsic reward reads in titles: ``1/800 x E`` or ``1/800 x (E - E_max)``."""
     return f"{beta_label(beta)} x " + ("E" if form == "raw" else "(E - E_max)")
@@ -169,8 +175,7 @@ def train(config: RLConfig) -> RLResult:
     with runs.staged(config.out, name, command=config.command or sys.argv, layout="rl",
                      description=f"PPO on {config.env} ({task.name}) with intrinsic reward "
                                  f"{reward_label(beta, config.intrinsic)}, E = {info.name} empowerment "
-                                 f"({config.reward_source}), seed {config.seed}"
-                                 + (f", PPO seed {config.agent_seed}" if config.agent_seed != config.seed else ""),
+                                 f"({config.reward_source}), seed {config.seed}{ppo_seed_note(config)}",
                      error_fields={"kind": "rl", "estimator": info.name, "plugin": info.plugin, "env": config.env,
                                    "seed": config.seed, "ppo_seed": config.agent_seed, "preset": preset, "beta": beta,
                                    "reward_source": config.reward_source, "intrinsic": config.intrinsic}) as staged:
@@ -297,8 +302,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     atomic.write_bytes(staging / "rl.png", rl_figure(
         scene, land_grid, land_values, episodes, greedy, log.curve, task.curve_keys,
         title=f"PPO, {info.name} empowerment ({config.reward_source}), reward {reward_label(beta, config.intrinsic)} "
-              f"on {config.env}, {env_steps} steps, seed {config.seed}"
-              + (f", PPO seed {agent_seed}" if agent_seed != config.seed else "")))
+              f"on {config.env}, {env_steps} steps, seed {config.seed}{ppo_seed_note(config)}"))
     _record(recording, scene, land_grid, land_values, episodes, greedy, metrics)
     atomic.write_json(staging / "metrics.json", metrics)
     return metrics
