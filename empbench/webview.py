@@ -237,11 +237,14 @@ class WebViewer:
         except OSError as exc:
             raise EmpbenchError(f"could not start the Rerun web viewer ({exc}); is rerun-sdk installed? "
                                 f"command: {' '.join(self.command)}") from exc
-        threading.Thread(target=self._read, name="rerun-web-output", daemon=True).start()
+        reader = threading.Thread(target=self._read, name="rerun-web-output", daemon=True)
+        reader.start()
         deadline = time.monotonic() + timeout
         while not self._ready.wait(0.1):
             if self._proc.poll() is not None or time.monotonic() > deadline:
                 self.stop()
+                # the process may exit before its last lines (the reason) are read: read to the end of its output
+                reader.join(STOP_SECONDS)
                 said = "\n  ".join(self._output) or "(nothing)"
                 hint = (" (a port is taken: pass --port 0 for a free one)" if "in use" in said.lower() else "")
                 raise EmpbenchError(f"the Rerun web viewer did not start{hint}; it said:\n  {said}")
