@@ -1,9 +1,12 @@
 """Gymnasium envs over any :class:`~empbench.scene.Scene`.
 
-``gymnasium.make("empbench/Pendulum-v0", obs="pixels"|"state", reset="random"|"start")``; the ``dmc:*`` scenes are
-registered too, as ``empbench/dmc-<task>-v0`` (e.g. ``empbench/dmc-cartpole-balance-v0``); see :data:`ENV_IDS`.
+``gymnasium.make("empbench/Pendulum-v0", obs="pixels"|"state"|"circular", reset="random"|"start")``; the
+``dmc:*`` scenes are registered too, as ``empbench/dmc-<task>-v0`` (e.g. ``empbench/dmc-cartpole-balance-v0``);
+see :data:`ENV_IDS`.
 
 * ``obs="state"``: the normalised declared state (float32), e.g. (theta/pi wrapped, theta_dot/8).
+* ``obs="circular"``: the same with each angle as (cos, sin), e.g. (cos theta, sin theta, theta_dot/8): continuous
+  where the wrapped angle jumps (at +-pi, the pendulum's hanging start), as gymnasium's Pendulum observes it.
 * ``obs="pixels"``: (64, 64, 3*frames) uint8 RGB. With ``frames`` > 1 the frames show the state at
   t - (frames-1)*dt, ..., t, where earlier poses are q - j*dt*qdot: the observation is a function of the state
   alone, so a landscape over a grid of states is well defined and rendering a grid state needs no history.
@@ -28,6 +31,7 @@ from empbench.scene import Scene
 
 IMAGE_SIZE = 64
 BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+OBSERVATIONS = ("state", "circular", "pixels")  # what an EmpowermentEnv can observe (see module docstring)
 
 
 class PixelRenderer:
@@ -119,8 +123,8 @@ class EmpowermentEnv(gymnasium.Env):
             from empbench.scenes import load_scene
 
             scene = load_scene(scene)
-        if obs not in ("state", "pixels"):
-            raise ValueError(f"obs must be 'state' or 'pixels', got {obs!r}")
+        if obs not in OBSERVATIONS:
+            raise ValueError(f"obs must be one of {', '.join(OBSERVATIONS)}, got {obs!r}")
         if reset not in ("random", "start"):
             raise ValueError(f"reset must be 'random' or 'start', got {reset!r}")
         if render_mode not in (None, "rgb_array"):
@@ -137,7 +141,8 @@ class EmpowermentEnv(gymnasium.Env):
             self._pixels = PixelRenderer(scene)
             self.observation_space = spaces.Box(0, 255, self._pixels.shape, dtype=np.uint8)
         else:
-            self.observation_space = spaces.Box(-np.inf, np.inf, (scene.state_dim,), dtype=np.float32)
+            dim = scene.circular_dim if obs == "circular" else scene.state_dim
+            self.observation_space = spaces.Box(-np.inf, np.inf, (dim,), dtype=np.float32)
         self._data = mujoco.MjData(scene.model)
         self._nu = scene.nu
         self._bad_qacc = self._data.warning[BAD_QACC]  # a live view of the counter (read twice a step)
@@ -158,6 +163,8 @@ class EmpowermentEnv(gymnasium.Env):
         """The observation of the raw state ``state`` (the env's current one)."""
         if self._pixels is not None:
             return self._pixels.render(state)[0]
+        if self.obs_mode == "circular":
+            return self.scene.circular(state).astype(np.float32)
         return self.scene.normalise(state).astype(np.float32)
 
     # ------------------------------------------------------------------------------------------- gym API

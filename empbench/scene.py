@@ -236,6 +236,24 @@ class Scene:
         """Raw states (..., d) -> the normalised state space in which noise_std is declared."""
         return self.wrap(raw) / self.spec.state_scale
 
+    @property
+    def circular_dim(self) -> int:
+        """Length of :meth:`circular`'s vectors: the state's, plus one per angle."""
+        return self.state_dim + int(self.spec.state_wrap.astype(bool).sum())
+
+    def circular(self, raw: np.ndarray) -> np.ndarray:
+        """Raw states (..., d) -> (..., :attr:`circular_dim`): each angle as (cos, sin), each other component
+        normalised. Unlike :meth:`normalise`, continuous everywhere: the wrapped angle jumps from +1 to -1 at
+        +-pi, which is where the pendulum hangs at rest."""
+        raw = np.asarray(raw, dtype=np.float64)
+        parts = []
+        for j, wrapped in enumerate(self.spec.state_wrap.astype(bool)):
+            if wrapped:
+                parts += [np.cos(raw[..., j]), np.sin(raw[..., j])]
+            else:
+                parts.append(raw[..., j] / self.spec.state_scale[j])
+        return np.stack(parts, axis=-1)
+
     def scaled(self, raw: np.ndarray) -> np.ndarray:
         """Raw states divided by the declared scale, angles left unwrapped: the coordinates in which distances
         between the end points of rollouts from one start are measured (no false jump at +-pi)."""

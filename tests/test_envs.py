@@ -13,7 +13,7 @@ from empbench.rendering import is_blank
 
 
 @pytest.mark.parametrize("env_id", sorted(ENV_IDS))
-@pytest.mark.parametrize("obs", ["state", "pixels"])
+@pytest.mark.parametrize("obs", ["state", "circular", "pixels"])
 def test_check_env_passes(env_id, obs):
     env = gymnasium.make(env_id, obs=obs)
     try:
@@ -37,6 +37,24 @@ def test_same_seed_same_rollout(env_id):
 
     assert np.array_equal(rollout(3), rollout(3))
     assert not np.array_equal(rollout(3), rollout(4))
+
+
+def test_circular_observation_is_continuous_where_the_wrapped_angle_jumps(pendulum):
+    """At the hanging start (theta = pi) the wrapped state jumps from +1 to -1; (cos, sin, theta_dot/8) does not,
+    and it still names the state: theta and theta_dot come back from it."""
+    near = np.array([[np.pi - 1e-3, 0.5], [np.pi + 1e-3, 0.5]])
+    wrapped, circ = pendulum.normalise(near), pendulum.circular(near)
+    assert abs(wrapped[0, 0] - wrapped[1, 0]) > 1.9
+    assert circ.shape == (2, pendulum.circular_dim) == (2, 3)
+    assert np.abs(circ[0] - circ[1]).max() < 3e-3
+    theta = np.arctan2(circ[:, 1], circ[:, 0])
+    np.testing.assert_allclose(pendulum.wrap(near)[:, 0], theta, atol=1e-12)
+    np.testing.assert_allclose(circ[:, 2] * pendulum.spec.state_scale[1], near[:, 1])
+    env = EmpowermentEnv(pendulum, obs="circular", reset="start")
+    obs, info = env.reset(seed=0)
+    np.testing.assert_allclose(obs, pendulum.circular(info["state"]).astype(np.float32))
+    np.testing.assert_allclose(obs, [-1.0, 0.0, 0.0], atol=1e-7)
+    env.close()
 
 
 def test_pixel_observation_shapes():

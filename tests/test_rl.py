@@ -100,6 +100,27 @@ def test_terminal_step_is_rewarded_for_the_terminal_state_not_the_reset_one(smal
     venv.close()
 
 
+def test_circular_observations_earn_the_rewards_of_the_states_they_show(small_pendulum):
+    """With (cos, sin) observations the wrapper takes the reached states from info, terminal steps included: the
+    rewards equal those of the same actions under wrapped-state observations."""
+    est, info = _analytic(small_pendulum)
+    source = DirectSource(est, info, small_pendulum)
+    rewards = {}
+    for obs in ("state", "circular"):
+        venv = EmpowermentReward(_venv(small_pendulum, 2, episode_steps=3, obs=obs), source, beta=0.5,
+                                 scene=small_pendulum, obs=obs)
+        venv.reset()
+        got = []
+        for action in ([[1.0], [-1.0]], [[0.5], [1.0]], [[-1.0], [0.2]]):
+            _, r, dones, infos = venv.step(np.array(action, dtype=np.float32))
+            got.append(r)
+        assert dones.all() and venv.observation_space.shape == ((3,) if obs == "circular" else (2,))
+        rewards[obs] = np.array(got)
+        venv.close()
+    assert np.all(rewards["state"] > 0)
+    np.testing.assert_allclose(rewards["circular"], rewards["state"], rtol=1e-6)
+
+
 def test_pixel_estimator_gets_the_terminal_frames(small_pendulum):
     info = get_plugins().estimator("latent")
     est = info.build(small_pendulum, preset="tiny", seed=0)
@@ -213,12 +234,16 @@ def test_changed_ppo_settings_are_their_own_row(tmp_path, data_dir):
     cfg = dict(estimator="analytic", env=str(data_dir / "pendulum_9x9.xml"), beta=1.0, steps=256, seed=3, n_envs=2,
                n_steps=128, batch_size=128, eval_episodes=1, evals=0, lookup_refine=1, out=tmp_path / "rl",
                progress=False, leaderboard=tmp_path / "board")
-    same = train(RLConfig(**cfg, train_reset="start"))  # the swing-up's own setting
+    same = train(RLConfig(**cfg, train_reset="start", policy_obs="state"))  # the swing-up's own settings
     changed = train(RLConfig(**cfg, train_reset="random"))
+    circular = train(RLConfig(**{**cfg, "leaderboard": None}, policy_obs="circular"))
     small = {"n_envs": 2, "n_steps": 128, "batch_size": 128}  # this test's own small PPO, a change too
     assert same.metrics["ppo_changes"] == small
     assert changed.metrics["ppo_changes"] == {**small, "train_reset": "random"}
     assert changed.metrics["ppo"]["train_reset"] == "random" and same.metrics["ppo"]["train_reset"] == "start"
+    assert circular.metrics["ppo_changes"] == {**small, "policy_obs": "circular"}
+    assert circular.metrics["ppo"]["observation"] == "circular" == circular.metrics["ppo"]["policy_obs"]
+    assert circular.run_dir.name.endswith("-n-steps-128-policy-obs-circular-beta1-seed3")
     small_slug = "-batch-size-128-n-envs-2-n-steps-128"
     assert same.run_dir.name.endswith(f"-default{small_slug}-beta1-seed3")
     assert changed.run_dir.name.endswith(f"-default{small_slug}-train-reset-random-beta1-seed3")

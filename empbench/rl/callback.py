@@ -18,7 +18,7 @@ class TrainingLog(BaseCallback):
     (kept in :attr:`curve`; echoed to stderr when ``echo``)."""
 
     def __init__(self, task: Any, scene: Any, source: Any, recording: Any, *, eval_every: int, eval_episodes: int,
-                 seed: int, sde_sample_freq: int = -1, echo: bool = False) -> None:
+                 seed: int, sde_sample_freq: int = -1, obs: str = "state", echo: bool = False) -> None:
         super().__init__(verbose=0)
         self.task = task
         self.scene = scene
@@ -28,6 +28,7 @@ class TrainingLog(BaseCallback):
         self.eval_episodes = int(eval_episodes)
         self.seed = int(seed)
         self.sde_sample_freq = sde_sample_freq
+        self.obs = obs
         self.echo = echo
         self.curve: list[dict[str, Any]] = []
         self.eval_seconds = 0.0
@@ -66,7 +67,7 @@ class TrainingLog(BaseCallback):
 
         t0 = time.perf_counter()
         episodes = [run_episode(self.model, self.scene, self.source, seed=self.seed * 1000 + 500 + i,
-                                deterministic=False, sde_sample_freq=self.sde_sample_freq)
+                                deterministic=False, sde_sample_freq=self.sde_sample_freq, obs=self.obs)
                     for i in range(self.eval_episodes)]
         self.add_point(self.num_timesteps, self.task.metrics(episodes))
         self.eval_seconds += time.perf_counter() - t0

@@ -49,6 +49,10 @@ def _beta(value: str | None) -> float | None:
 @click.option("--train-reset", type=click.Choice(["start", "random"]), default=None,
               help="Where training episodes start (default: the task's: start for the pendulum, random for the "
                    "tunnel).")
+@click.option("--policy-obs", type=click.Choice(["state", "circular"]), default=None,
+              help="What the policy observes: state = the normalised state, angles wrapped (theta/pi jumps from 1 "
+                   "to -1 at the pendulum's hanging start); circular = each angle as (cos, sin). Default: the "
+                   "task's.")
 @click.option("--gamma", type=float, default=None, help="PPO discount (default: the task's).")
 @click.option("--n-envs", type=int, default=None, help="Parallel envs (default: the task's).")
 @click.option("--threads", type=int, default=1, show_default=True,
@@ -63,7 +67,8 @@ def _beta(value: str | None) -> float | None:
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, ppo_seed: int | None, preset: str | None,
        reward_source: str, intrinsic: str, lookup_refine: int, eval_episodes: int, evals: int,
-       train_reset: str | None, gamma: float | None, n_envs: int | None, threads: int, estimator_from: Path | None,
+       train_reset: str | None, policy_obs: str | None, gamma: float | None,
+       n_envs: int | None, threads: int, estimator_from: Path | None,
        out: Path, leaderboard: Path | None, no_progress: bool) -> None:
     """Train PPO on ENV with reward r_ext + BETA * E(s) (or BETA * (E(s) - E_max), --intrinsic penalty) from
     ESTIMATOR, and evaluate it on the env's task.
@@ -79,7 +84,8 @@ def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, ppo_se
         estimator=estimator, env=env, beta=_beta(beta), steps=steps, seed=seed, ppo_seed=ppo_seed, preset=preset,
         reward_source=reward_source, intrinsic=intrinsic, lookup_refine=lookup_refine,
         eval_episodes=eval_episodes, evals=evals,
-        train_reset=train_reset, gamma=gamma, n_envs=n_envs, threads=threads, estimator_from=estimator_from,
+        train_reset=train_reset, policy_obs=policy_obs, gamma=gamma,
+        n_envs=n_envs, threads=threads, estimator_from=estimator_from,
         out=out, leaderboard=leaderboard,
         progress=not no_progress, command=["empbench", *sys.argv[1:]]))
     m = result.metrics

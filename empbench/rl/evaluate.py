@@ -22,11 +22,12 @@ def source_values(source: Any, scene: Scene, states: np.ndarray) -> np.ndarray:
 
 
 def run_episode(model: Any, scene: Scene, source: Any, *, seed: int, deterministic: bool,
-                sde_sample_freq: int = -1) -> Episode:
+                sde_sample_freq: int = -1, obs: str = "state") -> Episode:
     """One episode from the fixed start. A sampling policy draws its actions from torch seeded with ``seed``
     (and, with gSDE, a fresh exploration matrix every ``sde_sample_freq`` steps); the global torch RNG is
-    restored afterwards so evaluating never changes what training does next."""
-    env = EmpowermentEnv(scene, obs="state", reset="start")
+    restored afterwards so evaluating never changes what training does next. ``obs``: what the policy observes
+    (:data:`empbench.envs.OBSERVATIONS`, as in training)."""
+    env = EmpowermentEnv(scene, obs=obs, reset="start")
     rng_state = torch.get_rng_state()
     try:
         torch.manual_seed(seed)
@@ -54,9 +55,9 @@ def run_episode(model: Any, scene: Scene, source: Any, *, seed: int, determinist
 
 
 def evaluate_policy(model: Any, scene: Scene, source: Any, *, episodes: int, seed: int,
-                    sde_sample_freq: int = -1) -> tuple[list[Episode], Episode]:
+                    sde_sample_freq: int = -1, obs: str = "state") -> tuple[list[Episode], Episode]:
     """``episodes`` sampled-action episodes (episode i seeded ``seed * 1000 + i``) and one deterministic one."""
     sampled = [run_episode(model, scene, source, seed=seed * 1000 + i, deterministic=False,
-                           sde_sample_freq=sde_sample_freq) for i in range(episodes)]
-    greedy = run_episode(model, scene, source, seed=seed * 1000, deterministic=True)
+                           sde_sample_freq=sde_sample_freq, obs=obs) for i in range(episodes)]
+    greedy = run_episode(model, scene, source, seed=seed * 1000, deterministic=True, obs=obs)
     return sampled, greedy

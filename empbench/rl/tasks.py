@@ -45,6 +45,7 @@ class PPOSettings:
     sde_sample_freq: int = -1
     net_arch: tuple[int, ...] = (64, 64)
     train_reset: str = "start"  # where training episodes start: the fixed "start" or the "random" reset box
+    policy_obs: str = "state"  # what the policy observes: "state" (angles wrapped) or "circular" (cos, sin)
 
     def ppo_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``stable_baselines3.PPO``."""

@@ -40,7 +40,8 @@ from empbench.scenes import load_scene
 
 DEFAULT_STEPS = 200_000
 DEFAULT_EVALS = 10  # evaluations during training (the learning curve)
-PPO_FLAGS = ("train_reset", "gamma", "n_envs", "n_steps", "batch_size")  # RLConfig fields that override the task's PPO
+# RLConfig fields that override the task's PPO settings
+PPO_FLAGS = ("train_reset", "policy_obs", "gamma", "n_envs", "n_steps", "batch_size")
 
 
 @dataclasses.dataclass
@@ -60,6 +61,7 @@ class RLConfig:
     eval_episodes: int = 10
     evals: int = DEFAULT_EVALS
     train_reset: str | None = None
+    policy_obs: str | None = None
     gamma: float | None = None
     n_envs: int | None = None
     n_steps: int | None = None
@@ -104,6 +106,8 @@ class RLConfig:
             raise EmpbenchError(f"--intrinsic must be one of {', '.join(INTRINSIC_FORMS)}, got {self.intrinsic!r}")
         if self.train_reset not in (None, "start", "random"):
             raise EmpbenchError(f"--train-reset must be 'start' or 'random', got {self.train_reset!r}")
+        if self.policy_obs not in (None, "state", "circular"):
+            raise EmpbenchError(f"--policy-obs must be 'state' or 'circular', got {self.policy_obs!r}")
         if self.gamma is not None and not 0 < self.gamma <= 1:
             raise EmpbenchError(f"--gamma must lie in (0, 1], got {self.gamma!r}")
         if self.estimator_from is not None:
@@ -194,7 +198,7 @@ def make_venv(scene: Any, settings: Any, seed: int):
     from empbench.envs import EmpowermentEnv
 
     def make():
-        return Monitor(EmpowermentEnv(scene, obs="state", reset=settings.train_reset))
+        return Monitor(EmpowermentEnv(scene, obs=settings.policy_obs, reset=settings.train_reset))
 
     venv = DummyVecEnv([make for _ in range(settings.n_envs)])
     venv.seed(seed)
@@ -245,11 +249,12 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     # the agent's own seed: the estimator (and so the landscape) depends on config.seed only
     agent_seed = config.agent_seed
     venv = EmpowermentReward(make_venv(scene, settings, agent_seed), source, beta=beta, scene=scene,
-                             offset=offset)
+                             obs=settings.policy_obs, offset=offset)
     model = PPO("MlpPolicy", venv, seed=agent_seed, device="cpu", verbose=0, **settings.ppo_kwargs())
     every = max(1, config.steps // config.evals) if config.evals else 0
     log = TrainingLog(task, scene, source, recording, eval_every=every, eval_episodes=min(config.eval_episodes, 5),
-                      seed=agent_seed, sde_sample_freq=settings.sde_sample_freq, echo=config.progress)
+                      seed=agent_seed, sde_sample_freq=settings.sde_sample_freq, obs=settings.policy_obs,
+                      echo=config.progress)
     t0 = time.perf_counter()
     model.learn(total_timesteps=config.steps, callback=log, progress_bar=False)
     train_seconds = time.perf_counter() - t0 - log.eval_seconds
@@ -259,7 +264,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
     # 3. final evaluation from the fixed start
     t0 = time.perf_counter()
     episodes, greedy = evaluate_policy(model, scene, source, episodes=config.eval_episodes, seed=agent_seed,
-                                       sde_sample_freq=settings.sde_sample_freq)
+                                       sde_sample_freq=settings.sde_sample_freq, obs=settings.policy_obs)
     eval_seconds = time.perf_counter() - t0
     scores = task.metrics(episodes)
     det = task.metrics([greedy])
@@ -278,7 +283,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
         "deterministic_episode": task.episode_summary(greedy),
         "learning_curve": log.curve,
         "source": source.describe(),
-        "ppo": {"algorithm": "PPO (stable-baselines3)", "policy": "MlpPolicy", "observation": "state",
+        "ppo": {"algorithm": "PPO (stable-baselines3)", "policy": "MlpPolicy", "observation": settings.policy_obs,
                 "total_timesteps": env_steps, "eval_episodes": config.eval_episodes,
                 "evaluation": "actions sampled from the policy, episode i seeded ppo_seed*1000+i; fixed start",
                 **dataclasses.asdict(settings)},

@@ -13,8 +13,9 @@ episode just ended, the vector env has already reset it and returned the new epi
 the reached state is read from ``info["terminal_observation"]`` instead (never the reset state). What the
 source is given:
 
-* raw states: decoded from state observations (``obs * state_scale``; angles stay wrapped) or, when the policy
-  sees pixels, taken from ``info["state"]`` (the step's own info, i.e. the terminal state on a terminal step);
+* raw states: decoded from ``"state"`` observations (``obs * state_scale``; angles stay wrapped) or, when the
+  policy sees ``"circular"`` states or pixels, taken from ``info["state"]`` (the step's own info, i.e. the terminal
+  state on a terminal step);
 * pixels: the observation itself when the policy sees pixels, else rendered from the raw states
   (:class:`empbench.envs.PixelRenderer`).
 
@@ -72,15 +73,17 @@ class EmpowermentReward(VecEnvWrapper):
         source: a :class:`~empbench.rl.sources.DirectSource` or :class:`~empbench.rl.sources.LookupSource`.
         beta: the weight of the intrinsic reward (>= 0).
         scene: the scene of the envs (for decoding observations and rendering).
-        obs: what the envs observe, ``"state"`` (normalised states) or ``"pixels"``.
+        obs: what the envs observe, one of :data:`empbench.envs.OBSERVATIONS` (``"state"``: normalised states).
         offset: nats subtracted from E before weighting (finite; 0 = the raw bonus, E_max = the penalty form).
     """
 
     def __init__(self, venv: VecEnv, source: Any, *, beta: float, scene: Scene, obs: str = "state",
                  offset: float = 0.0) -> None:
         check_weights(beta, offset)
-        if obs not in ("state", "pixels"):
-            raise ValueError(f"obs must be 'state' or 'pixels', got {obs!r}")
+        from empbench.envs import OBSERVATIONS
+
+        if obs not in OBSERVATIONS:
+            raise ValueError(f"obs must be one of {', '.join(OBSERVATIONS)}, got {obs!r}")
         super().__init__(venv)
         self.source = source
         self.beta = float(beta)
@@ -118,8 +121,8 @@ class EmpowermentReward(VecEnvWrapper):
         try:
             return np.stack([np.asarray(info["state"], dtype=np.float64) for info in infos])
         except KeyError as exc:
-            raise KeyError("pixel observations carry no state: the envs must put the raw state in info['state'] "
-                           "(EmpowermentEnv does)") from exc
+            raise KeyError(f"{self.obs_mode!r} observations are not decoded into states: the envs must put the raw "
+                           "state in info['state'] (EmpowermentEnv does)") from exc
 
     def _reached_pixels(self, reached_obs: np.ndarray, states: np.ndarray) -> np.ndarray:
         if self.obs_mode == "pixels":
