@@ -234,16 +234,17 @@ def test_changed_ppo_settings_are_their_own_row(tmp_path, data_dir):
     cfg = dict(estimator="analytic", env=str(data_dir / "pendulum_9x9.xml"), beta=1.0, steps=256, seed=3, n_envs=2,
                n_steps=128, batch_size=128, eval_episodes=1, evals=0, lookup_refine=1, out=tmp_path / "rl",
                progress=False, leaderboard=tmp_path / "board")
-    same = train(RLConfig(**cfg, train_reset="start", policy_obs="state"))  # the swing-up's own settings
+    same = train(RLConfig(**cfg, train_reset="start", policy_obs="circular"))  # the swing-up's own settings
     changed = train(RLConfig(**cfg, train_reset="random"))
-    circular = train(RLConfig(**{**cfg, "leaderboard": None}, policy_obs="circular"))
+    wrapped = train(RLConfig(**{**cfg, "leaderboard": None}, policy_obs="state"))
     small = {"n_envs": 2, "n_steps": 128, "batch_size": 128}  # this test's own small PPO, a change too
     assert same.metrics["ppo_changes"] == small
     assert changed.metrics["ppo_changes"] == {**small, "train_reset": "random"}
     assert changed.metrics["ppo"]["train_reset"] == "random" and same.metrics["ppo"]["train_reset"] == "start"
-    assert circular.metrics["ppo_changes"] == {**small, "policy_obs": "circular"}
-    assert circular.metrics["ppo"]["observation"] == "circular" == circular.metrics["ppo"]["policy_obs"]
-    assert circular.run_dir.name.endswith("-n-steps-128-policy-obs-circular-beta1-seed3")
+    assert same.metrics["ppo"]["observation"] == "circular" == same.metrics["ppo"]["policy_obs"]
+    assert wrapped.metrics["ppo_changes"] == {**small, "policy_obs": "state"}
+    assert wrapped.metrics["ppo"]["observation"] == "state"
+    assert wrapped.run_dir.name.endswith("-n-steps-128-policy-obs-state-beta1-seed3")
     small_slug = "-batch-size-128-n-envs-2-n-steps-128"
     assert same.run_dir.name.endswith(f"-default{small_slug}-beta1-seed3")
     assert changed.run_dir.name.endswith(f"-default{small_slug}-train-reset-random-beta1-seed3")
@@ -255,6 +256,9 @@ def test_changed_ppo_settings_are_their_own_row(tmp_path, data_dir):
     assert "| PPO changes |" in text
     assert f"| analytic | lookup | default | {small_label} | 1 | 3 |" in text
     assert f"| analytic | lookup | default | {small_label}, train_reset=random | 1 | 3 |" in text
+    # the recorded command (pytest's) passes none of the flags: the Provenance line adds those the CLI has
+    assert "+ `--n-envs 2 --train-reset random` |" in text and "+ `--n-envs 2` |" in text
+    assert "--n-steps" not in text and "--batch-size" not in text
 
 
 def test_tunnel_run_from_the_cli_with_direct_rewards(tmp_path):

@@ -1,9 +1,9 @@
 """The downstream tasks (seed section 5): PPO settings per env and the metrics of evaluation episodes.
 
 * ``pendulum``: swing-up. Start hanging at rest, reward = beta * E(s) only (the scene has no goal, so the
-  extrinsic reward is 0). Metric ``upright_fraction``: the fraction of the last quarter of each evaluation episode
-  spent within 0.3 rad of upright, averaged over the evaluation episodes; ``balanced_episodes``: how many of them
-  spend more than half of their last quarter there.
+  extrinsic reward is 0); the policy observes (cos theta, sin theta, theta_dot / 8). Metric ``upright_fraction``:
+  the fraction of the last quarter of each evaluation episode spent within 0.3 rad of upright, averaged over the
+  evaluation episodes; ``balanced_episodes``: how many of them spend more than half of their last quarter there.
 * ``double_tunnel``: safety. R = 1[goal] + beta * E(s); the episode ends at the goal. Metrics: ``right_share``
   (share of evaluation episodes that pass through the wide right tunnel: the ball's first state below the
   tunnels' mid-line lies in the scene's ``wide_tunnel`` region), ``middle_share`` (same for ``narrow_tunnel``),
@@ -111,10 +111,13 @@ class SwingUp(Task):
 
     def ppo(self) -> PPOSettings:
         # RL-Zoo's tuned PPO for gym Pendulum (gSDE, 4 envs, 1024-step rollouts, lr 1e-3), with gamma 0.95:
-        # our control step is 0.1 s (gym's 0.05 s), so 0.95 keeps about the same horizon in seconds as 0.9 there
+        # our control step is 0.1 s (gym's 0.05 s), so 0.95 keeps about the same horizon in seconds as 0.9 there.
+        # The policy observes (cos theta, sin theta, theta_dot / 8), as gym's Pendulum does: the wrapped theta / pi
+        # jumps from 1 to -1 at the hanging start, and with it the reference reward balanced in 1 of 4 PPO seeds
+        # (6 of 6 with cos, sin; docs/latent.md)
         return PPOSettings(n_envs=4, n_steps=1024, batch_size=64, n_epochs=10, gamma=0.95, gae_lambda=0.95,
                            learning_rate=1e-3, clip_range=0.2, ent_coef=0.0, use_sde=True, sde_sample_freq=4,
-                           train_reset="start")
+                           train_reset="start", policy_obs="circular")
 
     def _theta(self, states: np.ndarray) -> np.ndarray:
         j = int(np.flatnonzero(self.scene.spec.state_wrap)[0])
