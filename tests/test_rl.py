@@ -345,3 +345,26 @@ def test_ppo_seed_trains_again_on_the_same_landscape(tmp_path, data_dir):
     assert "| 2,2/p5 |" in text and "| 2/p5 | `" in text
     r = CliRunner().invoke(main, ["rl", "analytic", "pendulum", "--ppo-seed", "-1", "--out", str(tmp_path / "x")])
     assert r.exit_code == 2 and "--ppo-seed must be a whole number" in r.output
+
+
+def test_linear_learning_rate_schedule_reaches_ppo(small_pendulum):
+    """--lr-schedule linear: PPO's optimiser runs at learning_rate x the share of training still to go."""
+    import dataclasses
+
+    from stable_baselines3 import PPO
+
+    settings = dataclasses.replace(SwingUp(small_pendulum).ppo(), lr_schedule="linear", n_envs=1, n_steps=64,
+                                   batch_size=64, n_epochs=1)
+    kwargs = settings.ppo_kwargs()
+    rate = kwargs["learning_rate"]
+    assert rate(1.0) == settings.learning_rate and rate(0.25) == settings.learning_rate / 4 and rate(0.0) == 0.0
+    constant = dataclasses.replace(settings, lr_schedule="constant").ppo_kwargs()["learning_rate"]
+    assert constant == settings.learning_rate
+    last = {}
+    for name, kw in (("linear", kwargs), ("constant", {**kwargs, "learning_rate": constant})):
+        env = DummyVecEnv([lambda: Monitor(EmpowermentEnv(small_pendulum, obs="circular", reset="start"))])
+        model = PPO("MlpPolicy", env, seed=0, device="cpu", **kw)
+        model.learn(total_timesteps=256)  # 4 updates, at 3/4, 1/2, 1/4 and 0 of training to go
+        last[name] = model.policy.optimizer.param_groups[0]["lr"]
+        env.close()
+    assert last == {"linear": 0.0, "constant": settings.learning_rate}

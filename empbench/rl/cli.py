@@ -54,6 +54,8 @@ def _beta(value: str | None) -> float | None:
                    "to -1 at the pendulum's hanging start); circular = each angle as (cos, sin). Default: the "
                    "task's.")
 @click.option("--gamma", type=float, default=None, help="PPO discount (default: the task's).")
+@click.option("--lr-schedule", type=click.Choice(["constant", "linear"]), default=None,
+              help="PPO's learning rate: constant, or linear = falling to 0 over the run (default: the task's).")
 @click.option("--n-envs", type=int, default=None, help="Parallel envs (default: the task's).")
 @click.option("--threads", type=int, default=1, show_default=True,
               help="CPU threads: torch's for PPO, and the estimator's fit (as `empbench run --threads`).")
@@ -67,7 +69,7 @@ def _beta(value: str | None) -> float | None:
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, ppo_seed: int | None, preset: str | None,
        reward_source: str, intrinsic: str, lookup_refine: int, eval_episodes: int, evals: int,
-       train_reset: str | None, policy_obs: str | None, gamma: float | None,
+       train_reset: str | None, policy_obs: str | None, gamma: float | None, lr_schedule: str | None,
        n_envs: int | None, threads: int, estimator_from: Path | None,
        out: Path, leaderboard: Path | None, no_progress: bool) -> None:
     """Train PPO on ENV with reward r_ext + BETA * E(s) (or BETA * (E(s) - E_max), --intrinsic penalty) from
@@ -84,7 +86,7 @@ def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, ppo_se
         estimator=estimator, env=env, beta=_beta(beta), steps=steps, seed=seed, ppo_seed=ppo_seed, preset=preset,
         reward_source=reward_source, intrinsic=intrinsic, lookup_refine=lookup_refine,
         eval_episodes=eval_episodes, evals=evals,
-        train_reset=train_reset, policy_obs=policy_obs, gamma=gamma,
+        train_reset=train_reset, policy_obs=policy_obs, gamma=gamma, lr_schedule=lr_schedule,
         n_envs=n_envs, threads=threads, estimator_from=estimator_from,
         out=out, leaderboard=leaderboard,
         progress=not no_progress, command=["empbench", *sys.argv[1:]]))

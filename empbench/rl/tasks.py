@@ -39,6 +39,7 @@ class PPOSettings:
     gamma: float = 0.95
     gae_lambda: float = 0.95
     learning_rate: float = 3e-4
+    lr_schedule: str = "constant"  # "constant", or "linear": learning_rate * the share of training still to go
     clip_range: float = 0.2
     ent_coef: float = 0.0
     use_sde: bool = False
@@ -49,11 +50,24 @@ class PPOSettings:
 
     def ppo_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``stable_baselines3.PPO``."""
+        lr = self.learning_rate
+        rate: Any = lr if self.lr_schedule == "constant" else LinearRate(lr)
         return {"n_steps": self.n_steps, "batch_size": self.batch_size, "n_epochs": self.n_epochs,
-                "gamma": self.gamma, "gae_lambda": self.gae_lambda, "learning_rate": self.learning_rate,
+                "gamma": self.gamma, "gae_lambda": self.gae_lambda, "learning_rate": rate,
                 "clip_range": self.clip_range, "ent_coef": self.ent_coef, "use_sde": self.use_sde,
                 "sde_sample_freq": self.sde_sample_freq,
                 "policy_kwargs": {"net_arch": list(self.net_arch)}}
+
+
+@dataclasses.dataclass(frozen=True)
+class LinearRate:
+    """stable-baselines3's learning-rate schedule that falls linearly from ``initial`` to 0 over training (SB3
+    calls it with the share of training still to go, 1 -> 0)."""
+
+    initial: float
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.initial * progress_remaining
 
 
 @dataclasses.dataclass(frozen=True)

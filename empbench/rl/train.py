@@ -41,7 +41,7 @@ from empbench.scenes import load_scene
 DEFAULT_STEPS = 200_000
 DEFAULT_EVALS = 10  # evaluations during training (the learning curve)
 # RLConfig fields that override the task's PPO settings
-PPO_FLAGS = ("train_reset", "policy_obs", "gamma", "n_envs", "n_steps", "batch_size")
+PPO_FLAGS = ("train_reset", "policy_obs", "gamma", "lr_schedule", "n_envs", "n_steps", "batch_size")
 
 
 @dataclasses.dataclass
@@ -63,6 +63,7 @@ class RLConfig:
     train_reset: str | None = None
     policy_obs: str | None = None
     gamma: float | None = None
+    lr_schedule: str | None = None
     n_envs: int | None = None
     n_steps: int | None = None
     batch_size: int | None = None
@@ -108,6 +109,8 @@ class RLConfig:
             raise EmpbenchError(f"--train-reset must be 'start' or 'random', got {self.train_reset!r}")
         if self.policy_obs not in (None, "state", "circular"):
             raise EmpbenchError(f"--policy-obs must be 'state' or 'circular', got {self.policy_obs!r}")
+        if self.lr_schedule not in (None, "constant", "linear"):
+            raise EmpbenchError(f"--lr-schedule must be 'constant' or 'linear', got {self.lr_schedule!r}")
         if self.gamma is not None and not 0 < self.gamma <= 1:
             raise EmpbenchError(f"--gamma must lie in (0, 1], got {self.gamma!r}")
         if self.estimator_from is not None:
