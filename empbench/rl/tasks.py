@@ -127,11 +127,12 @@ class SwingUp(Task):
         # RL-Zoo's tuned PPO for gym Pendulum (gSDE, 4 envs, 1024-step rollouts, lr 1e-3), with gamma 0.95:
         # our control step is 0.1 s (gym's 0.05 s), so 0.95 keeps about the same horizon in seconds as 0.9 there.
         # The policy observes (cos theta, sin theta, theta_dot / 8), as gym's Pendulum does: the wrapped theta / pi
-        # jumps from 1 to -1 at the hanging start, and with it the reference reward balanced in 1 of 4 PPO seeds
-        # (6 of 6 with cos, sin; docs/latent.md)
+        # jumps from 1 to -1 at the hanging start, and with it the reference reward balanced in 1 of 5 PPO runs on
+        # one CPU (6 of 6 with cos, sin). The learning rate falls linearly to 0: at a constant 1e-3, pixel-learned
+        # rewards found the balance and then lost it to spinning in 6 of 7 runs (docs/latent.md)
         return PPOSettings(n_envs=4, n_steps=1024, batch_size=64, n_epochs=10, gamma=0.95, gae_lambda=0.95,
-                           learning_rate=1e-3, clip_range=0.2, ent_coef=0.0, use_sde=True, sde_sample_freq=4,
-                           train_reset="start", policy_obs="circular")
+                           learning_rate=1e-3, lr_schedule="linear", clip_range=0.2, ent_coef=0.0, use_sde=True,
+                           sde_sample_freq=4, train_reset="start", policy_obs="circular")
 
     def _theta(self, states: np.ndarray) -> np.ndarray:
         j = int(np.flatnonzero(self.scene.spec.state_wrap)[0])
