@@ -358,13 +358,14 @@ def test_linear_learning_rate_schedule_reaches_ppo(small_pendulum):
     kwargs = settings.ppo_kwargs()
     rate = kwargs["learning_rate"]
     assert rate(1.0) == settings.learning_rate and rate(0.25) == settings.learning_rate / 4 and rate(0.0) == 0.0
+    assert rate(-0.0103) == 0.0  # the last update past an overshot budget: never a negative rate
     constant = dataclasses.replace(settings, lr_schedule="constant").ppo_kwargs()["learning_rate"]
     assert constant == settings.learning_rate
     last = {}
     for name, kw in (("linear", kwargs), ("constant", {**kwargs, "learning_rate": constant})):
         env = DummyVecEnv([lambda: Monitor(EmpowermentEnv(small_pendulum, obs="circular", reset="start"))])
         model = PPO("MlpPolicy", env, seed=0, device="cpu", **kw)
-        model.learn(total_timesteps=256)  # 4 updates, at 3/4, 1/2, 1/4 and 0 of training to go
+        model.learn(total_timesteps=240)  # 4 rollouts of 64 overshoot 240: the last update sees -1/15 to go
         last[name] = model.policy.optimizer.param_groups[0]["lr"]
         env.close()
     assert last == {"linear": 0.0, "constant": settings.learning_rate}

@@ -62,12 +62,14 @@ class PPOSettings:
 @dataclasses.dataclass(frozen=True)
 class LinearRate:
     """stable-baselines3's learning-rate schedule that falls linearly from ``initial`` to 0 over training (SB3
-    calls it with the share of training still to go, 1 -> 0)."""
+    calls it with the share of training still to go, 1 -> 0). That share goes below 0 on the last update when the
+    rollouts overshoot the step budget (303,104 of 300,000 steps on the swing-up), and a negative rate would make
+    that update climb the loss, so it is held at 0."""
 
     initial: float
 
     def __call__(self, progress_remaining: float) -> float:
-        return self.initial * progress_remaining
+        return self.initial * max(0.0, progress_remaining)
 
 
 @dataclasses.dataclass(frozen=True)
