@@ -369,3 +369,17 @@ def test_linear_learning_rate_schedule_reaches_ppo(small_pendulum):
         last[name] = model.policy.optimizer.param_groups[0]["lr"]
         env.close()
     assert last == {"linear": 0.0, "constant": settings.learning_rate}
+
+
+def test_every_ppo_flag_is_an_option_of_empbench_rl():
+    """The flags downstream.md adds to old rows' commands are real `empbench rl` options, for real RLConfig fields."""
+    import dataclasses
+
+    from empbench.rl.cli import rl
+    from empbench.rl.tasks import PPO_FLAGS, PPOSettings
+
+    options = {param.name: param.opts[0] for param in rl.params if param.opts}
+    fields = {f.name for f in dataclasses.fields(RLConfig)} & {f.name for f in dataclasses.fields(PPOSettings)}
+    assert set(PPO_FLAGS) <= fields
+    for name, flag in PPO_FLAGS.items():
+        assert flag is None or options.get(name) == flag, name

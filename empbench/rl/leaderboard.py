@@ -12,6 +12,7 @@ from typing import Any
 
 from empbench import atomic
 from empbench.leaderboard import mean_std
+from empbench.rl.tasks import PPO_FLAGS
 from empbench.runs import distinct_ppo_seed, read_result_files, result_path
 
 RESULT_KEYS = ("run_id", "kind", "task", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug",
@@ -161,12 +162,9 @@ def render(results: list[dict[str, Any]]) -> str:
 def _missing_flags(result: dict[str, Any]) -> list[str]:
     """``--flag value`` for each PPO change of a row that its recorded command does not pass: the row was recorded
     before its task's default changed (e.g. ``--policy-obs state``), and its command needs the flag to rerun it."""
-    from empbench.rl.cli import rl
-
-    flags = {param.name: param.opts[0] for param in rl.params if param.opts}
     command = result["provenance"]["command"]
-    return [f"{flags[k]} {v}" for k, v in sorted((result.get("ppo_changes") or {}).items())
-            if k in flags and flags[k] not in command]
+    return [f"{PPO_FLAGS[k]} {v}" for k, v in sorted((result.get("ppo_changes") or {}).items())
+            if PPO_FLAGS.get(k) and PPO_FLAGS[k] not in command]
 
 
 def regenerate_downstream(root: Path) -> Path | None:

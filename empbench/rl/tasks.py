@@ -26,6 +26,11 @@ import numpy as np
 from empbench.scene import Scene
 
 UPRIGHT_RAD = 0.3
+#: The PPOSettings fields an RL run may change from its task's (RLConfig fields of the same names), each with its
+#: ``empbench rl`` flag (None: RLConfig only)
+PPO_FLAGS: dict[str, str | None] = {"train_reset": "--train-reset", "policy_obs": "--policy-obs", "gamma": "--gamma",
+                                    "lr_schedule": "--lr-schedule", "n_envs": "--n-envs", "n_steps": None,
+                                    "batch_size": None}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -35,13 +35,12 @@ from empbench import atomic, runs
 from empbench.errors import EmpbenchError
 from empbench.estimator import FitContext
 from empbench.plugins import get_plugins
+from empbench.rl.tasks import PPO_FLAGS
 from empbench.runs import DEFAULT_OUT, beta_label, env_slug, peak_rss_mb, provenance, seed_everything
 from empbench.scenes import load_scene
 
 DEFAULT_STEPS = 200_000
 DEFAULT_EVALS = 10  # evaluations during training (the learning curve)
-# RLConfig fields that override the task's PPO settings
-PPO_FLAGS = ("train_reset", "policy_obs", "gamma", "lr_schedule", "n_envs", "n_steps", "batch_size")
 
 
 @dataclasses.dataclass
