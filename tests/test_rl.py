@@ -383,3 +383,8 @@ def test_every_ppo_flag_is_an_option_of_empbench_rl():
     assert set(PPO_FLAGS) <= fields
     for name, flag in PPO_FLAGS.items():
         assert flag is None or options.get(name) == flag, name
+    from empbench.rl.tasks import LR_SCHEDULES, POLICY_OBSERVATIONS, TRAIN_RESETS
+
+    choices = {param.name: tuple(param.type.choices) for param in rl.params if hasattr(param.type, "choices")}
+    assert choices["train_reset"] == TRAIN_RESETS and choices["policy_obs"] == POLICY_OBSERVATIONS
+    assert choices["lr_schedule"] == LR_SCHEDULES

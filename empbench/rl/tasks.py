@@ -26,6 +26,9 @@ import numpy as np
 from empbench.scene import Scene
 
 UPRIGHT_RAD = 0.3
+TRAIN_RESETS = ("start", "random")  # where training episodes start: the scene's fixed start, or its reset box
+POLICY_OBSERVATIONS = ("state", "circular")  # what the policy observes: EmpowermentEnv's non-pixel modes
+LR_SCHEDULES = ("constant", "linear")  # PPO's learning rate: fixed, or LinearRate
 #: The PPOSettings fields an RL run may change from its task's (RLConfig fields of the same names), each with its
 #: ``empbench rl`` flag (None: RLConfig only)
 PPO_FLAGS: dict[str, str | None] = {"train_reset": "--train-reset", "policy_obs": "--policy-obs", "gamma": "--gamma",
@@ -44,14 +47,14 @@ class PPOSettings:
     gamma: float = 0.95
     gae_lambda: float = 0.95
     learning_rate: float = 3e-4
-    lr_schedule: str = "constant"  # "constant", or "linear": learning_rate * the share of training still to go
+    lr_schedule: str = "constant"  # one of LR_SCHEDULES ("linear": learning_rate * the share of training to go)
     clip_range: float = 0.2
     ent_coef: float = 0.0
     use_sde: bool = False
     sde_sample_freq: int = -1
     net_arch: tuple[int, ...] = (64, 64)
-    train_reset: str = "start"  # where training episodes start: the fixed "start" or the "random" reset box
-    policy_obs: str = "state"  # what the policy observes: "state" (angles wrapped) or "circular" (cos, sin)
+    train_reset: str = "start"  # one of TRAIN_RESETS
+    policy_obs: str = "state"  # one of POLICY_OBSERVATIONS: "state" (angles wrapped) or "circular" (cos, sin)
 
     def ppo_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``stable_baselines3.PPO``."""

@@ -35,7 +35,7 @@ from empbench import atomic, runs
 from empbench.errors import EmpbenchError
 from empbench.estimator import FitContext
 from empbench.plugins import get_plugins
-from empbench.rl.tasks import PPO_FLAGS
+from empbench.rl.tasks import LR_SCHEDULES, POLICY_OBSERVATIONS, PPO_FLAGS, TRAIN_RESETS
 from empbench.runs import DEFAULT_OUT, beta_label, env_slug, peak_rss_mb, provenance, seed_everything
 from empbench.scenes import load_scene
 
@@ -104,12 +104,11 @@ class RLConfig:
                                 f"got {self.reward_source!r}")
         if self.intrinsic not in INTRINSIC_FORMS:
             raise EmpbenchError(f"--intrinsic must be one of {', '.join(INTRINSIC_FORMS)}, got {self.intrinsic!r}")
-        if self.train_reset not in (None, "start", "random"):
-            raise EmpbenchError(f"--train-reset must be 'start' or 'random', got {self.train_reset!r}")
-        if self.policy_obs not in (None, "state", "circular"):
-            raise EmpbenchError(f"--policy-obs must be 'state' or 'circular', got {self.policy_obs!r}")
-        if self.lr_schedule not in (None, "constant", "linear"):
-            raise EmpbenchError(f"--lr-schedule must be 'constant' or 'linear', got {self.lr_schedule!r}")
+        for field, allowed in (("train_reset", TRAIN_RESETS), ("policy_obs", POLICY_OBSERVATIONS),
+                               ("lr_schedule", LR_SCHEDULES)):
+            value = getattr(self, field)
+            if value is not None and value not in allowed:
+                raise EmpbenchError(f"{PPO_FLAGS[field]} must be one of {', '.join(allowed)}, got {value!r}")
         if self.gamma is not None and not 0 < self.gamma <= 1:
             raise EmpbenchError(f"--gamma must lie in (0, 1], got {self.gamma!r}")
         if self.estimator_from is not None:
