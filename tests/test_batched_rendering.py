@@ -120,6 +120,20 @@ def test_env_pixel_observation_is_mujoco_renderers_frames(name):
     assert len({o.tobytes() for o in observations}) > 1
 
 
+@pytest.mark.parametrize("name", ["dmc:pendulum-swingup", "dmc:cartpole-balance"])
+def test_dm_control_scenes_frames_are_mujoco_renderers_frames(name):
+    """The dm_control scenes, stacked frames of two joints included: the batched frames are mujoco.Renderer's."""
+    from empbench.scenes import load_scene
+
+    scene = load_scene(name)
+    states = scene.sample_reset(np.random.default_rng(0), 6)
+    with PixelRenderer(scene) as r:
+        batched = r.render(states)
+    expected = _mujoco_frames(scene, [p for s in states for p in _stacked_poses(scene, s)])
+    assert np.array_equal(_unstack(batched, scene.spec.frames), expected)
+    assert len({f.tobytes() for f in expected}) > 1
+
+
 def test_interleaved_renderers_each_draw_their_own_scene(pendulum):
     """Each renderer makes its own GL context current: renderers of two scenes at two sizes (and a
     mujoco.Renderer between them, which makes its own context current) used in turn each give their own frames."""
