@@ -83,13 +83,16 @@ def _unstack(pixels, frames):
     return pixels.reshape(n, h, w, frames, 3).transpose(0, 3, 1, 2, 4).reshape(n * frames, h, w, 3)
 
 
-@pytest.mark.parametrize("name", ["pendulum", "double_tunnel"])
+@pytest.mark.parametrize("name", ["pendulum", "double_tunnel", "dmc:pendulum-swingup", "dmc:cartpole-balance"])
 def test_batched_frames_are_mujoco_renderers_frames(name):
     from empbench.scenes import load_scene
 
     scene = load_scene(name)
-    grid = scene.grid((5, 5))
-    states = grid.points[grid.mask.ravel()]
+    if scene.state_dim == 2:
+        grid = scene.grid((5, 5))
+        states = grid.points[grid.mask.ravel()]
+    else:  # the grid is a slice of the state (cartpole: two of its four components); reset draws are whole states
+        states = scene.sample_reset(np.random.default_rng(0), 25)
     with PixelRenderer(scene) as r:
         batched = r.render(states)
     expected = _mujoco_frames(scene, [p for s in states for p in _stacked_poses(scene, s)])
@@ -118,20 +121,6 @@ def test_env_pixel_observation_is_mujoco_renderers_frames(name):
     expected = _mujoco_frames(scene, [p for s in states for p in _stacked_poses(scene, s)])
     assert np.array_equal(_unstack(np.stack(observations), scene.spec.frames), expected)
     assert len({o.tobytes() for o in observations}) > 1
-
-
-@pytest.mark.parametrize("name", ["dmc:pendulum-swingup", "dmc:cartpole-balance"])
-def test_dm_control_scenes_frames_are_mujoco_renderers_frames(name):
-    """The dm_control scenes, stacked frames of two joints included: the batched frames are mujoco.Renderer's."""
-    from empbench.scenes import load_scene
-
-    scene = load_scene(name)
-    states = scene.sample_reset(np.random.default_rng(0), 6)
-    with PixelRenderer(scene) as r:
-        batched = r.render(states)
-    expected = _mujoco_frames(scene, [p for s in states for p in _stacked_poses(scene, s)])
-    assert np.array_equal(_unstack(batched, scene.spec.frames), expected)
-    assert len({f.tobytes() for f in expected}) > 1
 
 
 def test_interleaved_renderers_each_draw_their_own_scene(pendulum):
