@@ -9,7 +9,7 @@ same steps; no run folder), evaluates it on the env's grid from rendered frames 
 Pearson, argmax error and top-10% IoU against the Blahut-Arimoto reference, where the landscape peaks, its roughness
 beside the reference's (mean |second difference| along each grid axis over the landscape's range: grid-scale wiggles
 that make a reward jagged and an argmax fragile), the fit seconds and the estimator's report. ``--set`` values are
-Python literals (``pool=2``, ``encoder='cnn'``).
+Python literals (``pool=2``, ``encoder='cnn'``). ``--save FILE.npz`` also writes the landscape.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import argparse
 import ast
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -36,6 +37,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--observation", default="pixels", choices=("pixels", "state"))
     ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="preset overrides")
+    ap.add_argument("--save", type=Path, default=None, metavar="FILE.npz",
+                    help="also write the landscape there (key 'estimate', flat over the grid, as a run folder's "
+                         "landscape.npz), e.g. for benchmarks/bench_reference_resolution.py --landscape")
     a = ap.parse_args()
     overrides = {}
     for item in a.set:
@@ -51,6 +55,8 @@ def main() -> None:
     values = est.evaluate_states(grid.points)
     ref = land.value.ravel()
     m = score(values, ref, grid, scene)
+    if a.save is not None:
+        np.savez(a.save, estimate=values, axes=np.array([[ax[0], ax[-1], len(ax)] for ax in grid.axes]))
     ok = np.isfinite(ref)
     print(json.dumps({
         "env": a.env, "preset": a.preset, "seed": a.seed, "overrides": a.set, "fit_seconds": round(fit_seconds, 1),

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from empbench.cache import ArrayCache
+from empbench.errors import EmpbenchError
 from empbench.scenes import load_scene
-from empbench_reference.compute import default_levels, grid_reference, reference_landscape
+from empbench_reference.compute import default_levels, grid_reference, reference_landscape, refined_landscape
 from empbench_reference.rollouts import action_alphabet
 
 
@@ -45,6 +46,24 @@ def test_tunnel_reference_is_lower_inside_the_narrow_tunnel(tunnel):
     open_space = np.column_stack([rng.uniform(-6.0, 6.0, 12), rng.uniform(6.5, 8.5, 12)])
     land = reference_landscape(tunnel, np.vstack([narrow, open_space]), progress=False)
     assert land.value[:12].mean() < land.value[12:].mean() - 0.2
+
+
+def test_refined_landscape_merges_end_points_past_the_alphabet_limit(tunnel):
+    # one open-space state (x-walls out of reach) and one inside the narrow tunnel
+    states = np.array([[-4.5, 7.5], [0.0, 0.0]])
+    declared = reference_landscape(tunnel, states, progress=False).value
+    # at the declared levels the one-state-at-a-time path gives the same values
+    assert np.allclose(refined_landscape(tunnel, states, 2, progress=False).value, declared, atol=1e-9)
+    # 3 levels: 3^10 = 59,049 sequences per state, which the mixture cannot hold, but few distinct end points
+    with pytest.raises(EmpbenchError, match="59049 action sequences"):
+        reference_landscape(tunnel, states, levels=3, progress=False)
+    finer = refined_landscape(tunnel, states, 3, progress=False)
+    assert finer.sequences == 59_049
+    # a finer alphabet of the same box moves the values a little (the tunnel's grid: at most 0.016 nats) and keeps
+    # the narrow tunnel below open space
+    assert np.all(np.abs(finer.value - declared) < 0.05) and finer.value[1] < finer.value[0] - 0.2
+    with pytest.raises(EmpbenchError, match="distinct end points"):
+        reference_landscape(tunnel, states[:1], levels=3, progress=False, max_distinct=100)
 
 
 def test_reference_is_deterministic(pendulum):

@@ -127,16 +127,22 @@ ROLLOUTS = {"tree": tree_finals, "enumerate": enumerated_finals}  # how end poin
 
 
 def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None = None,
-                        chunk: int = 16, progress: bool = True, rollouts: str = "tree") -> ReferenceLandscape:
+                        chunk: int = 16, progress: bool = True, rollouts: str = "tree",
+                        max_distinct: int | None = None) -> ReferenceLandscape:
     """Compute the reference at raw states (n, d) (no cache; see :func:`grid_reference` for the cached grid).
 
     ``rollouts`` = ``tree`` (the prefix tree, default) or ``enumerate`` (one full rollout per sequence, the
     original method, kept as the baseline): both give the same end points, so the same landscape. The
-    Blahut-Arimoto solve runs on blocks of ``chunk`` states (vectorised within a block)."""
+    Blahut-Arimoto solve runs on blocks of ``chunk`` states (vectorised within a block).
+
+    The alphabet is refused up front when its sequences would not fit (:func:`check_alphabet`). With
+    ``max_distinct`` that check is replaced by one on each state's *distinct* end points, which is what
+    Blahut-Arimoto holds once identical end points are merged: see :func:`refined_landscape`."""
     if rollouts not in ROLLOUTS:
         raise ValueError(f"rollouts must be one of {sorted(ROLLOUTS)}, got {rollouts!r}")
     levels = levels or default_levels(scene)
-    check_alphabet(scene, levels)  # before any rollout is allocated
+    if max_distinct is None:
+        check_alphabet(scene, levels)  # before any rollout is allocated
     m = alphabets.sequence_count(scene, levels)
     if scene.spec.alphabet_hold != 1:  # the prefix tree forks every step; a held alphabet is enumerated
         rollouts = "enumerate"
@@ -156,7 +162,11 @@ def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None 
             # a state with any unstable rollout (NaN, see Scene.rollout) has no trustworthy channel: NaN
             ok = np.all(np.isfinite(finals), axis=(1, 2))
             if ok.any():
-                means, _ = _distinct_means(finals[ok], sigma)
+                means, width = _distinct_means(finals[ok], sigma)
+                if max_distinct is not None and width > max_distinct:
+                    raise EmpbenchError(
+                        f"reference levels {levels}: a state of {scene.name} reaches {width} distinct end points, "
+                        f"over the {max_distinct} allowed; pass fewer levels")
                 res = gaussian_mixture_capacity(means, sigma, tol=TOL, mc_samples=None)
                 info = np.clip(mixture_information(means, sigma, res.q), res.lower, res.upper)
                 idx = top + lo + np.flatnonzero(ok)
@@ -165,6 +175,20 @@ def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None 
     bar.close()
     return ReferenceLandscape(value, lower, upper, levels, m, n * m * scene.horizon,
                               time.perf_counter() - start)
+
+
+def refined_landscape(scene: Scene, states: np.ndarray, levels: int, *,
+                      progress: bool = True) -> ReferenceLandscape:
+    """The reference at raw states with an alphabet too large to enumerate as a mixture (over
+    :data:`MAX_ALPHABET` sequences), such as the tunnel's 3 levels (3^10 = 59,049 sequences): the prefix tree rolls
+    every sequence out, identical end points are merged, and Blahut-Arimoto runs one state at a time on the
+    distinct ones (at most 2,881 per state there). A state with over :data:`MAX_ALPHABET` distinct end points is
+    refused. For checking how far the declared alphabet's landscape is from a finer one; not cached."""
+    if scene.spec.alphabet_hold != 1:
+        raise EmpbenchError(f"{scene.name} holds its actions for {scene.spec.alphabet_hold} steps: a refined "
+                            "landscape needs the prefix tree, which forks every step")
+    return reference_landscape(scene, states, levels=levels, chunk=1, progress=progress,
+                               max_distinct=MAX_ALPHABET)
 
 
 def grid_reference(scene: Scene, grid: Grid | None = None, *, levels: int | None = None,
