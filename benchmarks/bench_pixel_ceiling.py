@@ -9,6 +9,14 @@ pixel space could reach; the same fit on the normalised final *states* is the an
 Spearman against the Blahut-Arimoto reference for each pooling (``--pools``, default 2 and 4) and Gaussian blur
 (``--blurs``, default 0, 1, 2 px), the state at which each landscape (noise 1) peaks beside the reference's peak,
 and its roughness (``empbench.metrics.roughness``) beside the reference's.
+
+``--alphabet`` measures instead what a channel *nonlinear* in the actions allows, on the reference's own action
+alphabet: for every grid state it renders the end frames of every alphabet sequence (the tunnel: 1,024), pools and
+blurs them as ``--pools``/``--blurs`` say, and bounds the capacity of frames + N(0, sigma^2 I) pixel noise over that
+alphabet (Gaussian-mixture Blahut-Arimoto, :func:`empbench.channel.gaussian_mixture_capacity`: its certified lower
+and upper bounds), for each ``--sigmas``. It does the same for the per-state *linear* least-squares fit of those
+frames on the actions, so the two rows separate the readout (water-filling or Blahut-Arimoto) from the linearity.
+About a minute per pooling, blur and sigma on the tunnel.
 """
 
 from __future__ import annotations
@@ -20,7 +28,7 @@ from scipy.ndimage import gaussian_filter
 from scipy.stats import spearmanr
 
 import empbench  # noqa: F401
-from empbench.channel import gaussian_capacity
+from empbench.channel import gaussian_capacity, gaussian_mixture_capacity
 from empbench.envs import PixelRenderer
 from empbench.metrics import roughness
 from empbench.runner import reference_for
@@ -40,6 +48,45 @@ def capacity(J: np.ndarray, power: float, noise: float) -> np.ndarray:
     return gaussian_capacity(np.stack([np.diag(x) for x in s]), power, noise)
 
 
+def alphabet_bounds(frames: np.ndarray, sigma: float, chunk: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Certified lower and upper capacity bounds (nats) of ``frames`` (n, M, D) + N(0, sigma^2 I), per state."""
+    lo, hi = np.empty(len(frames)), np.empty(len(frames))
+    for s0 in range(0, len(frames), chunk):
+        res = gaussian_mixture_capacity(frames[s0: s0 + chunk], sigma, tol=1e-4, mc_samples=None)
+        lo[s0: s0 + chunk], hi[s0: s0 + chunk] = res.lower, res.upper
+    return lo, hi
+
+
+def alphabet_ceiling(a: argparse.Namespace, scene, pts: np.ndarray, ref: np.ndarray) -> None:
+    """The --alphabet mode: Blahut-Arimoto on the rendered alphabet end frames, and on their linear fit."""
+    from empbench_reference.alphabets import action_alphabet, default_levels
+
+    alphabet = action_alphabet(scene, default_levels(scene))
+    n, M = len(pts), len(alphabet)
+    finals = scene.rollout(np.repeat(pts, M, 0), np.tile(alphabet, (n, 1, 1)))
+    with PixelRenderer(scene) as r:
+        px = r.render(finals)
+    px = px.reshape(n, M, *px.shape[1:])
+    H = px.shape[2]
+    design = np.c_[alphabet.reshape(M, -1), np.ones(M)]
+    print(f"{a.env}: {n} grid states x the reference's {M} alphabet sequences; Spearman of the capacity bounds of "
+          "end frames + pixel noise sigma against the reference")
+    for pool in (int(p) for p in a.pools.split(",")):
+        f = px.reshape(n, M, H // pool, pool, H // pool, pool, -1).mean((3, 5), dtype=np.float32) / 255.0
+        for blur in (float(b) for b in a.blurs.split(",")):
+            g = (gaussian_filter(f, sigma=(0, 0, blur, blur, 0)) if blur else f).reshape(n, M, -1).astype(np.float64)
+            coef = np.linalg.lstsq(design, g.transpose(1, 0, 2).reshape(M, -1), rcond=None)[0]
+            linear = (design @ coef).reshape(M, n, -1).transpose(1, 0, 2)
+            r2 = 1.0 - float(((g - linear) ** 2).sum() / ((g - g.mean(1, keepdims=True)) ** 2).sum())
+            for sigma in (float(x) for x in a.sigmas.split(",")):
+                row = []
+                for label, frames in (("frames", g), ("linear fit", linear)):
+                    lo, hi = alphabet_bounds(frames, sigma)
+                    row.append(f"{label}: lower {spearmanr(lo, ref)[0]:+.3f}, upper {spearmanr(hi, ref)[0]:+.3f}")
+                print(f"  pool {pool}, blur {blur:g} px, sigma {sigma:g} (linear fit R^2 {r2:.3f}): " + "; ".join(row),
+                      flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="pendulum")
@@ -47,6 +94,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--pools", default="2,4", help="comma-separated pooling factors (1 = full 64x64: ~3 GB, slow)")
     ap.add_argument("--blurs", default="0,1,2", help="comma-separated Gaussian blur std, in pooled pixels")
+    ap.add_argument("--alphabet", action="store_true",
+                    help="Blahut-Arimoto on the rendered end frames of the reference's alphabet (see above)")
+    ap.add_argument("--sigmas", default="0.03,0.1,0.3", help="--alphabet: comma-separated pixel noise std")
     a = ap.parse_args()
     scene = load_scene(a.env)
     grid = scene.grid()
@@ -54,6 +104,9 @@ def main() -> None:
     ref = land.value.ravel()
     ok = np.isfinite(ref)
     pts = grid.points[ok]
+    if a.alphabet:
+        alphabet_ceiling(a, scene, pts, ref[ok])
+        return
     n, M, k, nu = len(pts), a.sequences, scene.horizon, scene.nu
     acts = np.random.default_rng(a.seed).uniform(scene.spec.action_low, scene.spec.action_high, size=(M, k, nu))
     finals = scene.rollout(np.repeat(pts, M, 0), np.tile(acts, (n, 1, 1)))
