@@ -37,7 +37,7 @@ import numpy as np
 
 import empbench  # noqa: F401
 from empbench.cache import ArrayCache, make_key
-from empbench.metrics import average_ranks
+from empbench.metrics import average_ranks, resolved_concordance, tie_within
 from empbench.runner import reference_for
 from empbench.scenes import load_scene
 from empbench_reference.compute import ALGORITHM, TOL, default_levels, refined_landscape
@@ -45,24 +45,6 @@ from empbench_reference.compute import ALGORITHM, TOL, default_levels, refined_l
 
 def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(average_ranks(a), average_ranks(b))[0, 1])
-
-
-def tie_within(values: np.ndarray, tolerance: float) -> np.ndarray:
-    """Group labels in the order of ``values``: sorted neighbours closer than ``tolerance`` share a label."""
-    order = np.argsort(values, kind="mergesort")
-    labels = np.empty(len(values))
-    labels[order] = np.r_[0, np.cumsum(np.diff(values[order]) > tolerance)]
-    return labels
-
-
-def resolved_concordance(estimate: np.ndarray, reference: np.ndarray, resolution: float) -> tuple[float, int]:
-    """Somers' D over the pairs whose reference values differ by more than ``resolution``; and how many pairs."""
-    i, j = np.triu_indices(len(reference), k=1)
-    d_ref = reference[i] - reference[j]
-    keep = np.abs(d_ref) > resolution
-    sign = np.sign(d_ref[keep]) * np.sign(estimate[i][keep] - estimate[j][keep])
-    agree, disagree = int(np.sum(sign > 0)), int(np.sum(sign < 0))
-    return (agree - disagree) / max(1, int(keep.sum())), int(keep.sum())
 
 
 def committed_rows(results: Path, env: str, axes: list[list[float]]) -> dict[str, list[tuple[int, np.ndarray]]]:

@@ -64,6 +64,31 @@ def average_ranks(x: np.ndarray) -> np.ndarray:
     return ranks
 
 
+def tie_within(values: np.ndarray, tolerance: float) -> np.ndarray:
+    """Group labels that keep the order of ``values``: sorted neighbours closer than ``tolerance`` share a label
+    (ranks of the labels are ranks with those values tied). Not a scored metric: the resolution benchmark ties
+    reference values within the solver's tolerance with it."""
+    x = np.asarray(values, dtype=np.float64)
+    order = np.argsort(x, kind="mergesort")
+    labels = np.empty(len(x))
+    labels[order] = np.r_[0, np.cumsum(np.diff(x[order]) > tolerance)] if len(x) else []
+    return labels
+
+
+def resolved_concordance(estimate: np.ndarray, reference: np.ndarray, resolution: float) -> tuple[float, int]:
+    """Somers' D on the pairs the reference resolves: over the pairs of states whose reference values differ by more
+    than ``resolution``, (pairs the estimate orders the same way - pairs it orders the other way) / pairs, a pair the
+    estimate ties counting as neither (1 for the same order, -1 for the reversed one, 0 for a flat estimate); and
+    the number of such pairs. Not a scored metric: a diagnostic of the benchmarks."""
+    e, r = np.asarray(estimate, dtype=np.float64), np.asarray(reference, dtype=np.float64)
+    i, j = np.triu_indices(len(r), k=1)
+    d_ref = r[i] - r[j]
+    keep = np.abs(d_ref) > resolution
+    sign = np.sign(d_ref[keep]) * np.sign(e[i][keep] - e[j][keep])
+    pairs = int(keep.sum())
+    return float(np.sum(sign > 0) - np.sum(sign < 0)) / max(1, pairs), pairs
+
+
 def roughness(values: np.ndarray, shape: tuple[int, ...]) -> float:
     """Grid-scale wiggles of a landscape: mean |second difference| along every grid axis of length > 2, over the
     landscape's range (scale-free; a smooth landscape scores near 0). Not a scored metric: a diagnostic, printed by

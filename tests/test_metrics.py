@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from empbench.metrics import MetricInputs, region_means, score
+from empbench.metrics import MetricInputs, region_means, resolved_concordance, score, tie_within
 
 BUILTIN_ONLY = None
 
@@ -91,3 +91,21 @@ def test_spearman_equals_scipys_rank_correlation_with_ties():
         assert np.array_equal(average_ranks(x), stats.rankdata(x))
         rho = np.corrcoef(average_ranks(x), average_ranks(y))[0, 1]
         assert rho == pytest.approx(stats.spearmanr(x, y).statistic, abs=1e-12)
+
+
+def test_tie_within_groups_only_neighbours_closer_than_the_tolerance():
+    labels = tie_within(np.array([2.0, 1.0, 1.00005, 3.0, 1.0002]), 1e-4)
+    assert labels.tolist() == [2.0, 0.0, 0.0, 3.0, 1.0]  # 1.0 ~ 1.00005; 1.0002 is 1.5e-4 from 1.00005
+    assert tie_within(np.array([0.3, 0.1, 0.2]), 0.0).tolist() == [2.0, 0.0, 1.0]  # no tolerance: plain order
+
+
+def test_resolved_concordance_counts_only_the_pairs_the_reference_resolves():
+    rng = np.random.default_rng(0)
+    ref = np.r_[np.full(20, 2.0) + rng.uniform(0, 1e-3, 20), np.linspace(0.0, 1.0, 10)]  # a plateau and a slope
+    d, pairs = resolved_concordance(ref, ref, 1e-2)
+    assert d == 1.0 and pairs == 20 * 10 + 45  # plateau-slope pairs and slope pairs; none inside the plateau
+    assert resolved_concordance(-ref, ref, 1e-2)[0] == -1.0
+    assert resolved_concordance(np.ones_like(ref), ref, 1e-2)[0] == 0.0  # a flat estimate
+    shuffled = ref.copy()
+    shuffled[:20] = rng.permutation(shuffled[:20]) * -1.0 + 4.0  # reorders (and reverses) only inside the plateau
+    assert resolved_concordance(shuffled, ref, 1e-2)[0] == 1.0
