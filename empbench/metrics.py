@@ -86,7 +86,8 @@ def resolved_concordance(estimate: np.ndarray, reference: np.ndarray, resolution
     keep = np.abs(d_ref) > resolution
     sign = np.sign(d_ref[keep]) * np.sign(e[i][keep] - e[j][keep])
     pairs = int(keep.sum())
-    return float(np.sum(sign > 0) - np.sum(sign < 0)) / max(1, pairs), pairs
+    agree, disagree = int(np.count_nonzero(sign > 0)), int(np.count_nonzero(sign < 0))
+    return (agree - disagree) / max(1, pairs), pairs
 
 
 def roughness(values: np.ndarray, shape: tuple[int, ...]) -> float:
