@@ -11,16 +11,15 @@ of the scene's empowerment but of the alphabet. This benchmark computes the land
 * how far the refined landscape is from the declared one (median, 90th percentile and largest |change|, and their
   Spearman), and how many states lie within that largest change of the most common value (a plateau);
 * for every committed result of the scene (``--results``: the JSON files behind the leaderboards, which hold each
-  run's estimated landscape), mean +- std over seeds of: Spearman against the declared reference computed on this
-  CPU (what ``empbench run`` scores here); against the committed ``reference`` row's own landscape (the same
-  reference computed on the CPU that row ran on: the two differ by a few 1e-6 nats); against this CPU's with
-  values closer than the Blahut-Arimoto stopping tolerance (``TOL``) tied; against the refined landscape; the
-  *resolved-pair concordance*: over the pairs of states whose
-  declared values differ by more than the largest change, (agreeing - disagreeing) / pairs, where a pair the
-  estimate ties counts as neither (Somers' D on the pairs the reference resolves, so a flat estimate scores 0);
-  and the *peak regret*,
-  the declared reference's maximum minus its value at the estimate's maximum (nats; 0 where the estimate peaks
-  where the reference does, and a regret below the largest change is inside the reference's resolution).
+  run's estimated landscape), mean +- std over seeds of the Spearman correlation against: the declared reference
+  computed on this CPU (what ``empbench run`` scores here); the committed ``reference`` row's own landscape (the
+  same reference computed on the CPU that row ran on; the two differ by a few 1e-6 nats); this CPU's with values
+  closer than the Blahut-Arimoto stopping tolerance (``TOL``) tied; and the refined landscape;
+* beside them, the *resolved-pair concordance* (:func:`empbench.metrics.resolved_concordance`, Somers' D over the
+  pairs of states whose declared values differ by more than the largest change; a flat estimate scores 0), and the
+  *peak regret*: the declared reference's maximum minus its value at the estimate's maximum (nats; 0 where the
+  estimate peaks where the reference does, and a regret below the largest change is inside the reference's
+  resolution).
 
 Nothing is trained and no committed row changes; this measures the scoreboard itself.
 """
@@ -64,14 +63,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="double_tunnel")
     ap.add_argument("--results", default="leaderboards/results", type=Path)
-    ap.add_argument("--levels", type=int, default=None, help="the declared alphabet (default: the scene's)")
     ap.add_argument("--landscape", nargs="*", default=[], type=Path, metavar="FILE.npz",
                     help="also score these landscapes (key 'estimate', flat over the grid: a run folder's "
                          "landscape.npz, or bench_latent_ablation.py --save)")
     a = ap.parse_args()
     scene = load_scene(a.env)
     grid = scene.grid()
-    levels = a.levels or default_levels(scene)
+    levels = default_levels(scene)  # the declared alphabet, as reference_for computes it
     _, land = reference_for(scene, grid)
     mask = grid.mask.ravel() & np.isfinite(land.value)
     declared = land.value[mask]
@@ -117,7 +115,7 @@ def main() -> None:
     print(f"\n  {'estimator preset':34s} {'seeds':>5s} {'Spearman':>15s} {'on row CPU':>15s} {'ties at TOL':>15s}"
           f" {'refined':>15s} {'resolved-pair D':>15s}  peak regret (nats)")
     for name, runs in sorted(rows.items()):
-        s_decl, s_row, s_tol, s_ref, gam, regret = [], [], [], [], [], []
+        s_decl, s_row, s_tol, s_ref, somers, regret = [], [], [], [], [], []
         pairs = 0
         for _, est in runs:
             e = est[mask]
@@ -128,7 +126,7 @@ def main() -> None:
             s_tol.append(spearman(e, tie_within(declared, TOL)))
             s_ref.append(spearman(e, refined))
             g, pairs = resolved_concordance(e, declared, resolution)
-            gam.append(g)
+            somers.append(g)
             regret.append(float(declared.max() - declared[int(np.argmax(e))]))
         if not s_decl:
             continue
@@ -136,7 +134,7 @@ def main() -> None:
         seeds = ",".join(str(s) for s, _ in sorted(runs))
         regrets = ", ".join(f"{r:.3f}" for r in regret)
         print(f"  {name:34s} {seeds:>5s} {fmt(s_decl):>15s} {fmt(s_row):>15s} {fmt(s_tol):>15s} {fmt(s_ref):>15s}"
-              f" {fmt(gam):>15s}  {regrets}")
+              f" {fmt(somers):>15s}  {regrets}")
     print(f"\n  resolved pairs: {pairs} of {mask.sum() * (mask.sum() - 1) // 2}; results without a stored landscape "
           "(older rows) are not listed")
 
