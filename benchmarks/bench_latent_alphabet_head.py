@@ -37,23 +37,12 @@ import empbench  # noqa: F401  (chooses the GL backend before mujoco is imported
 from empbench.channel import gaussian_mixture_capacity
 from empbench.collect import collect
 from empbench.envs import PixelRenderer
-from empbench.metrics import average_ranks, resolved_concordance
+from empbench.metrics import rank_correlation as spearman
+from empbench.metrics import resolved_concordance
 from empbench.runner import reference_for
 from empbench.scenes import load_scene
 from empbench_latent.estimator import CHECKPOINT, LatentEstimator
 from empbench_reference.alphabets import action_alphabet, default_levels
-
-
-def spearman(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.corrcoef(average_ranks(a), average_ranks(b))[0, 1])
-
-
-def bounds(means: np.ndarray, sigma: float, chunk: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    lo, hi = np.empty(len(means)), np.empty(len(means))
-    for s in range(0, len(means), chunk):
-        res = gaussian_mixture_capacity(means[s: s + chunk].astype(np.float64), sigma, tol=1e-3, mc_samples=None)
-        lo[s: s + chunk], hi[s: s + chunk] = res.lower, res.upper
-    return lo, hi
 
 
 def probe(run: Path, steps: int, sigmas: list[float], resolution: float) -> None:
@@ -123,7 +112,8 @@ def probe(run: Path, steps: int, sigmas: list[float], resolution: float) -> None
     for sigma in sigmas:
         parts = []
         for label, means in (("head", nonlinear), ("linear A(z)b+c", linear)):
-            lo, hi = bounds(means, sigma)
+            res = gaussian_mixture_capacity(means.astype(np.float64), sigma, tol=1e-3, mc_samples=None)
+            lo, hi = res.lower, res.upper
             parts.append(f"{label}: {row('lower', lo)}, {row('upper', hi)}")
         print(f"  Blahut-Arimoto, sigma {sigma:g}: " + "; ".join(parts), flush=True)
     print(f"  ({time.perf_counter() - start:.0f} s)")

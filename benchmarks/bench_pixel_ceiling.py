@@ -48,15 +48,6 @@ def capacity(J: np.ndarray, power: float, noise: float) -> np.ndarray:
     return gaussian_capacity(np.stack([np.diag(x) for x in s]), power, noise)
 
 
-def alphabet_bounds(frames: np.ndarray, sigma: float, chunk: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """Certified lower and upper capacity bounds (nats) of ``frames`` (n, M, D) + N(0, sigma^2 I), per state."""
-    lo, hi = np.empty(len(frames)), np.empty(len(frames))
-    for s0 in range(0, len(frames), chunk):
-        res = gaussian_mixture_capacity(frames[s0: s0 + chunk], sigma, tol=1e-4, mc_samples=None)
-        lo[s0: s0 + chunk], hi[s0: s0 + chunk] = res.lower, res.upper
-    return lo, hi
-
-
 def alphabet_ceiling(a: argparse.Namespace, scene, pts: np.ndarray, ref: np.ndarray) -> None:
     """The --alphabet mode: Blahut-Arimoto on the rendered alphabet end frames, and on their linear fit."""
     from empbench_reference.alphabets import action_alphabet, default_levels
@@ -81,8 +72,9 @@ def alphabet_ceiling(a: argparse.Namespace, scene, pts: np.ndarray, ref: np.ndar
             for sigma in (float(x) for x in a.sigmas.split(",")):
                 row = []
                 for label, frames in (("frames", g), ("linear fit", linear)):
-                    lo, hi = alphabet_bounds(frames, sigma)
-                    row.append(f"{label}: lower {spearmanr(lo, ref)[0]:+.3f}, upper {spearmanr(hi, ref)[0]:+.3f}")
+                    res = gaussian_mixture_capacity(frames, sigma, tol=1e-4, mc_samples=None)  # chunks itself
+                    row.append(f"{label}: lower {spearmanr(res.lower, ref)[0]:+.3f}, "
+                               f"upper {spearmanr(res.upper, ref)[0]:+.3f}")
                 print(f"  pool {pool}, blur {blur:g} px, sigma {sigma:g} (linear fit R^2 {r2:.3f}): " + "; ".join(row),
                       flush=True)
 

@@ -36,14 +36,11 @@ import numpy as np
 
 import empbench  # noqa: F401
 from empbench.cache import ArrayCache, make_key
-from empbench.metrics import average_ranks, resolved_concordance, tie_within
+from empbench.metrics import rank_correlation as spearman
+from empbench.metrics import resolved_concordance, tie_within
 from empbench.runner import reference_for
 from empbench.scenes import load_scene
 from empbench_reference.compute import ALGORITHM, TOL, default_levels, refined_landscape
-
-
-def spearman(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.corrcoef(average_ranks(a), average_ranks(b))[0, 1])
 
 
 def committed_rows(results: Path, env: str, axes: list[list[float]]) -> dict[str, list[tuple[int, np.ndarray]]]:

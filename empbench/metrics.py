@@ -100,12 +100,17 @@ def roughness(values: np.ndarray, shape: tuple[int, ...]) -> float:
     return float(np.nanmean(np.concatenate(diffs)) / span) if diffs and span > 0 else 0.0
 
 
+def rank_correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation of two finite, non-constant arrays (ties get their average rank)."""
+    return float(np.corrcoef(average_ranks(a), average_ranks(b))[0, 1])
+
+
 def spearman(m: MetricInputs) -> float:
     if _constant(m.estimate) or _constant(m.reference):
         return 0.0
     if not (np.all(np.isfinite(m.estimate)) and np.all(np.isfinite(m.reference))):
         return float("nan")
-    return float(np.corrcoef(average_ranks(m.estimate), average_ranks(m.reference))[0, 1])
+    return rank_correlation(m.estimate, m.reference)
 
 
 def pearson(m: MetricInputs) -> float:
