@@ -34,6 +34,7 @@ import numpy as np
 import torch
 
 import empbench  # noqa: F401  (chooses the GL backend before mujoco is imported)
+from empbench.alphabets import action_alphabet, default_levels
 from empbench.channel import gaussian_mixture_capacity
 from empbench.collect import collect
 from empbench.envs import PixelRenderer
@@ -42,7 +43,6 @@ from empbench.metrics import resolved_concordance
 from empbench.runner import reference_for
 from empbench.scenes import load_scene
 from empbench_latent.estimator import CHECKPOINT, LatentEstimator
-from empbench_reference.alphabets import action_alphabet, default_levels
 
 
 def probe(run: Path, steps: int, sigmas: list[float], resolution: float) -> None:

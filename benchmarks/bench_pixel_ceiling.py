@@ -50,7 +50,7 @@ def capacity(J: np.ndarray, power: float, noise: float) -> np.ndarray:
 
 def alphabet_ceiling(a: argparse.Namespace, scene, pts: np.ndarray, ref: np.ndarray) -> None:
     """The --alphabet mode: Blahut-Arimoto on the rendered alphabet end frames, and on their linear fit."""
-    from empbench_reference.alphabets import action_alphabet, default_levels
+    from empbench.alphabets import action_alphabet, default_levels
 
     alphabet = action_alphabet(scene, default_levels(scene))
     n, M = len(pts), len(alphabet)

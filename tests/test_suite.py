@@ -107,8 +107,8 @@ def test_alphabet_truth_lies_inside_the_references_certified_bounds():
     assert land.lower[0] <= lo and hi <= land.upper[0]
     assert land.sequences == t.linear.levels ** t.horizon
     # the truth's means are MuJoCo's end points (from rest) for the declared alphabet
+    from empbench.alphabets import action_alphabet
     from empbench.suite.tasks import alphabet_means
-    from empbench_reference.alphabets import action_alphabet
 
     alpha = action_alphabet(scene, t.linear.levels)
     finals = scene.scaled(scene.rollout(np.zeros((len(alpha), scene.state_dim)), alpha))
@@ -117,7 +117,7 @@ def test_alphabet_truth_lies_inside_the_references_certified_bounds():
 
 @pytest.mark.parametrize("family", ["pendulum", "acrobot", "gap", "contact"])
 def test_nonlinear_smallest_task_builds_with_an_enumerable_declared_alphabet(family):
-    from empbench_reference.alphabets import default_levels, sequence_count
+    from empbench.alphabets import default_levels, sequence_count
 
     t = smallest(family)
     scene = load_scene(t.name)
@@ -179,7 +179,7 @@ def test_bad_declared_alphabet_and_truth_fields_are_refused_by_name():
 
 
 def test_the_reference_refuses_an_alphabet_it_cannot_enumerate(tunnel):
-    from empbench_reference.alphabets import AlphabetTooLarge, action_alphabet
+    from empbench.alphabets import AlphabetTooLarge, action_alphabet
 
     long = tunnel.with_channel(horizon=20)  # 2**40 sequences
     with pytest.raises(AlphabetTooLarge, match="empbench:alphabet_hold"):

@@ -12,11 +12,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from empbench.alphabets import action_alphabet, default_levels
 from empbench.checkpoints import CheckpointMixin
 from empbench.envs import evaluate_raw
 from empbench.estimator import FitContext, NullRecorder, StateBatch
 from empbench.scene import Scene
 from empbench.spec import Box
+from empbench_latent.alphabet import READOUTS, alphabet_capacity, fit_head
 from empbench_latent.evaluation import FusedPCAMap, channel_capacity
 from empbench_latent.model import LatentModel, PCAEncoder, StateFeatures
 from empbench_latent.presets import DEFAULT_PRESETS, Preset, get_preset
@@ -29,13 +31,15 @@ FIGURE = "latent_predictions.png"
 FORMAT_VERSION = "1"
 # preset fields that fix the networks' shapes: a checkpoint loads only into a preset that agrees on them
 ARCH_FIELDS = ("pool", "conv", "seed_conv", "d_z", "d_b", "act_enc", "act_dec", "a_net", "a_activation", "a_heads",
-               "state_hidden", "offset", "cov", "action_code", "encoder", "blur")
+               "state_hidden", "offset", "cov", "action_code", "encoder", "blur", "readout", "head_hidden")
 
 torch.set_flush_denormal(True)  # denormals slowed CPU training 3x (GUIDE section 4)
 
 
 class LatentEstimator(CheckpointMixin):
-    """Latent empowerment: E(s) = Gaussian water-filling capacity of the learned A(z(s)) (nats).
+    """Latent empowerment: E(s) = Gaussian water-filling capacity of the learned A(z(s)) (nats), or with
+    ``readout="alphabet"`` the Blahut-Arimoto capacity of a nonlinear head's predictions over the action alphabet
+    (:mod:`empbench_latent.alphabet`).
 
     ``observation`` "pixels" (default, the seed) or "state"; ``preset`` defaults to that observation's entry in
     :data:`~empbench_latent.presets.DEFAULT_PRESETS`. After :meth:`fit`, :attr:`report` holds held-out
@@ -63,9 +67,19 @@ class LatentEstimator(CheckpointMixin):
         if self.preset.gram_batch is not None and not 1 <= self.preset.gram_batch <= code_batch:
             raise ValueError(f"gram_batch must be in [1, {code_batch}] (the code batch size), or None for the whole "
                              f"batch; got {self.preset.gram_batch}")
+        if self.preset.readout not in READOUTS:
+            raise ValueError(f"readout must be one of {', '.join(map(repr, READOUTS))}; got {self.preset.readout!r}")
         self.seed = int(seed)
         self.device = torch.device(device)
         self.observation = observation
+        if self.preset.readout == "alphabet" and self.channel_space() != "latent":
+            raise ValueError(f"readout='alphabet' reads the channel in latent space; preset {self.preset.name!r} asks "
+                             f"for space={self.preset.space!r} (pass space='latent')")
+        # the readout's alphabet, refused now (before any fitting) if it cannot be enumerated
+        self.alphabet: np.ndarray | None = None
+        if self.preset.readout == "alphabet":
+            levels = self.preset.alphabet_levels or default_levels(scene)
+            self.alphabet = action_alphabet(scene, levels).reshape(-1, scene.action_dim)
         self.report: dict[str, float] = {}
         self.loss_history: list[float] = []
         self.on_step: Any = None  # optional callable(step) run after every step (development hooks)
@@ -90,9 +104,11 @@ class LatentEstimator(CheckpointMixin):
         """One group, or two when the preset gives the pixel encoder and decoder their own ``encoder_lr`` (each
         group keeps its ``base_lr`` for the learning-rate schedule)."""
         p, m = self.preset, self.model
+        # the alphabet head trains after the rest, with its own optimiser (empbench_latent.alphabet.fit_head)
+        head = {id(t) for t in m.alphabet_head.parameters()} if m.alphabet_head is not None else set()
         if p.encoder_lr is None or self.observation != "pixels":
-            return [{"params": list(m.parameters()), "base_lr": p.lr}]
-        own = {id(t) for part in (m.encoder, m.decoder) for t in part.parameters()}
+            return [{"params": [t for t in m.parameters() if id(t) not in head], "base_lr": p.lr}]
+        own = {id(t) for part in (m.encoder, m.decoder) for t in part.parameters()} | head
         return [{"params": [t for t in m.parameters() if id(t) not in own], "base_lr": p.lr},
                 {"params": [t for part in (m.encoder, m.decoder) for t in part.parameters()], "lr": p.encoder_lr,
                  "base_lr": p.encoder_lr}]
@@ -224,6 +240,11 @@ class LatentEstimator(CheckpointMixin):
                     self._save_training(ckpt, rng, time.perf_counter() - start)
                     last_ckpt = step
         train_seconds = time.perf_counter() - start
+        head_report = {}
+        if self.model.alphabet_head is not None and step >= p.steps:
+            if ckpt is not None:  # the seed's model is finished: keep it before the head trains
+                self._save_training(ckpt, rng, train_seconds)
+            head_report = self._fit_alphabet_head(data, n_train, codes, recorder)
         if ckpt is not None:
             self._save_training(ckpt, rng, train_seconds)
         self.model.eval()
@@ -239,6 +260,7 @@ class LatentEstimator(CheckpointMixin):
             "power": self.power(),
             **({"pca_variance_kept": pca_kept} if pca_kept is not None else {}),
             **self.heldout_errors(held),
+            **head_report,
         }
         try:
             img = self.prediction_figure(path=Path(context.work_dir) / FIGURE if context.work_dir else None)
@@ -246,6 +268,47 @@ class LatentEstimator(CheckpointMixin):
         except Exception as exc:  # a diagnostic must never sink a fit (e.g. no GL backend)
             self.report["figure_error"] = float("nan")
             context.extras.setdefault("latent_figure_error", repr(exc))
+
+    def _fit_alphabet_head(self, data: Any, n_train: int, codes: np.ndarray | None, recorder: Any) -> dict[str, float]:
+        """Train the alphabet readout's head on the frozen codes of the first ``n_train`` trajectories (skipped when a
+        resumed checkpoint holds a trained one); its own random stream, so the seed's training is the same as
+        without it. Returns report figures (time, held-out relative error of the k-step change)."""
+        p, head = self.preset, self.model.alphabet_head
+        assert head is not None
+        z = self._data_codes(data, codes)  # (n, T+1, d_z)
+        k = self.scene.horizon
+        coded = dataclasses.replace(data, states=z, frames=None)
+
+        def tuples(part: Any) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+            b = part.gather(np.arange(len(part)), device=self.device, pixels=False)
+            return b["states_t"].float(), self.model.scale_actions(b["actions"]), b["states_tk"].float()
+
+        start = time.perf_counter()
+        out: dict[str, float] = {"alphabet_sequences": float(len(self.alphabet)) if self.alphabet is not None else 0.0}
+        if int(head.steps_done) < p.head_steps:
+            rng = np.random.default_rng(np.random.SeedSequence(self.seed).spawn(1)[0])
+
+            def log(step: int, loss: float) -> None:
+                if step % p.log_every == 0 or step == p.head_steps:
+                    recorder.log_scalars(p.steps + step, {"latent/alphabet_head": loss}, prefix="train")
+
+            with torch.enable_grad():
+                losses = fit_head(head, *tuples(coded.windows(k, slice(0, n_train))), steps=p.head_steps,
+                                  batch=p.head_batch, lr=p.head_lr, rng=rng, on_step=log)
+            out["alphabet_head_final_loss"] = float(np.mean(losses[-20:]))
+        out["alphabet_head_seconds"] = time.perf_counter() - start
+        out["alphabet_head_heldout_rel_mse"] = head.relative_error(*tuples(coded.windows(k, slice(n_train, None))))
+        return out
+
+    @torch.no_grad()
+    def _data_codes(self, data: Any, codes: np.ndarray | None = None) -> np.ndarray:
+        """(n, T+1, d_z) float32 codes of every collected observation (the frames' codes when given)."""
+        if self.observation == "pixels":
+            full = self._frame_codes(data) if codes is None else codes
+            return np.ascontiguousarray(full[..., :self.preset.d_z])
+        states = data.states.reshape(-1, data.states.shape[-1])
+        x = self.model.prep(torch.from_numpy(states).to(self.device))
+        return self.model.encode(x).float().cpu().numpy().reshape(*data.states.shape[:2], -1)
 
     def _reset_box(self) -> Box | None:
         """The box collection starts from: the scene's, with the corners the preset overrides (None: the scene's)."""
@@ -364,6 +427,8 @@ class LatentEstimator(CheckpointMixin):
         same z, from one matrix product); every other preset through the model's own ``channel``."""
         self.model.eval()
         obs = batch.pixels if self.observation == "pixels" else batch.states
+        if self.model.alphabet_head is not None:
+            return self.alphabet_bounds(obs)[0]
         n = len(obs)
         out = np.empty(n)
         space = self.channel_space(space)
@@ -381,6 +446,25 @@ class LatentEstimator(CheckpointMixin):
                     A = self.model.channel(self.model.prep(x), space=space)
                 out[s:s + len(A)] = channel_capacity(A.cpu(), P, N)
         return np.maximum(np.nan_to_num(out, nan=0.0, posinf=0.0), 0.0)
+
+    def alphabet_bounds(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """readout="alphabet": certified (lower, upper) capacity bounds (nats) of the head's predictions over the
+        action alphabet, for observations (frames or raw states); ``evaluate`` returns the lower one."""
+        head = self.model.alphabet_head
+        if head is None or self.alphabet is None:
+            raise ValueError(f"preset {self.preset.name!r} has readout={self.preset.readout!r}, not 'alphabet'")
+        if int(head.steps_done) == 0:
+            raise ValueError("the alphabet head is untrained: fit the estimator (or load its checkpoint) first")
+        alphabet = self.model.scale_actions(torch.from_numpy(self.alphabet.astype(np.float32)).to(self.device))
+        lower, upper = np.empty(len(obs)), np.empty(len(obs))
+        step = self.preset.eval_chunk
+        with torch.inference_mode():
+            for s in range(0, len(obs), step):
+                x = self.model.prep(torch.from_numpy(np.ascontiguousarray(obs[s:s + step])).to(self.device))
+                lo, hi = alphabet_capacity(head, self.model.encode(x).float(), alphabet, self.preset.noise,
+                                           tol=self.preset.alphabet_tol)
+                lower[s:s + len(lo)], upper[s:s + len(hi)] = lo, hi
+        return lower, upper
 
     def channel_space(self, space: str | None = None) -> str:
         """The space ``evaluate`` water-fills in: ``space``, else the preset's; ``"auto"`` (the cpu preset) is the

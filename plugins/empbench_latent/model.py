@@ -24,6 +24,7 @@ from empbench.nn import (
     pool_frames,
     principal_directions,
 )
+from empbench_latent.alphabet import AlphabetHead
 from empbench_latent.presets import Preset
 
 __all__ = ["PCAEncoder", "PixelEncoder", "StateFeatures", "mlp", "pool_frames", "LatentModel", "PCAInitEncoder",
@@ -223,6 +224,8 @@ class LatentModel(nn.Module):
         self.register_buffer("steps_done", torch.tensor(0, dtype=torch.int64))
         if p.cov == "full":
             self.register_buffer("tril_idx", torch.tril_indices(p.d_z, p.d_z))
+        # built last, so that every other part starts from the same draws as without it
+        self.alphabet_head = AlphabetHead(p.d_z, action_dim, p.head_hidden) if p.readout == "alphabet" else None
 
     # ------------------------------------------------------------------------------------------ parts
     def prep(self, obs: torch.Tensor) -> torch.Tensor:
@@ -237,8 +240,12 @@ class LatentModel(nn.Module):
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         return self.decoder(z)
 
+    def scale_actions(self, a: torch.Tensor) -> torch.Tensor:
+        """Raw action sequences (B, k*nu) -> scaled to [-1, 1] per element."""
+        return (a - self.act_mid) / self.act_half
+
     def encode_actions(self, a: torch.Tensor) -> torch.Tensor:
-        return self.act_encoder((a - self.act_mid) / self.act_half)
+        return self.act_encoder(self.scale_actions(a))
 
     def decode_actions(self, b: torch.Tensor) -> torch.Tensor:
         if self.p.action_code == "identity":

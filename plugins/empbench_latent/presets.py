@@ -64,6 +64,11 @@
   less. Committed rows (seeds 0-2, AMD EPYC): pendulum 0.848 +- 0.009, argmax error 0.0, 0.141, 0.361 (the first
   preset within 0.15 of upright rest on two seeds of three); fit 658 s on 2 threads. Its swing-up depends on PPO's
   seed as much as on the landscape (2 of 9 runs balance; docs/latent.md).
+* ``learned-alphabet``: ``learned`` (the same training, to the bit), then a head nonlinear in the actions trained
+  for 6,000 steps on the frozen codes, and E(s) = the capacity of its predictions over the scene's action alphabet
+  with the same unit latent noise, by Blahut-Arimoto (``readout="alphabet"``, :mod:`empbench_latent.alphabet`).
+  A channel linear in the actions measures the outcome's mean slope, which walls clip; the alphabet readout counts
+  the distinguishable outcomes, as the reference does (docs/latent.md, the tunnel).
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
@@ -147,6 +152,17 @@ class Preset:
     space: str = "latent"                           # water-fill A(z) ("latent"), J_dec A(z) ("output"), or "auto":
                                                     # "output" for pixels, "latent" for the state variant
     output_noise: float = 1.0                       # noise variance per output element when space="output"
+    readout: str = "water-filling"                  # E(s) from water-filling on A(z) (the seed), or "alphabet": a
+                                                    # head nonlinear in the actions, trained on the frozen codes
+                                                    # after the seed's training, read out by Blahut-Arimoto over
+                                                    # the scene's action alphabet (empbench_latent.alphabet)
+    head_hidden: tuple[int, ...] = (512, 512)       # readout="alphabet": the head's hidden widths (SiLU)
+    head_steps: int = 6_000                         # its training steps (Adam, cosine decay from head_lr)
+    head_batch: int = 512
+    head_lr: float = 1e-3
+    alphabet_levels: int | None = None              # levels per actuator of the alphabet (None: the scene's, as the
+                                                    # reference's)
+    alphabet_tol: float = 1e-3                      # Blahut-Arimoto stopping gap (nats) of the readout
     # --- data
     n_trajectories: int = 400
     steps_per_trajectory: int = 25
@@ -200,6 +216,7 @@ PRESETS["learned-smooth-6400"] = dataclasses.replace(PRESETS["learned-smooth"], 
                                                      n_trajectories=6400)
 PRESETS["learned-smooth-6400-g128"] = dataclasses.replace(PRESETS["learned-smooth-6400"],
                                                           name="learned-smooth-6400-g128", gram_batch=128)
+PRESETS["learned-alphabet"] = dataclasses.replace(PRESETS["learned"], name="learned-alphabet", readout="alphabet")
 # the default preset per observation: from pixels the fixed-embedding preset (the learned CNN's cpu preset ranks
 # pendulum states at about -0.08; see docs/latent.md), from the state the seed's form
 DEFAULT_PRESETS: dict[str, str] = {"pixels": "cpu-pca", "state": "cpu"}

@@ -1,4 +1,5 @@
-"""The reference's action alphabets: which k-step sequences it enumerates, and the refusal of what it cannot.
+"""Action alphabets: which k-step sequences the reference (and any estimator that reads a channel over an alphabet)
+enumerates, and the refusal of what cannot be.
 
 A scene's full alphabet is every sequence over ``levels`` evenly spaced values per actuator and step:
 ``levels**(k*nu)`` sequences. That grows past what enumeration (and an M x M Blahut-Arimoto) can afford long before

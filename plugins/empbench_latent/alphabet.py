@@ -1,0 +1,103 @@
+"""The latent estimator's alphabet readout: a transition head nonlinear in the actions, and the capacity of its
+predictions over the scene's action alphabet by Gaussian-mixture Blahut-Arimoto (``readout="alphabet"``).
+
+The seed's model z' = A(z) b + c(z) is linear in the action code at each state, so water-filling on A(z) measures
+the outcome's mean slope. Where walls clip the outcome (the double tunnel) that slope is not what the reference
+counts: how many distinguishable end points the alphabet reaches. The head
+
+    z_{t+k} = z_t + s * g([z_t / s, a]),   a = the k-step action sequence scaled to [-1, 1],
+
+an MLP g with smooth (SiLU) units and s the codes' standard deviation, is trained on the frozen encoder's codes
+after the seed's training (the encoder, and so the metric the capacity is read in, stays the one that training
+fixed). At a state it predicts the code of every alphabet sequence, and the empowerment is the capacity of the
+channel a -> pred(z, a) + sqrt(noise) * eps over those inputs, eps ~ N(0, I), ``noise`` the preset's latent noise
+VARIANCE: :func:`empbench.channel.gaussian_mixture_capacity`'s certified lower bound (its pairwise-distance bound
+at the Blahut-Arimoto input distribution). The lower bound is the figure because it is deterministic and
+certified; in 64 latent dimensions I(q) itself has no quadrature, and Monte Carlo at a usable cost carries noise of
+the order of the tunnel's whole plateau. The upper bound is returned beside it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from empbench.channel import gaussian_mixture_capacity
+from empbench.nn import mlp
+
+READOUTS = ("water-filling", "alphabet")
+
+
+class AlphabetHead(nn.Module):
+    """z (B, d_z), scaled actions a (B, k*nu) -> the predicted code z + s * g([z / s, a]) (B, d_z)."""
+
+    def __init__(self, d_z: int, action_dim: int, hidden: tuple[int, ...]) -> None:
+        super().__init__()
+        self.net = mlp([d_z + action_dim, *hidden, d_z], act="silu")
+        self.register_buffer("scale", torch.tensor(1.0))  # the codes' std, set when training starts
+        self.register_buffer("steps_done", torch.tensor(0, dtype=torch.int64))
+
+    def forward(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return z + self.scale * self.net(torch.cat([z / self.scale, a], dim=-1))
+
+    def relative_error(self, z_t: torch.Tensor, a: torch.Tensor, z_tk: torch.Tensor) -> float:
+        """Mean squared error of the predicted k-step change over the variance of the true one (held-out data)."""
+        with torch.no_grad():
+            move = z_tk - z_t
+            err = (self(z_t, a) - z_tk).pow(2).mean()
+            return float(err / move.var(0).mean().clamp_min(1e-12))
+
+
+def fit_head(head: AlphabetHead, z_t: torch.Tensor, a: torch.Tensor, z_tk: torch.Tensor, *, steps: int, batch: int,
+             lr: float, rng: np.random.Generator,
+             on_step: Callable[[int, float], None] | None = None) -> list[float]:
+    """Train the head from its current weights for ``steps`` steps of ``batch`` windows drawn from ``rng`` (Adam,
+    cosine decay from ``lr``) on codes z_t -> z_tk under scaled actions a; sets ``head.scale`` to the std of z_t
+    first. Returns the losses (mean squared error of the change, in units of the scale)."""
+    if steps < 1 or batch < 1:
+        raise ValueError(f"the alphabet head needs steps >= 1 and batch >= 1; got steps={steps}, batch={batch}")
+    head.scale.fill_(float(z_t.std()))
+    opt = torch.optim.Adam(head.net.parameters(), lr=lr)
+    n = len(z_t)
+    losses: list[float] = []
+    head.train()
+    for step in range(steps):
+        for group in opt.param_groups:
+            group["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * step / steps))
+        idx = torch.from_numpy(rng.integers(0, n, batch))
+        loss = ((head(z_t[idx], a[idx]) - z_tk[idx]) / head.scale).pow(2).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        value = float(loss.detach())
+        if not math.isfinite(value):
+            raise FloatingPointError(f"the alphabet head's training loss became {value} at step {step + 1}")
+        losses.append(value)
+        if on_step is not None:
+            on_step(step + 1, value)
+    head.steps_done.fill_(steps)
+    head.eval()
+    return losses
+
+
+def alphabet_capacity(head: AlphabetHead, z: torch.Tensor, alphabet: torch.Tensor, noise: float, *, tol: float,
+                      states_per_solve: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """Certified (lower, upper) capacity bounds in nats of a -> head(z, a) + N(0, noise I) over the scaled action
+    ``alphabet`` (M, k*nu), for each code of ``z`` (n, d_z); ``noise`` is a variance. Solved ``states_per_solve``
+    states at a time (each state's bounds depend on its own means only)."""
+    if not noise > 0:
+        raise ValueError(f"the latent noise variance must be positive; got {noise!r}")
+    sigma = math.sqrt(noise)  # the mixture's noise is a standard deviation
+    m = len(alphabet)
+    lower, upper = np.zeros(len(z)), np.zeros(len(z))
+    with torch.inference_mode():
+        for s in range(0, len(z), states_per_solve):
+            zc = z[s:s + states_per_solve]
+            means = head(zc.repeat_interleave(m, 0), alphabet.repeat(len(zc), 1)).reshape(len(zc), m, -1)
+            res = gaussian_mixture_capacity(means.double().cpu().numpy(), sigma, tol=tol, mc_samples=None)
+            lower[s:s + len(zc)], upper[s:s + len(zc)] = res.lower, res.upper
+    return lower, upper

@@ -1,0 +1,164 @@
+"""The latent estimator's alphabet readout (readout="alphabet"): a head nonlinear in the actions on the frozen codes,
+read out by Blahut-Arimoto over the scene's action alphabet (tiny sizes: seconds)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import empbench  # noqa: F401
+from empbench.alphabets import AlphabetTooLarge
+from empbench.channel import gaussian_mixture_capacity
+from empbench.checkpoints import CheckpointError
+from empbench.envs import PixelRenderer
+from empbench.estimator import FitContext, StateBatch
+from empbench_latent.alphabet import AlphabetHead, alphabet_capacity, fit_head
+from empbench_latent.estimator import CHECKPOINT, LatentEstimator
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+HEAD = {"readout": "alphabet", "head_steps": 60, "head_hidden": (32,), "head_batch": 64, "alphabet_levels": 2}
+
+
+@pytest.fixture(scope="module")
+def grid_pixels(pendulum):
+    with PixelRenderer(pendulum) as r:
+        return r.render(pendulum.grid((5, 5)).points)
+
+
+class ListRecorder:
+    def __init__(self):
+        self.scalars = []
+
+    def log_scalars(self, step, values, *, prefix="train"):
+        self.scalars.append((step, dict(values)))
+
+    def log_image(self, path, image):
+        pass
+
+
+@pytest.fixture(scope="module")
+def fitted(pendulum, tmp_path_factory):
+    work = tmp_path_factory.mktemp("alphabet")
+    est = LatentEstimator(pendulum, preset="tiny", **HEAD)
+    rec = ListRecorder()
+    est.fit(FitContext(scene=pendulum, seed=0, work_dir=work, progress=False, recorder=rec))
+    return est, work, rec
+
+
+def test_the_head_trains_after_the_seeds_model_and_leaves_it_as_it_was(fitted, pendulum):
+    est, _, rec = fitted
+    plain = LatentEstimator(pendulum, preset="tiny")
+    plain.fit(FitContext(scene=pendulum, seed=0, progress=False))
+    # the seed's networks, and their training, are the same to the bit with or without the head
+    mine = {k: v for k, v in est.model.state_dict().items() if not k.startswith("alphabet_head.")}
+    theirs = plain.model.state_dict()
+    assert mine.keys() == theirs.keys() and all(torch.equal(mine[k], theirs[k]) for k in mine)
+    assert est.loss_history == plain.loss_history
+    head_losses = [v["latent/alphabet_head"] for step, v in rec.scalars if "latent/alphabet_head" in v]
+    assert len(head_losses) >= 5 and np.mean(head_losses[-2:]) < head_losses[0]  # it learned something
+    assert int(est.model.alphabet_head.steps_done) == HEAD["head_steps"]
+    r = est.report
+    assert r["alphabet_sequences"] == 2**5
+    assert np.isfinite(r["alphabet_head_heldout_rel_mse"]) and r["alphabet_head_seconds"] >= 0
+
+
+def test_evaluate_is_the_lower_bound_of_the_heads_alphabet_channel(fitted, pendulum, grid_pixels):
+    est, _, _ = fitted
+    values = est.evaluate(StateBatch.from_pixels(pendulum, grid_pixels))
+    lower, upper = est.alphabet_bounds(grid_pixels)
+    assert np.array_equal(values, lower) and np.all(lower <= upper + 1e-12)
+    assert np.all(values >= 0) and np.all(values <= math.log(32) + 1e-9)
+    # by hand: the head's predicted codes of every sequence, and their mixture capacity with unit noise
+    m = est.model
+    with torch.no_grad():
+        z = m.encode(m.prep(torch.from_numpy(grid_pixels[:3])))
+        a = m.scale_actions(torch.from_numpy(est.alphabet.astype(np.float32)))
+        means = torch.stack([m.alphabet_head(zi.expand(len(a), -1), a) for zi in z]).double().numpy()
+    res = gaussian_mixture_capacity(means, 1.0, tol=est.preset.alphabet_tol, mc_samples=None)
+    assert np.allclose(values[:3], res.lower, atol=1e-9)
+
+
+def test_a_checkpoint_restores_the_head_and_a_water_filling_one_is_refused(fitted, pendulum, grid_pixels):
+    est, work, _ = fitted
+    again = LatentEstimator(pendulum, preset="tiny", **HEAD)
+    again.load_checkpoint(work / CHECKPOINT)
+    batch = StateBatch.from_pixels(pendulum, grid_pixels)
+    assert np.array_equal(again.evaluate(batch), est.evaluate(batch))
+    # resumed from its work folder, the fit trains nothing more and gives the same landscape
+    resumed = LatentEstimator(pendulum, preset="tiny", **HEAD)
+    resumed.fit(FitContext(scene=pendulum, seed=0, work_dir=work, progress=False))
+    assert np.array_equal(resumed.evaluate(batch), est.evaluate(batch))
+    plain = LatentEstimator(pendulum, preset="tiny")
+    with pytest.raises(CheckpointError, match="readout"):
+        plain.load_checkpoint(work / CHECKPOINT)
+
+
+class ShiftHead(AlphabetHead):
+    """A head whose prediction is z + gain * (the scaled actions, zero-padded to d_z): a known channel."""
+
+    def __init__(self, d_z: int, action_dim: int, gain: float) -> None:
+        super().__init__(d_z, action_dim, (4,))
+        self.gain = gain
+
+    def forward(self, z, a):
+        return z + self.gain * torch.nn.functional.pad(a, (0, z.shape[1] - a.shape[1]))
+
+
+def test_the_readout_takes_the_noise_as_a_variance_and_counts_distinguishable_outcomes():
+    alphabet = torch.tensor([[-1.0, -1.0], [-1.0, 1.0], [1.0, -1.0], [1.0, 1.0]])
+    z = torch.zeros(2, 3)
+    # outcomes 2 apart along each axis: with noise variance 4 (std 2) the channel is that of std 2, not of std 4
+    # (a variance taken for a std) nor of std 1/2 (1/sigma where sigma^2 is right)
+    head = ShiftHead(3, 2, 1.0)
+    lower, upper = alphabet_capacity(head, z, alphabet, 4.0, tol=1e-6)
+    means = (z[:1, None, :] + torch.nn.functional.pad(alphabet, (0, 1))[None]).double().numpy()
+    for sigma, same in ((2.0, True), (4.0, False), (0.5, False)):
+        ref = gaussian_mixture_capacity(means, sigma, tol=1e-6, mc_samples=None)
+        assert np.allclose(lower, ref.lower[0], atol=1e-9) == same, sigma
+    # far-apart outcomes: every sequence is distinguishable, ln 4; actions without effect: nothing
+    far, _ = alphabet_capacity(ShiftHead(3, 2, 1e3), z, alphabet, 1.0, tol=1e-6)
+    none, _ = alphabet_capacity(ShiftHead(3, 2, 0.0), z, alphabet, 1.0, tol=1e-6)
+    assert np.allclose(far, math.log(4), atol=1e-6) and np.allclose(none, 0.0, atol=1e-9)
+    with pytest.raises(ValueError, match="variance"):
+        alphabet_capacity(head, z, alphabet, 0.0, tol=1e-6)
+
+
+def test_fit_head_lowers_its_loss_on_a_nonlinear_outcome():
+    """A clipped outcome, the tunnel's kind: z' = z + clip(2 a, -1, 1), which no channel linear in a fits."""
+    rng = np.random.default_rng(0)
+    z = torch.from_numpy(rng.normal(size=(2000, 2)).astype(np.float32))
+    a = torch.from_numpy(rng.uniform(-1, 1, size=(2000, 2)).astype(np.float32))
+    z_next = z + torch.clamp(2 * a, -1, 1)
+    torch.manual_seed(0)
+    head = AlphabetHead(2, 2, (32, 32))
+    losses = fit_head(head, z, a, z_next, steps=300, batch=128, lr=3e-3, rng=np.random.default_rng(1))
+    assert np.mean(losses[-20:]) < 0.2 * np.mean(losses[:20])
+    assert head.relative_error(z, a, z_next) < 0.1 and int(head.steps_done) == 300
+    with pytest.raises(ValueError, match="steps"):
+        fit_head(head, z, a, z_next, steps=0, batch=8, lr=1e-3, rng=np.random.default_rng(1))
+
+
+def test_bad_readouts_are_named_before_anything_is_fitted(pendulum, tunnel):
+    with pytest.raises(ValueError, match="readout must be one of 'water-filling', 'alphabet'"):
+        LatentEstimator(pendulum, preset="tiny", readout="bracket")
+    with pytest.raises(ValueError, match="space='latent'"):
+        LatentEstimator(pendulum, preset="tiny", readout="alphabet", space="output")
+    with pytest.raises(AlphabetTooLarge, match="alphabet_hold"):  # 3 levels over 5 steps x 2 actuators: 59,049
+        LatentEstimator(tunnel, preset="tiny", readout="alphabet", alphabet_levels=3)
+    untrained = LatentEstimator(pendulum, preset="tiny", **HEAD)
+    with pytest.raises(ValueError, match="untrained"):
+        untrained.alphabet_bounds(np.zeros((1, 64, 64, 3), dtype=np.uint8))
+    with pytest.raises(ValueError, match="not 'alphabet'"):
+        LatentEstimator(pendulum, preset="tiny").alphabet_bounds(np.zeros((1, 64, 64, 3), dtype=np.uint8))
+
+
+def test_the_learned_alphabet_preset_is_learned_with_the_readout():
+    from dataclasses import asdict
+
+    from empbench_latent.presets import PRESETS
+
+    mine, theirs = asdict(PRESETS["learned-alphabet"]), asdict(PRESETS["learned"])
+    assert {k for k in mine if mine[k] != theirs[k]} == {"name", "readout"}
