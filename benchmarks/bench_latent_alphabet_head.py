@@ -18,8 +18,11 @@ encoder (``cpu-pca``, ``learned*``). For each run the probe
    resolution ``--resolution``: the tunnel's largest 2 -> 3-level change, from bench_reference_resolution.py) for the
    run's own water-filling landscape, the head's bounds, and the same readout of the model's linear prediction.
 
-It changes no estimator and writes nothing: the measurement behind the next step named in docs/latent.md. About 6
-minutes per tunnel run on one core.
+It changes no estimator and writes nothing. It was the measurement behind the ``learned-alphabet`` preset, which
+now builds this readout into the estimator (:mod:`empbench_latent.alphabet`: the head takes the actions scaled to
+[-1, 1] rather than raw, and E(s) is the lower bound). The probe stays for what the preset does not print: other
+noise levels and the model's own linear prediction under the same readout. About 6 minutes per tunnel run on one
+core.
 """
 
 from __future__ import annotations

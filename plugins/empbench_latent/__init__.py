@@ -7,9 +7,11 @@ Registers two estimators through the public ``register_estimators`` hook, as any
   Gaussian water-filling capacity of A(z(s)), in nats.
 * ``latent-state`` (observation="state"): the same model with MLP encoder/decoder of the raw state.
 
-Presets: see :mod:`empbench_latent.presets` (``paper``, ``cpu``, ``cpu-pca``, ``seed-cpu``, ``cpu-whiten``,
-``tiny``). ``latent`` defaults to ``cpu-pca`` (a fixed PCA embedding of blurred frames; the learned CNN of ``cpu``
-does not yet rank pendulum states), ``latent-state`` to ``cpu``.
+Presets: see :mod:`empbench_latent.presets` (``paper``, ``cpu``, ``cpu-pca``, ``seed-cpu``, ``cpu-whiten``, the
+``learned*`` family, ``tiny``). ``latent`` defaults to ``cpu-pca`` (a fixed PCA embedding of blurred frames; the
+learned CNN of ``cpu`` does not yet rank pendulum states), ``latent-state`` to ``cpu``. ``readout="alphabet"`` (the
+``learned-alphabet`` preset) replaces water-filling by a head nonlinear in the actions read out over the action
+alphabet (:mod:`empbench_latent.alphabet`).
 """
 
 from __future__ import annotations
