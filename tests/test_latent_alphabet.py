@@ -162,3 +162,23 @@ def test_the_learned_alphabet_preset_is_learned_with_the_readout():
 
     mine, theirs = asdict(PRESETS["learned-alphabet"]), asdict(PRESETS["learned"])
     assert {k for k in mine if mine[k] != theirs[k]} == {"name", "readout"}
+
+
+def test_a_linear_base_head_starts_as_the_seeds_model_and_learns_a_correction(pendulum, grid_pixels):
+    est = LatentEstimator(pendulum, preset="tiny", head_base="linear", **HEAD)
+    m = est.model
+    z = torch.randn(5, m.d_z)
+    a = m.scale_actions(torch.from_numpy(est.alphabet[:5].astype(np.float32)))
+    with torch.no_grad():
+        A, c, _ = m.transition(z)
+        seed = m.predict(A, m.act_encoder(a), c)
+        assert torch.equal(m.alphabet_prediction(z, a), seed)  # zero start: exactly the seed's prediction
+    est.fit(FitContext(scene=pendulum, seed=0, progress=False))
+    with torch.no_grad():
+        A, c, _ = m.transition(z)
+        moved = m.alphabet_prediction(z, a) - m.predict(A, m.act_encoder(a), c)
+    assert float(moved.abs().max()) > 0  # it trained a correction
+    values = est.evaluate(StateBatch.from_pixels(pendulum, grid_pixels))
+    assert np.all(np.isfinite(values)) and np.all(values >= 0)
+    with pytest.raises(ValueError, match="head_base must be one of 'identity', 'linear'"):
+        LatentEstimator(pendulum, preset="tiny", readout="alphabet", head_base="affine")

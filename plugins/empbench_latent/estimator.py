@@ -31,7 +31,8 @@ FIGURE = "latent_predictions.png"
 FORMAT_VERSION = "1"
 # preset fields that fix the networks' shapes: a checkpoint loads only into a preset that agrees on them
 ARCH_FIELDS = ("pool", "conv", "seed_conv", "d_z", "d_b", "act_enc", "act_dec", "a_net", "a_activation", "a_heads",
-               "state_hidden", "offset", "cov", "action_code", "encoder", "blur", "readout", "head_hidden")
+               "state_hidden", "offset", "cov", "action_code", "encoder", "blur", "readout", "head_hidden",
+               "head_base")
 
 torch.set_flush_denormal(True)  # denormals slowed CPU training 3x (GUIDE section 4)
 
@@ -279,9 +280,12 @@ class LatentEstimator(CheckpointMixin):
         k = self.scene.horizon
         coded = dataclasses.replace(data, states=z, frames=None)
 
-        def tuples(part: Any) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        def tuples(part: Any) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
             b = part.gather(np.arange(len(part)), device=self.device, pixels=False)
-            return b["states_t"].float(), self.model.scale_actions(b["actions"]), b["states_tk"].float()
+            z_t, a = b["states_t"].float(), self.model.scale_actions(b["actions"])
+            with torch.no_grad():
+                base = self.model.head_base(z_t, a)
+            return z_t, a, b["states_tk"].float(), base
 
         start = time.perf_counter()
         out: dict[str, float] = {"alphabet_sequences": float(len(self.alphabet)) if self.alphabet is not None else 0.0}
@@ -292,9 +296,10 @@ class LatentEstimator(CheckpointMixin):
                 if step % p.log_every == 0 or step == p.head_steps:
                     recorder.log_scalars(p.steps + step, {"latent/alphabet_head": loss}, prefix="train")
 
+            z_t, a, z_tk, base = tuples(coded.windows(k, slice(0, n_train)))
             with torch.enable_grad():
-                losses = fit_head(head, *tuples(coded.windows(k, slice(0, n_train))), steps=p.head_steps,
-                                  batch=p.head_batch, lr=p.head_lr, rng=rng, on_step=log)
+                losses = fit_head(head, z_t, a, z_tk, base=base, steps=p.head_steps, batch=p.head_batch,
+                                  lr=p.head_lr, rng=rng, on_step=log)
             out["alphabet_head_final_loss"] = float(np.mean(losses[-20:]))
         out["alphabet_head_seconds"] = time.perf_counter() - start
         out["alphabet_head_heldout_rel_mse"] = head.relative_error(*tuples(coded.windows(k, slice(n_train, None))))
@@ -461,8 +466,8 @@ class LatentEstimator(CheckpointMixin):
         with torch.inference_mode():
             for s in range(0, len(obs), step):
                 x = self.model.prep(torch.from_numpy(np.ascontiguousarray(obs[s:s + step])).to(self.device))
-                lo, hi = alphabet_capacity(head, self.model.encode(x).float(), alphabet, self.preset.noise,
-                                           tol=self.preset.alphabet_tol)
+                lo, hi = alphabet_capacity(self.model.alphabet_prediction, self.model.encode(x).float(), alphabet,
+                                           self.preset.noise, tol=self.preset.alphabet_tol)
                 lower[s:s + len(lo)], upper[s:s + len(hi)] = lo, hi
         return lower, upper
 

@@ -24,7 +24,7 @@ from empbench.nn import (
     pool_frames,
     principal_directions,
 )
-from empbench_latent.alphabet import AlphabetHead
+from empbench_latent.alphabet import HEAD_BASES, AlphabetHead
 from empbench_latent.presets import Preset
 
 __all__ = ["PCAEncoder", "PixelEncoder", "StateFeatures", "mlp", "pool_frames", "LatentModel", "PCAInitEncoder",
@@ -225,7 +225,10 @@ class LatentModel(nn.Module):
         if p.cov == "full":
             self.register_buffer("tril_idx", torch.tril_indices(p.d_z, p.d_z))
         # built last, so that every other part starts from the same draws as without it
-        self.alphabet_head = AlphabetHead(p.d_z, action_dim, p.head_hidden) if p.readout == "alphabet" else None
+        if p.head_base not in HEAD_BASES:
+            raise ValueError(f"head_base must be one of {', '.join(map(repr, HEAD_BASES))}; got {p.head_base!r}")
+        self.alphabet_head = (AlphabetHead(p.d_z, action_dim, p.head_hidden, zero_start=p.head_base == "linear")
+                              if p.readout == "alphabet" else None)
 
     # ------------------------------------------------------------------------------------------ parts
     def prep(self, obs: torch.Tensor) -> torch.Tensor:
@@ -251,6 +254,20 @@ class LatentModel(nn.Module):
         if self.p.action_code == "identity":
             return b * self.act_half + self.act_mid
         return torch.tanh(self.act_decoder(b)) * self.act_half + self.act_mid
+
+    def head_base(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor | None:
+        """The alphabet head's base prediction for codes z and scaled action sequences a: the seed's own
+        A(z) b + c(z) (``head_base="linear"``), or None (the head's default, z itself)."""
+        if self.p.head_base != "linear":
+            return None
+        A, c, _ = self.transition(z)
+        return self.predict(A, self.act_encoder(a), c)
+
+    def alphabet_prediction(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """The alphabet readout's predicted codes for codes z (B, d_z) and scaled action sequences a (B, k*nu)."""
+        if self.alphabet_head is None:
+            raise ValueError(f"preset {self.p.name!r} has no alphabet head (readout={self.p.readout!r})")
+        return self.alphabet_head(z, a, self.head_base(z, a))
 
     def transition(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
         """z (B, d_z) -> A (B, d_z, d_b), offset c (B, d_z) or None, covariance factor L (B, d_z, d_z) or None.

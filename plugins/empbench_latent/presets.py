@@ -157,6 +157,9 @@ class Preset:
                                                     # after the seed's training, read out by Blahut-Arimoto over
                                                     # the scene's action alphabet (empbench_latent.alphabet)
     head_hidden: tuple[int, ...] = (512, 512)       # readout="alphabet": the head's hidden widths (SiLU)
+    head_base: str = "identity"                     # what the head adds to: "identity" (z_t: the whole k-step
+                                                    # change) or "linear" (the seed's frozen A(z) b + c(z), the
+                                                    # head started at zero: a nonlinear correction of it)
     head_steps: int = 6_000                         # its training steps (Adam, cosine decay from head_lr)
     head_batch: int = 512
     head_lr: float = 1e-3
