@@ -68,7 +68,10 @@
   for 6,000 steps on the frozen codes, and E(s) = the capacity of its predictions over the scene's action alphabet
   with the same unit latent noise, by Blahut-Arimoto (``readout="alphabet"``, :mod:`empbench_latent.alphabet`).
   A channel linear in the actions measures the outcome's mean slope, which walls clip; the alphabet readout counts
-  the distinguishable outcomes, as the reference does (docs/latent.md, the tunnel).
+  the distinguishable outcomes, as the reference does. Committed rows (AMD EPYC, 09cd220): tunnel 0.647 +- 0.021
+  over seeds 0-2 (``learned``'s water-filling: 0.487 against the same reference), pendulum 0.445 and 0.394 (seeds 0,
+  1; water-filling of the same model: 0.861, 0.857), where the head is the weak part (docs/latent.md).
+  ``head_base="linear"`` makes the head a correction of the seed's A(z) b + c(z) (a development row, not a preset).
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
