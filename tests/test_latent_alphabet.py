@@ -182,3 +182,11 @@ def test_a_linear_base_head_starts_as_the_seeds_model_and_learns_a_correction(pe
     assert np.all(np.isfinite(values)) and np.all(values >= 0)
     with pytest.raises(ValueError, match="head_base must be one of 'identity', 'linear'"):
         LatentEstimator(pendulum, preset="tiny", readout="alphabet", head_base="affine")
+
+
+def test_a_fit_cut_short_by_its_seconds_cap_still_trains_the_head(pendulum, grid_pixels):
+    est = LatentEstimator(pendulum, preset="tiny", seconds=1e-9, **HEAD)
+    est.fit(FitContext(scene=pendulum, seed=0, progress=False))
+    assert int(est.model.steps_done) < est.preset.steps
+    assert int(est.model.alphabet_head.steps_done) == HEAD["head_steps"]
+    assert np.all(np.isfinite(est.evaluate(StateBatch.from_pixels(pendulum, grid_pixels))))

@@ -242,7 +242,7 @@ class LatentEstimator(CheckpointMixin):
                     last_ckpt = step
         train_seconds = time.perf_counter() - start
         head_report = {}
-        if self.model.alphabet_head is not None and step >= p.steps:
+        if self.model.alphabet_head is not None:  # also after a ``seconds`` cap: evaluate needs a trained head
             if ckpt is not None:  # the seed's model is finished: keep it before the head trains
                 self._save_training(ckpt, rng, train_seconds)
             head_report = self._fit_alphabet_head(data, n_train, codes, recorder)
