@@ -7,8 +7,10 @@ Raw: one mujoco.Renderer, mj_setState + mj_forward + update_scene + render per f
 the floor for any pixel pipeline). Env: EmpowermentEnv(obs="pixels").step(), i.e. physics substeps + the
 observation's frames. The pendulum's observation stacks two frames, so its env path renders twice per step: the
 script reports frames/s for both paths and the ratio per rendered frame. Physics: the env step's mj_step alone,
-which with the raw rate bounds the env path (``physics_bound``: a step's physics and frames run one after the
-other), printed beside the env ratio. Grid: PixelRenderer.render over grid
+which with the raw rate bounds an env path that poses each frame as the raw renderer does (``physics_bound``: a
+step's physics and frames run one after the other), printed beside the env ratio. A one-frame scene whose frame
+is the live pose (the tunnel; ``PixelRenderer.renders_live``) draws straight from the env's own MjData, without the
+raw renderer's ``mj_setState`` + ``mj_forward``, so its env path can pass that bound. Grid: PixelRenderer.render over grid
 states in one batch (what evaluation renders), frames/s counting every stacked frame. Targets (issue 17): env
 >= 0.9x raw, grid >= 0.8x raw.
 
@@ -163,9 +165,10 @@ def measure(frames: int, bursts: int) -> dict[str, dict[str, float]]:
 
 
 def physics_bound(raw: float, physics: float, frames_per_step: float) -> float:
-    """The most the env pixel path can reach, as a fraction of the raw renderer's frames/s: a step renders
-    ``frames_per_step`` frames at the raw rate and runs its physics at ``physics`` steps/s, one after the other
-    (the next step's physics needs the policy's next action, so the two cannot overlap)."""
+    """The most an env pixel path that poses its frames as the raw renderer does can reach, as a fraction of the raw
+    renderer's frames/s: a step renders ``frames_per_step`` frames at the raw rate and runs its physics at
+    ``physics`` steps/s, one after the other (the next step's physics needs the policy's next action, so the two
+    cannot overlap). A frame drawn live from the env's MjData skips the raw path's state copy and mj_forward."""
     return (frames_per_step / (frames_per_step / raw + 1.0 / physics)) / raw
 
 

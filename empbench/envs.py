@@ -49,6 +49,19 @@ class PixelRenderer:
         self._moved = np.flatnonzero(self._vel_of_pos >= 0)
         self._moved_vel = self._vel_of_pos[self._moved]
         self._back = ((self.frames - 1 - np.arange(self.frames)) * scene.spec.control_dt)[None, :, None]
+        self.renders_live = self._frame_is_the_live_pose()
+
+    def _frame_is_the_live_pose(self) -> bool:
+        """Whether :meth:`render_live` gives :meth:`render`'s frame: one frame per observation (it shows the state
+        itself), every qpos declared (nothing an MjData holds beyond the declared state moves the picture), and
+        nothing drawn from a stage after the position kinematics (tendons, flexes, skins and rangefinder rays need
+        ``mj_forward``'s later stages; mocap bodies are set outside the declared state)."""
+        m = self.scene.model
+        declared = {c.address for c in self.scene.spec.state if c.kind == "pos"}
+        rangefinder = int(mujoco.mjtSensor.mjSENS_RANGEFINDER)
+        return (self.frames == 1 and declared == set(range(m.nq)) and m.nmocap == 0 and m.ntendon == 0
+                and getattr(m, "nskin", 0) == 0 and getattr(m, "nflex", 0) == 0
+                and not np.any(np.asarray(m.sensor_type) == rangefinder))
 
     def _velocity_partners(self) -> np.ndarray:
         comps = self.scene.spec.state
@@ -90,6 +103,23 @@ class PixelRenderer:
         # (n, frames, H, W, 3) view of the stack: frame f of state i is out[i, :, :, 3f:3f+3]
         slots = out.reshape(n, size, size, self.frames, 3).transpose(0, 3, 1, 2, 4)
         self._renderer.render_states(self._data, physics, slots)
+        return out
+
+    def render_live(self, data: mujoco.MjData) -> np.ndarray:
+        """The (1, H, W, 3) observation of the state ``data`` holds, drawn from ``data`` itself: its position stages
+        (kinematics, centres of mass, cameras and lights) are brought up to date and nothing else is touched, so a
+        following ``mj_step`` is unchanged. The same frame as ``render`` of that state, without copying
+        it into a second MjData and running ``mj_forward`` there (the env's per-step path). Only where
+        :attr:`renders_live`."""
+        if not self.renders_live:
+            raise ValueError(f"{self.scene.name}: its frame is not the live pose (stacked frames, undeclared "
+                             "positions, mocap, skin or flex); use render(raw_states)")
+        m = self.scene.model
+        mujoco.mj_kinematics(m, data)
+        mujoco.mj_comPos(m, data)
+        mujoco.mj_camlight(m, data)
+        out = np.empty((1, self._renderer.size, self._renderer.size, 3), dtype=np.uint8)
+        self._renderer.render(data, out=out[0])
         return out
 
     def close(self) -> None:
@@ -162,6 +192,8 @@ class EmpowermentEnv(gymnasium.Env):
     def _observation(self, state: np.ndarray) -> np.ndarray:
         """The observation of the raw state ``state`` (the env's current one)."""
         if self._pixels is not None:
+            if self._pixels.renders_live:
+                return self._pixels.render_live(self._data)[0]
             return self._pixels.render(state)[0]
         if self.obs_mode == "circular":
             return self.scene.circular(state).astype(np.float32)

@@ -123,6 +123,48 @@ def test_env_pixel_observation_is_mujoco_renderers_frames(name):
     assert len({o.tobytes() for o in observations}) > 1
 
 
+def test_live_frames_are_the_rendered_states_frames_and_leave_the_physics_alone():
+    """The tunnel's env draws each observation from its own MjData (its position stages brought up to date, no
+    second MjData, no mj_forward): over many steps and several episodes those frames are exactly
+    PixelRenderer.render's of the same states, and the states are exactly those of an env that does not render."""
+    from empbench.envs import EmpowermentEnv
+
+    pixels, plain = EmpowermentEnv("double_tunnel", obs="pixels"), EmpowermentEnv("double_tunnel", obs="state")
+    rng = np.random.default_rng(0)
+    frames, states, ends = [], [], 0
+    try:
+        for episode in range(4):
+            obs, info = pixels.reset(seed=episode)
+            plain.reset(seed=episode)
+            frames.append(obs)
+            states.append(info["state"])
+            for _ in range(60):
+                action = rng.uniform(pixels.action_space.low, pixels.action_space.high)
+                obs, _, term, trunc, info = pixels.step(action)
+                assert np.array_equal(info["state"], plain.step(action)[4]["state"])
+                frames.append(obs)
+                states.append(info["state"])
+                if term or trunc:
+                    ends += 1
+                    break
+        with PixelRenderer(pixels.scene) as r:
+            assert r.renders_live
+            assert np.array_equal(np.stack(frames), r.render(np.stack(states)))
+    finally:
+        pixels.close()
+        plain.close()
+    assert len({f.tobytes() for f in frames}) > len(frames) // 2  # the mass really moves
+
+
+def test_stacked_frames_are_not_drawn_live(pendulum):
+    import mujoco
+
+    with PixelRenderer(pendulum) as r:
+        assert not r.renders_live  # two frames: the older one is a pose moved back, not the live one
+        with pytest.raises(ValueError, match="not the live pose"):
+            r.render_live(mujoco.MjData(pendulum.model))
+
+
 def test_interleaved_renderers_each_draw_their_own_scene(pendulum):
     """Each renderer makes its own GL context current: renderers of two scenes at two sizes (and a
     mujoco.Renderer between them, which makes its own context current) used in turn each give their own frames."""
