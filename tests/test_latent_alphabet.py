@@ -162,6 +162,8 @@ def test_the_learned_alphabet_preset_is_learned_with_the_readout():
 
     mine, theirs = asdict(PRESETS["learned-alphabet"]), asdict(PRESETS["learned"])
     assert {k for k in mine if mine[k] != theirs[k]} == {"name", "readout"}
+    longer = asdict(PRESETS["learned-alphabet-18000"])
+    assert {k for k in longer if longer[k] != mine[k]} == {"name", "head_steps"} and longer["head_steps"] == 18_000
 
 
 def test_a_linear_base_head_starts_as_the_seeds_model_and_learns_a_correction(pendulum, grid_pixels):

@@ -72,6 +72,9 @@
   over seeds 0-2 (``learned``'s water-filling: 0.487 against the same reference), pendulum 0.445 and 0.394 (seeds 0,
   1; water-filling of the same model: 0.861, 0.857), where the head is the weak part (docs/latent.md).
   ``head_base="linear"`` makes the head a correction of the seed's A(z) b + c(z) (a development row, not a preset).
+* ``learned-alphabet-18000``: ``learned-alphabet`` with the head trained three times as long (18,000 steps; the
+  main training is still ``learned``'s, to the bit). Refitted on frozen models, this head's held-out error fell from
+  about 2.5% to 0.8% of the change variance (docs/latent.md).
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
@@ -223,6 +226,8 @@ PRESETS["learned-smooth-6400"] = dataclasses.replace(PRESETS["learned-smooth"], 
 PRESETS["learned-smooth-6400-g128"] = dataclasses.replace(PRESETS["learned-smooth-6400"],
                                                           name="learned-smooth-6400-g128", gram_batch=128)
 PRESETS["learned-alphabet"] = dataclasses.replace(PRESETS["learned"], name="learned-alphabet", readout="alphabet")
+PRESETS["learned-alphabet-18000"] = dataclasses.replace(PRESETS["learned-alphabet"], name="learned-alphabet-18000",
+                                                        head_steps=18_000)
 # the default preset per observation: from pixels the fixed-embedding preset (the learned CNN's cpu preset ranks
 # pendulum states at about -0.08; see docs/latent.md), from the state the seed's form
 DEFAULT_PRESETS: dict[str, str] = {"pixels": "cpu-pca", "state": "cpu"}
