@@ -73,8 +73,10 @@
   1; water-filling of the same model: 0.861, 0.857), where the head is the weak part (docs/latent.md).
   ``head_base="linear"`` makes the head a correction of the seed's A(z) b + c(z) (a development row, not a preset).
 * ``learned-alphabet-18000``: ``learned-alphabet`` with the head trained three times as long (18,000 steps; the
-  main training is still ``learned``'s, to the bit). Refitted on frozen models, this head's held-out error fell from
-  about 2.5% to 0.8% of the change variance (docs/latent.md).
+  main training is still ``learned``'s, to the bit). Committed rows (AMD EPYC, 93b858f, seeds 0-2): tunnel 0.748 +-
+  0.015, its maximum at the reference's highest value on every seed; pendulum 0.685 +- 0.053, where the head's
+  held-out error fell from about 2.3% to 0.8% of the change variance but the rank stays below water-filling's
+  (docs/latent.md). Evaluation: 1.2-1.6 states/s on the tunnel.
 * ``tiny``: for tests, a few seconds.
 
 Every preset stops on a fixed number of ``steps`` (deterministic under a seed on CPU at a fixed thread count);
