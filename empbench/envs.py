@@ -113,7 +113,7 @@ class PixelRenderer:
         :attr:`renders_live`."""
         if not self.renders_live:
             raise ValueError(f"{self.scene.name}: its frame is not the live pose (stacked frames, undeclared "
-                             "positions, mocap, skin or flex); use render(raw_states)")
+                             "positions, mocap, tendons, skin, flex or rangefinders); use render(raw_states)")
         m = self.scene.model
         mujoco.mj_kinematics(m, data)
         mujoco.mj_comPos(m, data)

@@ -131,7 +131,7 @@ def test_live_frames_are_the_rendered_states_frames_and_leave_the_physics_alone(
 
     pixels, plain = EmpowermentEnv("double_tunnel", obs="pixels"), EmpowermentEnv("double_tunnel", obs="state")
     rng = np.random.default_rng(0)
-    frames, states, ends = [], [], 0
+    frames, states = [], []
     try:
         for episode in range(4):
             obs, info = pixels.reset(seed=episode)
@@ -145,7 +145,6 @@ def test_live_frames_are_the_rendered_states_frames_and_leave_the_physics_alone(
                 frames.append(obs)
                 states.append(info["state"])
                 if term or trunc:
-                    ends += 1
                     break
         with PixelRenderer(pixels.scene) as r:
             assert r.renders_live
