@@ -198,6 +198,7 @@ class WebViewer:
                 raise EmpbenchError(f"port {p} is out of range; pass --port between 0 (a free port) and 65535")
         self.command = serve_web_command(recordings, host=host, web_port=port, grpc_port=grpc_port)
         self.host = host
+        self._asked = {"--port": int(port), "--grpc-port": int(grpc_port)}
         self.web_port: int | None = None
         self.grpc_port: int | None = None
         self._output: deque[str] = deque(maxlen=40)
@@ -229,7 +230,25 @@ class WebViewer:
             if self.web_port is not None and self.grpc_port is not None:
                 self._ready.set()
 
+    def _check_ports_free(self) -> None:
+        """Refuse a port another server listens on before starting rerun: rerun does not always report it (it has
+        kept its data server running without the web one until the start timed out). The probe binds as a server
+        does (SO_REUSEADDR: a port in TIME_WAIT is free), so it fails only where a socket already listens."""
+        family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
+        for option, port in self._asked.items():
+            if port == 0:
+                continue
+            with socket.socket(family, socket.SOCK_STREAM) as probe:
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                try:
+                    probe.bind((self.host, port))
+                except OSError as exc:
+                    raise EmpbenchError(f"the Rerun web viewer cannot use {option} {port} on {self.host}: "
+                                        f"{exc.strerror or exc}. Pass {option} 0 for a free port, or another "
+                                        "port.") from exc
+
     def start(self, timeout: float = STARTUP_SECONDS) -> WebViewer:
+        self._check_ports_free()
         try:
             self._proc = subprocess.Popen(
                 self.command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,

@@ -283,11 +283,13 @@ def test_bad_view_arguments_are_named(tmp_path, tiny_run):
     assert port.exit_code == 2 and "--port" in port.output and "70000" in port.output
 
 
-def test_a_taken_port_is_reported_with_the_fix(tiny_run):
+@pytest.mark.parametrize("option", ["--port", "--grpc-port"])
+def test_a_taken_port_is_reported_with_the_fix(tiny_run, option):
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        out = subprocess.run([*EMPBENCH, "view", str(tiny_run), "--web", "--port", str(port)], capture_output=True,
+        out = subprocess.run([*EMPBENCH, "view", str(tiny_run), "--web", option, str(port)], capture_output=True,
                              text=True, timeout=120)
-    assert out.returncode == 2 and "--port 0" in out.stderr and "Address already in use" in out.stderr
+    assert out.returncode == 2 and f"{option} 0" in out.stderr and "Address already in use" in out.stderr
+    assert str(port) in out.stderr
