@@ -11,8 +11,8 @@ which with the raw rate bounds an env path that poses each frame as the raw rend
 step's physics and frames run one after the other), printed beside the env ratio. A one-frame scene whose frame
 is the live pose (the tunnel; ``PixelRenderer.renders_live``) draws straight from the env's own MjData, without the
 raw renderer's ``mj_setState`` + ``mj_forward``, so its env path can pass that bound. Grid: PixelRenderer.render
-over grid states in one batch (what evaluation renders), frames/s counting every stacked frame. Targets (issue 17): env
->= 0.9x raw, grid >= 0.8x raw.
+over grid states in one batch (what evaluation renders), frames/s counting every stacked frame. Targets (issue
+17): env >= 0.9x raw, grid >= 0.8x raw.
 
 Each tree runs with the ``LP_NUM_THREADS`` its user would have: the caller's, or, where the caller set none,
 whatever that tree's ``import empbench`` chooses (this tree: 0, Mesa's rasteriser drawing in the calling thread;

@@ -193,12 +193,12 @@ class WebViewer:
                  grpc_port: int = 0) -> None:
         from empbench.recording import serve_web_command
 
-        for p in (port, grpc_port):
-            if not 0 <= int(p) <= 65535:
+        self._asked = {"--port": int(port), "--grpc-port": int(grpc_port)}  # the options' ports (0: a free one)
+        for p in self._asked.values():
+            if not 0 <= p <= 65535:
                 raise EmpbenchError(f"port {p} is out of range; pass --port between 0 (a free port) and 65535")
         self.command = serve_web_command(recordings, host=host, web_port=port, grpc_port=grpc_port)
         self.host = host
-        self._asked = {"--port": int(port), "--grpc-port": int(grpc_port)}
         self.web_port: int | None = None
         self.grpc_port: int | None = None
         self._output: deque[str] = deque(maxlen=40)
