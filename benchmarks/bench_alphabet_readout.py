@@ -35,12 +35,12 @@ import numpy as np
 import torch
 
 import empbench  # noqa: F401  (chooses the GL backend before mujoco is imported)
-from empbench.channel import gaussian_mixture_capacity
-from empbench.envs import PixelRenderer
-from empbench.estimator import FitContext
-from empbench.metrics import rank_correlation
-from empbench.runner import reference_for
-from empbench.scenes import load_scene
+from empbench.contract.estimator import FitContext
+from empbench.maths.channel import gaussian_mixture_capacity
+from empbench.maths.metrics import rank_correlation
+from empbench.running.runner import reference_for
+from empbench.sim.envs import PixelRenderer
+from empbench.sim.scenes import load_scene
 from empbench_latent.estimator import CHECKPOINT, LatentEstimator
 from empbench_latent.evaluation import channel_capacity
 

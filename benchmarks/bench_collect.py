@@ -2,7 +2,7 @@
 
     python benchmarks/bench_collect.py [--scene pendulum] [--trajectories 100] [--steps 20] [--workers 1,2]
 
-Prints rendered frames/s of empbench.collect.collect (physics + random policy + PixelRenderer, every stacked frame
+Prints rendered frames/s of empbench.sim.collect.collect (physics + random policy + PixelRenderer, every stacked frame
 counted) for each number of render workers (``render_workers``: threads with a renderer each; the fits' ``--threads``)
 and of a bare loop (set qpos, mj_forward, update_scene, render) over the same number of frames in one thread, and
 their ratio (collection / raw; 1.0 means collection on one worker adds no overhead over rendering itself, and N
@@ -17,8 +17,8 @@ import time
 import numpy as np
 
 import empbench  # noqa: F401  (selects the GL backend: mujoco must be imported after it)
-from empbench.collect import collect
-from empbench.scenes import load_scene
+from empbench.sim.collect import collect
+from empbench.sim.scenes import load_scene
 
 # isort: split
 import mujoco

@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 
 import empbench  # noqa: F401  (chooses the GL backend before mujoco is imported)
-from empbench.estimator import FitContext
-from empbench.metrics import roughness, score
-from empbench.runner import reference_for
-from empbench.scenes import load_scene
+from empbench.contract.estimator import FitContext
+from empbench.maths.metrics import roughness, score
+from empbench.running.runner import reference_for
+from empbench.sim.scenes import load_scene
 from empbench_latent.estimator import LatentEstimator
 
 

@@ -12,9 +12,10 @@ encoder (``cpu-pca``, ``learned*``). For each run the probe
    model's z' = A(z) b + c(z), linear in the actions, cannot;
 3. predicts the code of every alphabet sequence from every grid state (the tunnel: 1,024 per state) and bounds the
    capacity of those codes + N(0, sigma^2 I) latent noise by Gaussian-mixture Blahut-Arimoto
-   (:func:`empbench.channel.gaussian_mixture_capacity`, its certified lower and upper bounds), for each
+   (:func:`empbench.maths.channel.gaussian_mixture_capacity`, its certified lower and upper bounds), for each
    ``--sigmas``; sigma = 1 is the preset's own unit latent noise;
-4. prints Spearman and Somers' D on the pairs the reference resolves (:func:`empbench.metrics.resolved_concordance`,
+4. prints Spearman and Somers' D on the pairs the reference resolves
+(:func:`empbench.maths.metrics.resolved_concordance`,
    resolution ``--resolution``: the tunnel's largest 2 -> 3-level change, from bench_reference_resolution.py) for the
    run's own water-filling landscape, the head's bounds, and the same readout of the model's linear prediction.
 
@@ -37,14 +38,14 @@ import numpy as np
 import torch
 
 import empbench  # noqa: F401  (chooses the GL backend before mujoco is imported)
-from empbench.alphabets import action_alphabet, default_levels
-from empbench.channel import gaussian_mixture_capacity
-from empbench.collect import collect
-from empbench.envs import PixelRenderer
-from empbench.metrics import rank_correlation as spearman
-from empbench.metrics import resolved_concordance
-from empbench.runner import reference_for
-from empbench.scenes import load_scene
+from empbench.maths.alphabets import action_alphabet, default_levels
+from empbench.maths.channel import gaussian_mixture_capacity
+from empbench.maths.metrics import rank_correlation as spearman
+from empbench.maths.metrics import resolved_concordance
+from empbench.running.runner import reference_for
+from empbench.sim.collect import collect
+from empbench.sim.envs import PixelRenderer
+from empbench.sim.scenes import load_scene
 from empbench_latent.estimator import CHECKPOINT, LatentEstimator
 
 

@@ -9,8 +9,8 @@ preset's whole budget first (``--seed``), so the channels are those a user evalu
 figure, in the same run: the limit, a bare torch forward of the same network (input to A's raw output, no
 water-filling) and, for a PCA encoder, the same network with the embedding folded into one matrix as evaluate()
 runs it. Target (issue 17): >= 40,000 states/s on one thread (``--threads 1``) and >= 0.7x the bare forward.
-evaluate() is timed twice in every trial: with the compiled kernels of ``empbench.kernels`` (pooled sums, Gram
-eigenvalues and water-filling; where ``empbench.native`` is built) and with their numpy fallback.
+evaluate() is timed twice in every trial: with the compiled kernels of ``empbench_latent.kernels`` (pooled sums, Gram
+eigenvalues and water-filling; where ``empbench_latent.native`` is built) and with their numpy fallback.
 ``--preset`` defaults to the observation's default (``cpu-pca`` from pixels, ``cpu``
 from the state).
 
@@ -33,10 +33,11 @@ import numpy as np
 import torch
 
 import empbench  # noqa: F401
-from empbench import channel, kernels
-from empbench.envs import PixelRenderer
-from empbench.estimator import FitContext, StateBatch
-from empbench.scenes import load_scene
+from empbench.contract.estimator import FitContext, StateBatch
+from empbench.maths import channel
+from empbench.sim.envs import PixelRenderer
+from empbench.sim.scenes import load_scene
+from empbench_latent import kernels
 from empbench_latent.estimator import LatentEstimator
 
 
@@ -172,7 +173,7 @@ def kernel_times(est, obs, fused, chunk, best_rate) -> None:
 def score(scene, args) -> None:
     from scipy.stats import spearmanr
 
-    from empbench.estimator import FitContext
+    from empbench.contract.estimator import FitContext
 
     grid = scene.grid()
     pts = grid.points

@@ -4,7 +4,7 @@
                                                     [--out DIR]
 
 Runs ``latent`` and ``variational`` (or, with ``--state``, ``latent-state`` and ``variational-state``) one after
-the other through :func:`empbench.runner.run` with the same preset, env and seed, and prints, side by side, the
+the other through :func:`empbench.running.runner.run` with the same preset, env and seed, and prints, side by side, the
 Spearman correlation with the Blahut-Arimoto reference over the env's grid, the env transitions each used
 (metrics.json ``cost.env_transitions``), the training seconds (the estimator's own ``train_seconds``) and the
 whole fit's seconds. Both run in this process one at a time, so the seconds are comparable within one run of this
@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 import empbench  # noqa: F401
-from empbench.runner import RunConfig, run
+from empbench.running.runner import RunConfig, run
 
 
 def compare(preset: str, env: str, seed: int, out: Path, *, state: bool = False,

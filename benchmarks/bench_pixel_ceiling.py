@@ -8,12 +8,12 @@ pixel-space channel, water-filled with unit (or 0.01) pixel noise, is what a per
 pixel space could reach; the same fit on the normalised final *states* is the analytic channel (a check). Prints
 Spearman against the Blahut-Arimoto reference for each pooling (``--pools``, default 2 and 4) and Gaussian blur
 (``--blurs``, default 0, 1, 2 px), the state at which each landscape (noise 1) peaks beside the reference's peak,
-and its roughness (``empbench.metrics.roughness``) beside the reference's.
+and its roughness (``empbench.maths.metrics.roughness``) beside the reference's.
 
 ``--alphabet`` measures instead what a channel *nonlinear* in the actions allows, on the reference's own action
 alphabet: for every grid state it renders the end frames of every alphabet sequence (the tunnel: 1,024), pools and
 blurs them as ``--pools``/``--blurs`` say, and bounds the capacity of frames + N(0, sigma^2 I) pixel noise over that
-alphabet (Gaussian-mixture Blahut-Arimoto, :func:`empbench.channel.gaussian_mixture_capacity`: its certified lower
+alphabet (Gaussian-mixture Blahut-Arimoto, :func:`empbench.maths.channel.gaussian_mixture_capacity`: its certified lower
 and upper bounds), for each ``--sigmas``. It does the same for the per-state *linear* least-squares fit of those
 frames on the actions, so the two rows separate the readout (water-filling or Blahut-Arimoto) from the linearity.
 About a minute per pooling, blur and sigma on the tunnel.
@@ -28,11 +28,11 @@ from scipy.ndimage import gaussian_filter
 from scipy.stats import spearmanr
 
 import empbench  # noqa: F401
-from empbench.channel import gaussian_capacity, gaussian_mixture_capacity
-from empbench.envs import PixelRenderer
-from empbench.metrics import roughness
-from empbench.runner import reference_for
-from empbench.scenes import load_scene
+from empbench.maths.channel import gaussian_capacity, gaussian_mixture_capacity
+from empbench.maths.metrics import roughness
+from empbench.running.runner import reference_for
+from empbench.sim.envs import PixelRenderer
+from empbench.sim.scenes import load_scene
 
 
 def fitted_channels(actions: np.ndarray, outcomes: np.ndarray) -> np.ndarray:
@@ -50,7 +50,7 @@ def capacity(J: np.ndarray, power: float, noise: float) -> np.ndarray:
 
 def alphabet_ceiling(a: argparse.Namespace, scene, pts: np.ndarray, ref: np.ndarray) -> None:
     """The --alphabet mode: Blahut-Arimoto on the rendered alphabet end frames, and on their linear fit."""
-    from empbench.alphabets import action_alphabet, default_levels
+    from empbench.maths.alphabets import action_alphabet, default_levels
 
     alphabet = action_alphabet(scene, default_levels(scene))
     n, M = len(pts), len(alphabet)

@@ -27,8 +27,8 @@ import time
 import numpy as np
 
 import empbench  # noqa: F401  (selects the GL backend: mujoco must be imported after it)
-from empbench.estimator import StateBatch
-from empbench.scenes import load_scene
+from empbench.contract.estimator import StateBatch
+from empbench.sim.scenes import load_scene
 from empbench_analytic import AnalyticEstimator
 from empbench_reference.compute import default_levels, reference_landscape
 from empbench_reference.rollouts import action_alphabet, tree_finals

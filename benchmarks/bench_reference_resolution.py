@@ -15,7 +15,7 @@ of the scene's empowerment but of the alphabet. This benchmark computes the land
   computed on this CPU (what ``empbench run`` scores here); the committed ``reference`` row's own landscape (the
   same reference computed on the CPU that row ran on; the two differ by a few 1e-6 nats); this CPU's with values
   closer than the Blahut-Arimoto stopping tolerance (``TOL``) tied; and the refined landscape;
-* beside them, the *resolved-pair concordance* (:func:`empbench.metrics.resolved_concordance`, Somers' D over the
+* beside them, the *resolved-pair concordance* (:func:`empbench.maths.metrics.resolved_concordance`, Somers' D over the
   pairs of states whose declared values differ by more than the largest change; a flat estimate scores 0), and the
   *peak regret*: the declared reference's maximum minus its value at the estimate's maximum (nats; 0 where the
   estimate peaks where the reference does, and a regret below the largest change is inside the reference's
@@ -35,11 +35,11 @@ from pathlib import Path
 import numpy as np
 
 import empbench  # noqa: F401
-from empbench.cache import ArrayCache, make_key
-from empbench.metrics import rank_correlation as spearman
-from empbench.metrics import resolved_concordance, tie_within
-from empbench.runner import reference_for
-from empbench.scenes import load_scene
+from empbench.base.cache import ArrayCache, make_key
+from empbench.maths.metrics import rank_correlation as spearman
+from empbench.maths.metrics import resolved_concordance, tie_within
+from empbench.running.runner import reference_for
+from empbench.sim.scenes import load_scene
 from empbench_reference.compute import ALGORITHM, TOL, default_levels, refined_landscape
 
 

@@ -41,8 +41,8 @@ import numpy as np
 USER_RASTERISER_THREADS = os.environ.get("LP_NUM_THREADS")
 
 import empbench  # noqa: E402,F401  (selects the GL backend: mujoco must be imported after it)
-from empbench.envs import EmpowermentEnv, PixelRenderer  # noqa: E402
-from empbench.scenes import load_scene  # noqa: E402
+from empbench.sim.envs import EmpowermentEnv, PixelRenderer  # noqa: E402
+from empbench.sim.scenes import load_scene  # noqa: E402
 
 # isort: split
 import mujoco  # noqa: E402

@@ -21,8 +21,8 @@ import time
 import numpy as np
 
 import empbench  # noqa: F401  (selects the GL backend: mujoco must be imported after it)
-from empbench.rendering import FrameRenderer
-from empbench.scenes import load_scene
+from empbench.sim.rendering import FrameRenderer
+from empbench.sim.scenes import load_scene
 
 # isort: split
 import mujoco

@@ -15,12 +15,12 @@ import time
 import torch
 
 import empbench  # noqa: F401  (selects the GL backend before mujoco is imported)
-from empbench.plugins import get_plugins
+from empbench.contract.registry import get_plugins
 from empbench.rl.sources import DirectSource, LookupSource
 from empbench.rl.tasks import task_for
 from empbench.rl.train import make_venv
 from empbench.rl.wrapper import EmpowermentReward
-from empbench.scenes import load_scene
+from empbench.sim.scenes import load_scene
 
 
 def steps_per_second(venv, settings, steps: int) -> float:

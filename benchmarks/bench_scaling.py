@@ -38,9 +38,9 @@ import numpy as np
 import torch
 
 import empbench  # noqa: F401, I001 - selects the GL backend before mujoco is imported
-from empbench.estimator import FitContext, StateBatch
-from empbench.scene import Scene
-from empbench.scenes import builtin_xml_path, load_scene
+from empbench.contract.estimator import FitContext, StateBatch
+from empbench.contract.scene import Scene
+from empbench.sim.scenes import builtin_xml_path, load_scene
 from empbench.suite.linear import LinearParams
 from empbench.suite.linear import mjcf as linear_mjcf
 from empbench_analytic import AnalyticEstimator

@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_soak.py [--runs 30] [--env tests/data/pendulum_9x9.xml]
 
-Each run is a whole ``empbench.runner.run`` (a recording opened and closed, a landscape figure, the reference
+Each run is a whole ``empbench.running.runner.run`` (a recording opened and closed, a landscape figure, the reference
 from its cache). Runs alternate between ``analytic`` (state) and ``latent --preset tiny`` (pixels, so
 renderers are created and closed) and an estimator that fails on purpose (the error path must clean up too).
 A leak shows as descriptors or memory that keep growing after the first round (the first round loads
@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 import empbench  # noqa: F401, I001 - selects the GL backend before mujoco is imported
-from empbench.plugins import get_plugins
-from empbench.runner import RunConfig, run
+from empbench.contract.registry import get_plugins
+from empbench.running.runner import RunConfig, run
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -29,8 +29,8 @@ def main() -> None:
     parser.add_argument("--workers", default="1,2", help="Worker counts to compare (default 1,2).")
     args = parser.parse_args()
 
-    from empbench.runner import reference_for
-    from empbench.scenes import load_scene
+    from empbench.running.runner import reference_for
+    from empbench.sim.scenes import load_scene
     from empbench.sweep import SweepConfig, build_grid, run_sweep
 
     seeds = f"0-{max(1, args.cells // 2) - 1}"

@@ -7,8 +7,8 @@ the latent and variational estimators). The estimator is rebuilt from the run's 
 loads that checkpoint and is evaluated on ``empbench.rl.sources.lookup_grid(scene, refine)`` (61 x 61 on the
 pendulum at the default refine 3), exactly as a lookup reward source builds its table. Printed per run: the table's
 range, its maximum and where it lies, the value and rank of the state nearest the reference's peak on the scored
-grid (upright rest on the pendulum), the roughness of the table (``empbench.metrics.roughness``) and its top states.
-A diagnostic for docs/latent.md's swing-up rows; it times nothing.
+grid (upright rest on the pendulum), the roughness of the table (``empbench.maths.metrics.roughness``) and its top
+states. A diagnostic for docs/latent.md's swing-up rows; it times nothing.
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 
 import empbench  # noqa: F401  (selects the GL backend before mujoco is imported)
-from empbench.metrics import roughness
-from empbench.plugins import get_plugins
+from empbench.contract.registry import get_plugins
+from empbench.maths.metrics import roughness
 from empbench.rl.sources import DEFAULT_REFINE, landscape_on, lookup_grid
-from empbench.scenes import load_scene
+from empbench.sim.scenes import load_scene
 
 
 def describe(run: Path, refine: int, top: int) -> str:

@@ -6,14 +6,14 @@ gymnasium ids ``empbench/Pendulum-v0`` and ``empbench/DoubleTunnel-v0``.
 All empowerment values are in nats.
 """
 
-from empbench.rendering import choose_gl_backend, draw_in_calling_thread
+from empbench.sim.rendering import choose_gl_backend, draw_in_calling_thread
 
 GL_BACKEND = choose_gl_backend()  # must run before the first `import mujoco`
 draw_in_calling_thread()  # before the first GL context: small frames draw ~3x faster without llvmpipe's threads
 
-from empbench.envs import register_gymnasium_envs  # noqa: E402
-from empbench.hookspecs import hookimpl  # noqa: E402
-from empbench.plugins import empbench_version  # noqa: E402
+from empbench.contract.hookspecs import hookimpl  # noqa: E402
+from empbench.contract.registry import empbench_version  # noqa: E402
+from empbench.sim.envs import register_gymnasium_envs  # noqa: E402
 
 register_gymnasium_envs()
 __version__ = empbench_version()

@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from empbench.errors import EmpbenchError
+from empbench.base.errors import EmpbenchError
 
 
 class Main(click.Group):
@@ -50,7 +50,7 @@ def main() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
 def plugins(as_json: bool) -> None:
     """List every plugin (built-ins included) with its distribution, version, hooks and what it provides."""
-    from empbench.plugins import get_plugins
+    from empbench.contract.registry import get_plugins
 
     records = sorted(get_plugins().records.values(), key=lambda r: r.name)
     if as_json:
@@ -69,7 +69,7 @@ def plugins(as_json: bool) -> None:
 @main.command()
 def envs() -> None:
     """List the registered envs."""
-    from empbench.plugins import get_plugins
+    from empbench.contract.registry import get_plugins
 
     for info in sorted(get_plugins().envs.values(), key=lambda e: e.name):
         click.echo(f"{info.name:<24} [{info.plugin}] {info.description}")
@@ -78,7 +78,7 @@ def envs() -> None:
 @main.command()
 def metrics() -> None:
     """List the registered scoring metrics."""
-    from empbench.plugins import get_plugins
+    from empbench.contract.registry import get_plugins
 
     for info in sorted(get_plugins().metrics.values(), key=lambda m: m.name):
         better = {True: "higher is better", False: "lower is better", None: ""}[info.higher_is_better]
@@ -88,7 +88,7 @@ def metrics() -> None:
 @main.command()
 def estimators() -> None:
     """List the registered estimators with their observation, presets and plugin."""
-    from empbench.plugins import get_plugins
+    from empbench.contract.registry import get_plugins
 
     for info in sorted(get_plugins().estimators.values(), key=lambda e: e.name):
         sim = "simulator" if info.needs_simulator else "experience"
@@ -128,9 +128,9 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
 
     Writes OUT/<run-id>/ with metrics.json, landscape.npz, landscape.png and run.rrd.
     """
-    from empbench.plugins import get_plugins
-    from empbench.runner import RunConfig, flat_metrics
-    from empbench.runner import run as do_run
+    from empbench.contract.registry import get_plugins
+    from empbench.running.runner import RunConfig, flat_metrics
+    from empbench.running.runner import run as do_run
 
     for name in shown:  # unknown names fail before any work, with suggestions
         get_plugins().metric(name)
@@ -163,8 +163,8 @@ def reference(env: str, levels: int | None, refine: bool, no_progress: bool) -> 
     """Compute (or show from the cache) the Blahut–Arimoto reference landscape of ENV."""
     import numpy as np
 
-    from empbench.plugins import get_plugins
-    from empbench.scenes import load_scene
+    from empbench.contract.registry import get_plugins
+    from empbench.sim.scenes import load_scene
 
     if levels is not None and levels < 2:
         raise EmpbenchError(f"--levels must be >= 2, got {levels}")
@@ -190,7 +190,7 @@ def reference(env: str, levels: int | None, refine: bool, no_progress: bool) -> 
 @click.option("--dir", "root", type=click.Path(path_type=Path), default=Path("leaderboards"), show_default=True)
 def leaderboard(root: Path) -> None:
     """Regenerate <dir>/<env>.md, downstream.md and suite.md (with their figures) from the result files."""
-    from empbench.leaderboard import regenerate
+    from empbench.boards.leaderboard import regenerate
     from empbench.rl.leaderboard import regenerate_downstream
     from empbench.suite.board import regenerate_suite
 
@@ -217,7 +217,7 @@ def view(runs: tuple[Path, ...], web: bool, host: str, port: int, grpc_port: int
     One run opens as it is; several open side by side (one reference view per env, one estimate and error view per
     run). With --web the viewer is served to a browser; Ctrl-C or SIGTERM stops it.
     """
-    from empbench.webview import view as do_view
+    from empbench.viewing.webview import view as do_view
 
     do_view(runs, web=web, host=host, port=port, grpc_port=grpc_port, echo=click.echo)
 
@@ -225,9 +225,9 @@ def view(runs: tuple[Path, ...], web: bool, host: str, port: int, grpc_port: int
 # ----------------------------------------------------------------- commands defined in their own packages
 def _add_package_commands() -> None:
     from empbench.rl.cli import rl  # empowerment as intrinsic reward
-    from empbench.scaffold import new_plugin  # scaffold an estimator plugin distribution
     from empbench.suite.cli import suite  # the ladder of tasks with known empowerment
     from empbench.sweep.cli import sweep  # grids of runs, local or Ray
+    from empbench.testing.scaffold import new_plugin  # scaffold an estimator plugin distribution
 
     for command in (rl, sweep, suite, new_plugin):
         main.add_command(command)

@@ -20,14 +20,14 @@ def _isolated_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytes
 
 @pytest.fixture(scope="session")
 def pendulum():
-    from empbench.scenes import load_scene
+    from empbench.sim.scenes import load_scene
 
     return load_scene("pendulum")
 
 
 @pytest.fixture(scope="session")
 def tunnel():
-    from empbench.scenes import load_scene
+    from empbench.sim.scenes import load_scene
 
     return load_scene("double_tunnel")
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from empbench.channel import gaussian_capacity
-from empbench.estimator import StateBatch
-from empbench.plugins import get_plugins
-from empbench.scenes import load_scene
+from empbench.contract.estimator import StateBatch
+from empbench.contract.registry import get_plugins
+from empbench.maths.channel import gaussian_capacity
+from empbench.sim.scenes import load_scene
 from empbench_analytic import channel_matrices
 
 

@@ -112,7 +112,7 @@ def test_bad_names_and_values_are_rejected_before_anything_is_written(tmp_path, 
 
 
 def test_a_bad_plugin_timeout_setting_is_named(monkeypatch):
-    from empbench import plugins
+    from empbench.contract import registry as plugins
 
     monkeypatch.setenv("EMPBENCH_PLUGIN_TIMEOUT", "soon")
     with pytest.raises(plugins.EmpbenchError, match="EMPBENCH_PLUGIN_TIMEOUT"):

@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from empbench.envs import PixelRenderer
+from empbench.sim.envs import PixelRenderer
 
 
 @pytest.mark.parametrize("name", ["pendulum", "double_tunnel"])
 def test_batched_rendering_gives_the_frames_of_one_by_one_rendering(name):
-    from empbench.rendering import FrameRenderer
-    from empbench.scenes import load_scene
+    from empbench.sim.rendering import FrameRenderer
+    from empbench.sim.scenes import load_scene
 
     scene = load_scene(name)
     grid = scene.grid((5, 5))
@@ -85,7 +85,7 @@ def _unstack(pixels, frames):
 
 @pytest.mark.parametrize("name", ["pendulum", "double_tunnel", "dmc:pendulum-swingup", "dmc:cartpole-balance"])
 def test_batched_frames_are_mujoco_renderers_frames(name):
-    from empbench.scenes import load_scene
+    from empbench.sim.scenes import load_scene
 
     scene = load_scene(name)
     if scene.state_dim == 2:
@@ -102,8 +102,8 @@ def test_batched_frames_are_mujoco_renderers_frames(name):
 
 @pytest.mark.parametrize("name", ["pendulum", "double_tunnel"])
 def test_env_pixel_observation_is_mujoco_renderers_frames(name):
-    from empbench.envs import EmpowermentEnv
-    from empbench.scenes import load_scene
+    from empbench.sim.envs import EmpowermentEnv
+    from empbench.sim.scenes import load_scene
 
     scene = load_scene(name)
     env = EmpowermentEnv(scene, obs="pixels")
@@ -127,7 +127,7 @@ def test_live_frames_are_the_rendered_states_frames_and_leave_the_physics_alone(
     """The tunnel's env draws each observation from its own MjData (its position stages brought up to date, no
     second MjData, no mj_forward): over many steps and several episodes those frames are exactly
     PixelRenderer.render's of the same states, and the states are exactly those of an env that does not render."""
-    from empbench.envs import EmpowermentEnv
+    from empbench.sim.envs import EmpowermentEnv
 
     pixels, plain = EmpowermentEnv("double_tunnel", obs="pixels"), EmpowermentEnv("double_tunnel", obs="state")
     rng = np.random.default_rng(0)
@@ -169,8 +169,8 @@ def test_interleaved_renderers_each_draw_their_own_scene(pendulum):
     mujoco.Renderer between them, which makes its own context current) used in turn each give their own frames."""
     import mujoco
 
-    from empbench.rendering import FrameRenderer
-    from empbench.scenes import load_scene
+    from empbench.sim.rendering import FrameRenderer
+    from empbench.sim.scenes import load_scene
 
     tunnel = load_scene("double_tunnel")
     tunnel.model.vis.global_.offwidth = tunnel.model.vis.global_.offheight = 96  # for mujoco.Renderer at 96
@@ -201,8 +201,8 @@ def test_frames_larger_than_the_models_offscreen_buffer(pendulum):
     leaving the model as it was, and draws what mujoco.Renderer draws with a model whose buffer is that big."""
     import mujoco
 
-    from empbench.rendering import FrameRenderer
-    from empbench.scenes import load_scene
+    from empbench.sim.rendering import FrameRenderer
+    from empbench.sim.scenes import load_scene
 
     data = mujoco.MjData(pendulum.model)
     pendulum.write_state(data, np.array([0.7, 0.0]))
@@ -217,7 +217,7 @@ def test_frames_larger_than_the_models_offscreen_buffer(pendulum):
 def test_frame_renderer_refuses_a_missing_camera_and_use_after_close(pendulum):
     import mujoco
 
-    from empbench.rendering import FrameRenderer
+    from empbench.sim.rendering import FrameRenderer
 
     with pytest.raises(ValueError, match="'nowhere' does not exist"):
         FrameRenderer(pendulum.model, camera="nowhere")
@@ -236,7 +236,7 @@ def test_frame_renderer_refuses_a_missing_camera_and_use_after_close(pendulum):
 
 def test_stacked_poses_move_every_position_back_along_its_own_velocity():
     """dm_control's cartpole stacks two frames of two positions (slider, hinge) with their two velocities."""
-    from empbench.scenes import load_scene
+    from empbench.sim.scenes import load_scene
 
     scene = load_scene("dmc:cartpole-balance")
     states = scene.sample_reset(np.random.default_rng(0), 16)

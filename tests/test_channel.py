@@ -1,4 +1,4 @@
-"""Tests for empbench.channel: water-filling, Gaussian capacity, Blahut-Arimoto, mixture bounds (nats)."""
+"""Tests for empbench.maths.channel: water-filling, Gaussian capacity, Blahut-Arimoto, mixture bounds (nats)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from scipy.optimize import minimize
 from scipy.special import logsumexp
 from scipy.stats import norm
 
-from empbench import channel
-from empbench.channel import (
+from empbench.maths import channel
+from empbench.maths.channel import (
     BlahutArimotoResult,
     GaussianMixtureCapacity,
     blahut_arimoto,

@@ -1,4 +1,4 @@
-"""empbench.collect: seeded random-policy collection, compact storage, windows as views."""
+"""empbench.sim.collect: seeded random-policy collection, compact storage, windows as views."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import empbench  # noqa: F401  (picks the GL backend before mujoco is imported)
-from empbench.collect import collect
+from empbench.sim.collect import collect
 
 
 @pytest.fixture(scope="module")

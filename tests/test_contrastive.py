@@ -10,9 +10,9 @@ import torch
 from scipy import integrate, stats
 
 import empbench  # noqa: F401
-from empbench.estimator import FitContext, StateBatch
-from empbench.plugins import get_plugins
-from empbench.scenes import load_scene
+from empbench.contract.estimator import FitContext, StateBatch
+from empbench.contract.registry import get_plugins
+from empbench.sim.scenes import load_scene
 from empbench.testing import check_estimator
 from empbench_analytic import channel_matrices
 from empbench_contrastive.estimator import CHECKPOINT, ContrastiveEstimator
@@ -154,7 +154,7 @@ def test_checkpoint_resume_is_exact(pendulum, tmp_path):
 
 
 def test_start_sets_share_their_start_and_carry_the_declared_noise(pendulum):
-    from empbench.collect import start_sets
+    from empbench.sim.collect import start_sets
 
     sets = start_sets(pendulum, np.random.default_rng(0), 64, 32)
     again = start_sets(pendulum, np.random.default_rng(0), 64, 32)

@@ -8,8 +8,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import empbench
-from empbench.envs import ENV_IDS, EmpowermentEnv, PixelRenderer
-from empbench.rendering import is_blank
+from empbench.sim.envs import ENV_IDS, EmpowermentEnv, PixelRenderer
+from empbench.sim.rendering import is_blank
 
 
 @pytest.mark.parametrize("env_id", sorted(ENV_IDS))
@@ -136,8 +136,8 @@ def test_importing_mujoco_first_gives_a_clear_rendering_error():
     import sys
 
     code = ("import mujoco, empbench\n"
-            "from empbench.rendering import FrameRenderer, RenderingUnavailable\n"
-            "from empbench.scenes import load_scene\n"
+            "from empbench.sim.rendering import FrameRenderer, RenderingUnavailable\n"
+            "from empbench.sim.scenes import load_scene\n"
             "try:\n    FrameRenderer(load_scene('pendulum').model)\nexcept RenderingUnavailable as e:\n"
             "    print('CLEAR', e)\nelse:\n    print('RENDERED')\n")
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
@@ -146,7 +146,7 @@ def test_importing_mujoco_first_gives_a_clear_rendering_error():
 
 
 def test_missing_gl_libraries_are_named_with_their_debian_packages():
-    from empbench.rendering import INSTALL_HINT, missing_packages_message
+    from empbench.sim.rendering import INSTALL_HINT, missing_packages_message
 
     text = missing_packages_message()
     assert "egl:" in text and "osmesa:" in text
@@ -159,8 +159,8 @@ def test_both_headless_backends_render_real_frames(backend):
     import subprocess
     import sys
 
-    code = ("import empbench, numpy as np\nfrom empbench.envs import PixelRenderer\n"
-            "from empbench.scenes import load_scene\nfrom empbench.rendering import is_blank\n"
+    code = ("import empbench, numpy as np\nfrom empbench.sim.envs import PixelRenderer\n"
+            "from empbench.sim.scenes import load_scene\nfrom empbench.sim.rendering import is_blank\n"
             "v = PixelRenderer(load_scene('pendulum'))\nf = v.render(np.array([[0.5, 0.0]]))[0]\nv.close()\n"
             "print('GL', empbench.GL_BACKEND, 'BLANK' if is_blank(f) else 'OK')\n")
     env = {**os.environ, "MUJOCO_GL": backend}
@@ -170,8 +170,8 @@ def test_both_headless_backends_render_real_frames(backend):
     assert f"GL {backend} OK" in out.stdout, out.stdout + out.stderr
 
 
-_FRAMES_CODE = ("import os, sys, hashlib, numpy as np, empbench\nfrom empbench.envs import PixelRenderer\n"
-                "from empbench.scenes import load_scene\nh = hashlib.sha256()\n"
+_FRAMES_CODE = ("import os, sys, hashlib, numpy as np, empbench\nfrom empbench.sim.envs import PixelRenderer\n"
+                "from empbench.sim.scenes import load_scene\nh = hashlib.sha256()\n"
                 "for name in ('pendulum', 'double_tunnel'):\n"
                 "    scene = load_scene(name)\n"
                 "    states = np.concatenate([scene.grid().points[::7],\n"

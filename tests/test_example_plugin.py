@@ -29,7 +29,7 @@ def test_registered_only_through_its_own_entry_point(installed):
     assert ours == [("empbench", "reachable", "empbench_reachable")]
     main = {ep.value for ep in md.distribution("empbench").entry_points if ep.group == "empbench"}
     assert "empbench_reachable" not in main
-    from empbench.plugins import get_plugins
+    from empbench.contract.registry import get_plugins
 
     record = get_plugins().records["reachable"]
     assert record.error is None and record.distribution == "empbench-reachable"

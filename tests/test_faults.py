@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 import empbench
-from empbench.checkpoints import CheckpointError, read_tensors, write_tensors
-from empbench.deadline import DeadlineExceeded, deadline
-from empbench.plugins import PluginSystem, get_plugins
-from empbench.recording import read_recording
-from empbench.runner import EstimatorOutputError, RunConfig, run
+from empbench.base.deadline import DeadlineExceeded, deadline
+from empbench.contract.registry import PluginSystem, get_plugins
+from empbench.learning.checkpoints import CheckpointError, read_tensors, write_tensors
+from empbench.running.runner import EstimatorOutputError, RunConfig, run
+from empbench.viewing.recording import read_recording
 
 REPO = Path(__file__).resolve().parents[1]
 PENDULUM_9 = Path(__file__).parent / "data" / "pendulum_9x9.xml"

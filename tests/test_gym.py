@@ -9,12 +9,12 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import empbench  # noqa: F401  (registers the ids)
-from empbench.envs import ENV_IDS
-from empbench.errors import EmpbenchError
-from empbench.plugins import get_plugins
+from empbench.base.errors import EmpbenchError
+from empbench.contract.registry import get_plugins
 from empbench.rl.gym_reward import EmpowermentReward, scene_of
 from empbench.rl.sources import DirectSource
-from empbench.scenes import DMC_CHANNELS
+from empbench.sim.envs import ENV_IDS
+from empbench.sim.scenes import DMC_CHANNELS
 
 
 def test_every_dmc_task_has_a_gymnasium_id():

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from empbench import hookspecs
-from empbench.plugins import HOOKS, PluginSystem
+from empbench.contract import hookspecs
+from empbench.contract.registry import HOOKS, PluginSystem
 
 GUIDE = Path(__file__).resolve().parents[1] / "docs" / "plugins.md"
 
@@ -57,8 +57,8 @@ def test_the_guide_covers_every_hook_and_argument():
         assert option in text
 
 
-@pytest.mark.parametrize("module", ["empbench.testing", "empbench.pytest_plugin", "empbench.scaffold",
-                                    "empbench.hookspecs", "empbench.estimator"])
+@pytest.mark.parametrize("module", ["empbench.testing", "empbench.testing.pytest_plugin", "empbench.testing.scaffold",
+                                    "empbench.contract.hookspecs", "empbench.contract.estimator"])
 def test_every_public_name_has_a_docstring(module):
     import importlib
 

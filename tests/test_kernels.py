@@ -1,6 +1,7 @@
-"""The compiled kernels (empbench.native, through empbench.kernels) give what the numpy paths give: the pooled sums
-exactly, the Gaussian-channel capacity to 1e-9 nats of eigvalsh + water-filling (empbench.channel); and the forced
-numpy fallback gives the same. Skipped kernel checks say why (the extension is optional: no C compiler)."""
+"""The compiled kernels (empbench_latent.native, through empbench_latent.kernels) give what the numpy paths give: the
+pooled sums exactly, the Gaussian-channel capacity to 1e-9 nats of eigvalsh + water-filling (empbench.maths.channel);
+and the forced numpy fallback gives the same. Skipped kernel checks say why (the extension is optional: no C
+compiler)."""
 
 from __future__ import annotations
 
@@ -13,12 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from empbench import channel, kernels
+from empbench.maths import channel
+from empbench_latent import kernels
 
 ROOT = Path(__file__).resolve().parent.parent
 
 needs_native = pytest.mark.skipif(not kernels.AVAILABLE,
-                                  reason="empbench.native is not built (no C compiler at install time)")
+                                  reason="empbench_latent.native is not built (no C compiler at install time)")
 TOL = 1e-9  # nats
 
 
@@ -152,14 +154,14 @@ def test_only_the_kernels_module_imports_the_extension():
         for node in ast.walk(ast.parse(path.read_text())):
             names = [a.name for a in node.names] if isinstance(node, ast.Import | ast.ImportFrom) else []
             module = node.module if isinstance(node, ast.ImportFrom) else None
-            if "empbench.native" in names or module == "empbench.native" or (
-                    module == "empbench" and "native" in names):
+            if "empbench_latent.native" in names or module == "empbench_latent.native" or (
+                    module == "empbench_latent" and "native" in names):
                 importers.append(path.relative_to(ROOT).as_posix())
-    assert importers == ["empbench/kernels.py"]
+    assert importers == ["plugins/empbench_latent/kernels.py"]
 
 
 def test_environment_variable_forces_the_numpy_path():
-    code = "from empbench import kernels; print(kernels.NATIVE, kernels.AVAILABLE)"
+    code = "from empbench_latent import kernels; print(kernels.NATIVE, kernels.AVAILABLE)"
     out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "EMPBENCH_NATIVE": "0"},
                          capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", str(kernels.AVAILABLE)]

@@ -10,9 +10,9 @@ import pytest
 import torch
 
 import empbench  # noqa: F401
-from empbench.envs import PixelRenderer
-from empbench.estimator import FitContext, ObservationNotGranted, StateBatch
-from empbench.plugins import get_plugins
+from empbench.contract.estimator import FitContext, ObservationNotGranted, StateBatch
+from empbench.contract.registry import get_plugins
+from empbench.sim.envs import PixelRenderer
 from empbench_latent.estimator import CHECKPOINT, FIGURE, LatentEstimator
 from empbench_latent.presets import PRESETS
 
@@ -448,7 +448,7 @@ def test_a_network_ensemble_heads_train_apart_and_the_channel_is_their_mean(pend
     """``a_heads``: independently initialised A-networks trained on the same batches, each on its own loss; the
     channel evaluated is their mean A(z) (checked against the heads computed one by one), and one head is the
     plain A-network (the same parameters and losses as without the option)."""
-    from empbench.nn import HeadsMLP
+    from empbench.learning.nn import HeadsMLP
 
     heads = LatentEstimator(pendulum, preset="tiny", a_heads=3, a_net=(8,))
     assert isinstance(heads.model.a_net, HeadsMLP)
@@ -479,7 +479,7 @@ def test_a_network_ensemble_heads_train_apart_and_the_channel_is_their_mean(pend
 def test_a_checkpoint_from_before_an_architecture_field_loads_as_its_default(pendulum):
     """Checkpoints written before ``a_heads`` existed (the committed runs' estimators) carry no such field: it means
     the field's default, one head, so they load into a one-head preset and are refused by an ensemble."""
-    from empbench.checkpoints import CheckpointError, check_identity
+    from empbench.learning.checkpoints import CheckpointError, check_identity
 
     est = LatentEstimator(pendulum, preset="tiny")
     stored = dataclasses.asdict(est.preset)
@@ -509,7 +509,7 @@ def test_a_network_activation_is_the_presets(pendulum, heads):
 def test_collection_starts_from_the_presets_reset_box(pendulum):
     """``reset_low`` / ``reset_high`` widen (or narrow) where collection starts, here the velocity beyond the
     grid's edge; a box of the wrong size is refused by name."""
-    from empbench.collect import collect
+    from empbench.sim.collect import collect
 
     est = LatentEstimator(pendulum, preset="tiny", reset_low=(-3.1416, -10.0), reset_high=(3.1416, 10.0))
     box = est._reset_box()
@@ -517,7 +517,7 @@ def test_collection_starts_from_the_presets_reset_box(pendulum):
     starts = data.states[:, 0]
     assert np.all(np.abs(starts[:, 1]) <= 10.0) and np.mean(np.abs(starts[:, 1]) > 8.0) > 0.1
     assert LatentEstimator(pendulum, preset="tiny")._reset_box() is None
-    from empbench.spec import Box
+    from empbench.contract.spec import Box
     with pytest.raises(ValueError, match="reset must be a box of 2 components"):
         collect(pendulum, 4, 1, pixels=False, progress=False, reset=Box(np.zeros(3), np.ones(3)))
 

@@ -10,11 +10,11 @@ import pytest
 import torch
 
 import empbench  # noqa: F401
-from empbench.alphabets import AlphabetTooLarge
-from empbench.channel import gaussian_mixture_capacity
-from empbench.checkpoints import CheckpointError
-from empbench.envs import PixelRenderer
-from empbench.estimator import FitContext, StateBatch
+from empbench.contract.estimator import FitContext, StateBatch
+from empbench.learning.checkpoints import CheckpointError
+from empbench.maths.alphabets import AlphabetTooLarge
+from empbench.maths.channel import gaussian_mixture_capacity
+from empbench.sim.envs import PixelRenderer
 from empbench_latent.alphabet import AlphabetHead, alphabet_capacity, fit_head
 from empbench_latent.estimator import CHECKPOINT, LatentEstimator
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from empbench import kernels
-from empbench.channel import gaussian_capacity
-from empbench.envs import PixelRenderer
-from empbench.estimator import FitContext, StateBatch
+from empbench.contract.estimator import FitContext, StateBatch
+from empbench.maths.channel import gaussian_capacity
+from empbench.sim.envs import PixelRenderer
+from empbench_latent import kernels
 from empbench_latent.estimator import LatentEstimator
 from empbench_latent.evaluation import channel_capacity
 from empbench_latent.model import pool_frames

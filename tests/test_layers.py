@@ -43,7 +43,7 @@ def _imports(name: str, path: Path) -> list[tuple[str, list[str], int]]:
 
 
 def _own(target: str) -> str | None:
-    """The module of ours that an import names (``empbench.runs.env_slug`` -> ``empbench.runs``)."""
+    """The module of ours that an import names (``empbench.running.runs.env_slug`` -> ``empbench.running.runs``)."""
     while target and target not in MODULES:
         target = target.rpartition(".")[0]
     return target or None
@@ -96,9 +96,9 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def test_the_walk_sees_the_modules_and_function_level_imports():
-    assert {"empbench.cli", "empbench.runs", "empbench.rl.train", "empbench_latent.estimator"} <= set(MODULES)
+    assert {"empbench.cli", "empbench.running.runs", "empbench.rl.train", "empbench_latent.estimator"} <= set(MODULES)
     graph = _graph()
-    assert "empbench.recording" in graph["empbench.runs"]  # imported inside a function
+    assert "empbench.viewing.recording" in graph["empbench.running.runs"]  # imported inside a function
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from empbench.leaderboard import load_results, regenerate
-from empbench.leaderboard_figures import accuracy_figure, figure_names, gallery_figure, landscape_block
-from empbench.runner import RunConfig, run
+from empbench.boards.leaderboard import load_results, regenerate
+from empbench.running.runner import RunConfig, run
+from empbench.viewing.leaderboard_figures import accuracy_figure, figure_names, gallery_figure, landscape_block
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -73,7 +73,7 @@ def test_a_real_run_puts_its_landscape_into_the_gallery(tmp_path, data_dir):
 def test_attach_landscape_only_from_an_identical_rerun(tmp_path, data_dir):
     import json
 
-    from empbench.leaderboard_figures import attach_landscape
+    from empbench.viewing.leaderboard_figures import attach_landscape
 
     first = run(RunConfig("analytic", str(data_dir / "pendulum_9x9.xml"), seed=0, out=tmp_path / "a",
                           progress=False, leaderboard=tmp_path / "board"))

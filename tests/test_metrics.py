@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from empbench.metrics import MetricInputs, region_means, resolved_concordance, score, tie_within
+from empbench.maths.metrics import MetricInputs, region_means, resolved_concordance, score, tie_within
 
 BUILTIN_ONLY = None
 
@@ -68,7 +68,7 @@ def test_region_means(tunnel):
 
 
 def test_plugin_metrics_are_picked_up(pendulum, pgrid):
-    from empbench.plugins import get_plugins
+    from empbench.contract.registry import get_plugins
 
     system = get_plugins()
     system._add_metric("always_42", lambda m: 42.0, plugin_name="test")
@@ -82,7 +82,7 @@ def test_plugin_metrics_are_picked_up(pendulum, pgrid):
 def test_spearman_equals_scipys_rank_correlation_with_ties():
     from scipy import stats
 
-    from empbench.metrics import average_ranks
+    from empbench.maths.metrics import average_ranks
 
     rng = np.random.default_rng(0)
     for trial in range(50):

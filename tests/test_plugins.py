@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import empbench
-from empbench.plugins import PluginSystem, get_plugins
+from empbench.contract.registry import PluginSystem, get_plugins
 
 
 class Constant:
@@ -36,7 +36,7 @@ def make_plugin(**hooks):
 def test_builtins_load_by_import_path_through_the_same_hooks():
     import importlib.metadata as md
 
-    from empbench.plugins import DEFAULT_PLUGINS
+    from empbench.contract.registry import DEFAULT_PLUGINS
 
     assert not [ep for ep in md.distribution("empbench").entry_points if ep.group == "empbench"]
     system = get_plugins()
@@ -160,8 +160,9 @@ def test_a_source_tree_works_without_being_installed(tmp_path):
     deps = site.getsitepackages()
     for pth in (p for d in list(deps) for p in Path(d).glob("*.pth")):  # venvs chained by a plain-path .pth line
         deps += [line for line in pth.read_text().splitlines() if line.startswith("/")]
-    code = ("import empbench; from empbench.plugins import get_plugins; from empbench.scenes import load_scene; "
-            "s = get_plugins(); print(empbench.__file__); print(sorted(s.estimators)); "
+    code = ("import empbench; from empbench.contract.registry import get_plugins; "
+            "from empbench.sim.scenes import load_scene; s = get_plugins(); print(empbench.__file__); "
+            "print(sorted(s.estimators)); "
             "print(load_scene('pendulum').name)")
     out = subprocess.run([sys.executable, "-S", "-c", code], capture_output=True, text=True, timeout=600, cwd=tmp_path,
                          env={**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *deps]),

@@ -14,7 +14,7 @@ pytest_plugins = ["pytester"]
 # Nested runs that fit and score go through subprocesses: pytester's in-process runs drop the modules they imported
 # when they finish, and re-importing numpy / mujoco / torch extensions in one process is not safe. The light
 # in-process runs below find every plugin module already imported here.
-from empbench.plugins import get_plugins  # noqa: E402
+from empbench.contract.registry import get_plugins  # noqa: E402
 
 get_plugins()
 
@@ -80,7 +80,7 @@ def test_a_broken_estimator_fails_by_rule_with_the_fix(pytester, small_env):
     pytester.makeconftest("""
         import numpy as np
         import empbench
-        from empbench.plugins import get_plugins
+        from empbench.contract.registry import get_plugins
 
         class Negative:
             def __init__(self, scene, *, preset, seed, device):
@@ -137,9 +137,9 @@ def test_without_the_options_the_plugin_adds_no_tests_and_no_table(pytester):
 def test_loading_the_plugin_imports_nothing_heavy():
     code = textwrap.dedent("""
         import sys
-        import empbench.pytest_plugin
-        heavy = [m for m in ("torch", "matplotlib", "rerun", "scipy", "empbench.runner", "empbench.testing")
-                 if m in sys.modules]
+        import empbench.testing.pytest_plugin
+        heavy = [m for m in ("torch", "matplotlib", "rerun", "scipy", "empbench.running.runner",
+                             "empbench.testing.checks") if m in sys.modules]
         print(heavy)
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

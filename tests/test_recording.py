@@ -1,4 +1,5 @@
-"""Tests for empbench.recording: real .rrd files written, read back with rerun's RrdReader, verified by the CLI."""
+"""Tests for empbench.viewing.recording: real .rrd files written, read back with rerun's RrdReader, verified by the
+CLI."""
 
 from __future__ import annotations
 
@@ -16,9 +17,9 @@ import matplotlib
 import numpy as np
 import pytest
 
-from empbench import recording
-from empbench.estimator import Recorder
-from empbench.recording import Recording, read_recording, rerun_command
+from empbench.contract.estimator import Recorder
+from empbench.viewing import recording
+from empbench.viewing.recording import Recording, read_recording, rerun_command
 
 NX, NY = 7, 5
 AXES = (np.linspace(-np.pi, np.pi, NX), np.linspace(-8.0, 8.0, NY))
@@ -255,7 +256,7 @@ def test_killed_process_leaves_readable_file(tmp_path):
     # still hold the first scalars and nothing would reach the file.
     script.write_text(textwrap.dedent("""
         import os, signal, sys
-        from empbench.recording import Recording
+        from empbench.viewing.recording import Recording
         rec = Recording(sys.argv[1], run_id="killed")
         for step in range(5):
             rec.log_scalars(step, {"loss": 10.0 - step})
@@ -299,7 +300,7 @@ def test_rerun_command_and_viewer(tmp_path, monkeypatch):
 def test_layouts_have_their_own_application_id(tmp_path):
     from rerun.chunk import RrdReader
 
-    from empbench.recording import Layout
+    from empbench.viewing.recording import Layout
 
     with Recording(tmp_path / "rl.rrd", run_id="rl", layout="rl") as rec:
         rec.log_trajectory("eval-0", np.array([[0.0, 0.0], [1.0, 1.0]]), axes=(np.arange(3.0), np.arange(3.0)),

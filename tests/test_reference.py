@@ -8,9 +8,9 @@ import warnings
 import numpy as np
 import pytest
 
-from empbench.cache import ArrayCache
-from empbench.errors import EmpbenchError
-from empbench.scenes import load_scene
+from empbench.base.cache import ArrayCache
+from empbench.base.errors import EmpbenchError
+from empbench.sim.scenes import load_scene
 from empbench_reference.compute import default_levels, grid_reference, reference_landscape, refined_landscape
 from empbench_reference.rollouts import action_alphabet
 
@@ -156,7 +156,7 @@ def test_prefix_tree_landscape_equals_enumeration_on_a_small_grid(pendulum, tunn
 
 
 def test_prefix_tree_marks_every_sequence_through_an_unstable_prefix(data_dir):
-    from empbench.scene import Scene
+    from empbench.contract.scene import Scene
     from empbench_reference.rollouts import enumerated_finals, tree_finals
 
     wall = Scene.from_xml_path(data_dir / "unstable_wall.xml")

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from empbench.plugins import get_plugins
-from empbench.runner import RunConfig, run
+from empbench.contract.registry import get_plugins
+from empbench.running.runner import RunConfig, run
 
 PENDULUM_9 = Path(__file__).parent / "data" / "pendulum_9x9.xml"
 # every estimator shipped in the empbench distribution, with the preset the test runs

@@ -6,9 +6,9 @@ from __future__ import annotations
 import pytest
 from click.testing import CliRunner
 
+from empbench.base.errors import EmpbenchError
 from empbench.cli import main
-from empbench.errors import EmpbenchError
-from empbench.scene import MAX_GRID_STATES, SceneError
+from empbench.contract.scene import MAX_GRID_STATES, SceneError
 from empbench_reference.compute import MAX_ALPHABET, ReferenceEstimator, check_alphabet
 
 

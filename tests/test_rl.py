@@ -14,16 +14,16 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from empbench.cli import main
-from empbench.envs import EmpowermentEnv, PixelRenderer
-from empbench.estimator import StateBatch
-from empbench.plugins import get_plugins
-from empbench.recording import read_recording
+from empbench.contract.estimator import StateBatch
+from empbench.contract.registry import get_plugins
 from empbench.rl.leaderboard import load_results, regenerate_downstream
 from empbench.rl.sources import DirectSource, LookupSource
 from empbench.rl.tasks import Episode, SwingUp, TunnelSafety
 from empbench.rl.train import RLConfig, beta_label, train
 from empbench.rl.wrapper import EmpowermentReward
-from empbench.scenes import load_scene
+from empbench.sim.envs import EmpowermentEnv, PixelRenderer
+from empbench.sim.scenes import load_scene
+from empbench.viewing.recording import read_recording
 
 torch.set_num_threads(1)
 
@@ -124,7 +124,7 @@ def test_circular_observations_earn_the_rewards_of_the_states_they_show(small_pe
 def test_pixel_estimator_gets_the_terminal_frames(small_pendulum):
     info = get_plugins().estimator("latent")
     est = info.build(small_pendulum, preset="tiny", seed=0)
-    from empbench.estimator import FitContext
+    from empbench.contract.estimator import FitContext
 
     est.fit(FitContext(scene=small_pendulum, seed=0, progress=False))
     source = DirectSource(est, info, small_pendulum)
@@ -302,8 +302,8 @@ def test_a_failed_run_leaves_error_json(tmp_path, monkeypatch, data_dir):
 def test_estimator_from_reuses_a_fitted_run_instead_of_training_again(tmp_path, data_dir):
     """`--estimator-from RUN` resumes the estimator from that run's checkpoint: the reward landscape on the run's
     own grid is the run's landscape, bit for bit; a run of another seed or estimator is refused by name."""
-    from empbench.errors import EmpbenchError
-    from empbench.runner import RunConfig, run
+    from empbench.base.errors import EmpbenchError
+    from empbench.running.runner import RunConfig, run
 
     env = str(data_dir / "pendulum_9x9.xml")
     fitted = run(RunConfig(estimator="latent-state", env=env, preset="tiny", seed=2, out=tmp_path / "runs",
@@ -323,7 +323,7 @@ def test_estimator_from_reuses_a_fitted_run_instead_of_training_again(tmp_path, 
 def test_ppo_seed_trains_again_on_the_same_landscape(tmp_path, data_dir):
     """`--ppo-seed N` with `--estimator-from RUN`: the landscape is the run's, bit for bit, PPO's episodes are not
     those of the estimator's seed, and the result file and the tables name both seeds."""
-    from empbench.runner import RunConfig, run
+    from empbench.running.runner import RunConfig, run
 
     env = str(data_dir / "pendulum_9x9.xml")
     fitted = run(RunConfig(estimator="latent-state", env=env, preset="tiny", seed=2, out=tmp_path / "runs",

@@ -13,15 +13,15 @@ from click.testing import CliRunner
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from empbench.base.errors import EmpbenchError
 from empbench.cli import main
-from empbench.envs import EmpowermentEnv
-from empbench.errors import EmpbenchError
-from empbench.plugins import get_plugins
+from empbench.contract.registry import get_plugins
+from empbench.contract.scene import Scene
 from empbench.rl.leaderboard import load_results, render, result_path
 from empbench.rl.sources import DirectSource, LookupSource, landscape_max
 from empbench.rl.train import RLConfig
 from empbench.rl.wrapper import EmpowermentReward
-from empbench.scene import Scene
+from empbench.sim.envs import EmpowermentEnv
 
 torch.set_num_threads(1)
 

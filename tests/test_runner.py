@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from empbench.errors import EmpbenchError
-from empbench.leaderboard import load_results, regenerate, render_env_table
-from empbench.plugins import get_plugins
-from empbench.recording import read_recording, rerun_command
-from empbench.runner import EstimatorOutputError, RunConfig, run
+from empbench.base.errors import EmpbenchError
+from empbench.boards.leaderboard import load_results, regenerate, render_env_table
+from empbench.contract.registry import get_plugins
+from empbench.running.runner import EstimatorOutputError, RunConfig, run
+from empbench.viewing.recording import read_recording, rerun_command
 
 REPO = Path(__file__).resolve().parents[1]
 

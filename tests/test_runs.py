@@ -1,4 +1,4 @@
-"""The run folder's life cycle (empbench.runs): unique ids under concurrency, rerunnable provenance, seeds."""
+"""The run folder's life cycle (empbench.running.runs): unique ids under concurrency, rerunnable provenance, seeds."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from empbench import runs
+from empbench.base.errors import EmpbenchError
 from empbench.cli import main
-from empbench.errors import EmpbenchError
+from empbench.running import runs
 
 EMPBENCH = [sys.executable, "-c", "from empbench.cli import main; main()"]
 

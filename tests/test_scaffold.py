@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from empbench.errors import EmpbenchError
-from empbench.scaffold import PluginNames, render_template, scaffold_plugin
+from empbench.base.errors import EmpbenchError
+from empbench.testing.scaffold import PluginNames, render_template, scaffold_plugin
 
 BIN = Path(sys.executable).parent
 

@@ -8,8 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from empbench.scene import Scene
-from empbench.scenes import builtin_xml_path, load_scene
+from empbench.contract.scene import Scene
+from empbench.sim.scenes import builtin_xml_path, load_scene
 
 
 def test_scene_files_ship_inside_the_package():

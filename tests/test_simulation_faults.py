@@ -11,11 +11,11 @@ import json
 import numpy as np
 import pytest
 
-from empbench.collect import collect
-from empbench.envs import EmpowermentEnv
-from empbench.plugins import get_plugins
-from empbench.runner import RunConfig, run
-from empbench.scene import Scene
+from empbench.contract.registry import get_plugins
+from empbench.contract.scene import Scene
+from empbench.running.runner import RunConfig, run
+from empbench.sim.collect import collect
+from empbench.sim.envs import EmpowermentEnv
 
 
 @pytest.fixture()

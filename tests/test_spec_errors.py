@@ -6,9 +6,9 @@ import re
 
 import pytest
 
-from empbench.scene import Scene, SceneError
-from empbench.scenes import builtin_xml_path, load_scene
-from empbench.spec import ChannelSpecError
+from empbench.contract.scene import Scene, SceneError
+from empbench.contract.spec import ChannelSpecError
+from empbench.sim.scenes import builtin_xml_path, load_scene
 
 BARE = """<mujoco><worldbody><body><joint name="h" type="hinge"/><geom size=".1" mass="1"/></body></worldbody>
 <actuator><motor joint="h"/></actuator></mujoco>"""

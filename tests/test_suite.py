@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from empbench.channel import gaussian_capacity
-from empbench.errors import EmpbenchError
-from empbench.scenes import is_path, load_scene
-from empbench.spec import ChannelSpecError
+from empbench.base.errors import EmpbenchError
+from empbench.contract.spec import ChannelSpecError
+from empbench.maths.channel import gaussian_capacity
+from empbench.sim.scenes import is_path, load_scene
 from empbench.suite import linear, nonlinear
 from empbench.suite.linear import LinearParams
 from empbench.suite.params import ParamError
@@ -107,7 +107,7 @@ def test_alphabet_truth_lies_inside_the_references_certified_bounds():
     assert land.lower[0] <= lo and hi <= land.upper[0]
     assert land.sequences == t.linear.levels ** t.horizon
     # the truth's means are MuJoCo's end points (from rest) for the declared alphabet
-    from empbench.alphabets import action_alphabet
+    from empbench.maths.alphabets import action_alphabet
     from empbench.suite.tasks import alphabet_means
 
     alpha = action_alphabet(scene, t.linear.levels)
@@ -117,7 +117,7 @@ def test_alphabet_truth_lies_inside_the_references_certified_bounds():
 
 @pytest.mark.parametrize("family", ["pendulum", "acrobot", "gap", "contact"])
 def test_nonlinear_smallest_task_builds_with_an_enumerable_declared_alphabet(family):
-    from empbench.alphabets import default_levels, sequence_count
+    from empbench.maths.alphabets import default_levels, sequence_count
 
     t = smallest(family)
     scene = load_scene(t.name)
@@ -179,7 +179,7 @@ def test_bad_declared_alphabet_and_truth_fields_are_refused_by_name():
 
 
 def test_the_reference_refuses_an_alphabet_it_cannot_enumerate(tunnel):
-    from empbench.alphabets import AlphabetTooLarge, action_alphabet
+    from empbench.maths.alphabets import AlphabetTooLarge, action_alphabet
 
     long = tunnel.with_channel(horizon=20)  # 2**40 sequences
     with pytest.raises(AlphabetTooLarge, match="empbench:alphabet_hold"):
@@ -203,7 +203,7 @@ def test_spearman_is_undefined_not_zero_on_constant_landscapes():
 
 
 def test_a_run_on_a_suite_task_scores_at_round_off_and_regenerates_identically(tmp_path):
-    from empbench.runner import RunConfig, run
+    from empbench.running.runner import RunConfig, run
     from empbench.suite.board import regenerate_suite
     from empbench.suite.results import build_result, load_results, write_result
 
@@ -236,7 +236,7 @@ def test_committed_suite_table_and_figure_regenerate_unchanged():
 
 # ------------------------------------------------------------------------------------------- warped observations
 def test_every_warp_is_an_exact_bijection_that_moves_the_state():
-    from empbench.warps import WARPS
+    from empbench.contract.warps import WARPS
 
     u = np.random.default_rng(0).normal(scale=2.0, size=(500, 4))
     for warp in WARPS.values():
@@ -249,11 +249,11 @@ def test_every_warp_is_an_exact_bijection_that_moves_the_state():
 
 
 def test_state_estimators_without_the_simulator_observe_the_warp_when_fitting_and_evaluating():
-    from empbench.collect import collect
-    from empbench.envs import PixelRenderer
-    from empbench.observed import ObservedScene
-    from empbench.plugins import get_plugins
-    from empbench.runner import evaluate_grid
+    from empbench.contract.observed import ObservedScene
+    from empbench.contract.registry import get_plugins
+    from empbench.running.runner import evaluate_grid
+    from empbench.sim.collect import collect
+    from empbench.sim.envs import PixelRenderer
     from empbench_variational.sampler import ChannelSampler
 
     scene = load_scene("suite/warped-1dof-k5-spiral")
@@ -298,7 +298,7 @@ def test_state_estimators_without_the_simulator_observe_the_warp_when_fitting_an
 
 
 def test_analytic_matches_the_closed_form_on_a_warped_task_through_the_runner(tmp_path):
-    from empbench.runner import RunConfig, run
+    from empbench.running.runner import RunConfig, run
     from empbench.suite.results import build_result
 
     t = task("suite/warped-1dof-k5-halfcube")
@@ -348,10 +348,10 @@ def test_acrobot_actuates_the_elbow_only():
 
 def test_committed_suite_rows_record_commands_another_machine_can_rerun():
     """A row's command is provenance: it must not name a folder only the machine that ran it has (``--out``), as
-    the suite's rows once did; ``empbench suite`` records what :func:`empbench.runs.rerunnable` keeps."""
+    the suite's rows once did; ``empbench suite`` records what :func:`empbench.running.runs.rerunnable` keeps."""
     import json
 
-    from empbench.runs import rerunnable
+    from empbench.running.runs import rerunnable
 
     results = sorted((REPO / "leaderboards" / "suite" / "results").rglob("*.json"))
     assert results

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from empbench.runner import RunConfig, run
+from empbench.running.runner import RunConfig, run
 from empbench.sweep.driver import SweepConfig, run_sweep
 from empbench.sweep.grid import build_grid
 from empbench.sweep.manifest import cell_states, read_events
@@ -40,8 +40,8 @@ ARRAYS = ("estimate", "reference", "reference_lower", "reference_upper", "error_
 @pytest.fixture(scope="module")
 def shared_cache(tmp_path_factory, data_dir):
     """A reference cache for the module's cells, warmed here once (cells are fresh processes that read it)."""
-    from empbench.runner import reference_for
-    from empbench.scenes import load_scene
+    from empbench.running.runner import reference_for
+    from empbench.sim.scenes import load_scene
 
     cache = tmp_path_factory.mktemp("sweep-cache")
     with pytest.MonkeyPatch.context() as mp:
@@ -162,7 +162,7 @@ def test_a_cell_is_exactly_empbench_run(local_sweep, data_dir, tmp_path):
 
 
 def test_a_new_sweep_never_overwrites_an_old_one(local_sweep, data_dir):
-    from empbench.errors import EmpbenchError
+    from empbench.base.errors import EmpbenchError
 
     _, root = local_sweep
     with pytest.raises(EmpbenchError, match="already holds a sweep.*--resume"):

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from empbench.errors import EmpbenchError, UnknownNameError
-from empbench.leaderboard import load_results
+from empbench.base.errors import EmpbenchError, UnknownNameError
+from empbench.boards.leaderboard import load_results
 from empbench.sweep.driver import SweepConfig, run_sweep
 from empbench.sweep.engines import make_engine
 from empbench.sweep.grid import (

@@ -6,14 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from empbench.errors import EmpbenchError, UnknownNameError
-from empbench.estimator import EstimatorInfo
+from empbench.base.errors import EmpbenchError, UnknownNameError
+from empbench.contract.estimator import EstimatorInfo
 from empbench.testing import RULES, ConformanceError, check_estimator
 
 
 @pytest.fixture(scope="module")
 def small(data_dir):
-    from empbench.scenes import load_scene
+    from empbench.sim.scenes import load_scene
 
     return load_scene(str(data_dir / "pendulum_9x9.xml"))
 

@@ -10,13 +10,13 @@ import pytest
 import torch
 
 import empbench  # noqa: F401
-from empbench.channel import gaussian_capacity
-from empbench.envs import PixelRenderer
-from empbench.estimator import FitContext, ObservationNotGranted, StateBatch
-from empbench.plugins import get_plugins
-from empbench.recording import read_recording
-from empbench.runner import RunConfig, run
-from empbench.scenes import load_scene
+from empbench.contract.estimator import FitContext, ObservationNotGranted, StateBatch
+from empbench.contract.registry import get_plugins
+from empbench.maths.channel import gaussian_capacity
+from empbench.running.runner import RunConfig, run
+from empbench.sim.envs import PixelRenderer
+from empbench.sim.scenes import load_scene
+from empbench.viewing.recording import read_recording
 from empbench_analytic import channel_matrices
 from empbench_variational.estimator import CHECKPOINT, VariationalEstimator
 from empbench_variational.model import Gaussian

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from empbench.runner import RunConfig, run
+from empbench.running.runner import RunConfig, run
 
 EMPBENCH = [sys.executable, "-c", "from empbench.cli import main; main()"]
 #: The flags that make headless Chromium draw WebGL with no GPU (see docs/viewing.md).
@@ -247,8 +247,8 @@ def test_sigterm_leaves_no_process(tiny_run):
 def test_several_runs_open_side_by_side_sharing_the_reference(tiny_run, tmp_path, data_dir):
     from rerun.chunk import RrdReader
 
-    from empbench.recording import read_recording
-    from empbench.webview import comparison_recording, find_runs
+    from empbench.viewing.recording import read_recording
+    from empbench.viewing.webview import comparison_recording, find_runs
 
     other = run(RunConfig("analytic", str(data_dir / "pendulum_9x9.xml"), seed=0, out=tmp_path / "more",
                           progress=False)).run_dir

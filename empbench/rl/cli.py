@@ -12,7 +12,7 @@ def _beta(value: str | None) -> float | None:
     """Parse ``--beta``: a number or a fraction such as ``1/800``."""
     if value is None:
         return None
-    from empbench.errors import EmpbenchError
+    from empbench.base.errors import EmpbenchError
 
     try:
         if "/" in value:

@@ -7,9 +7,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from empbench.envs import EmpowermentEnv, PixelRenderer
+from empbench.contract.scene import Scene
 from empbench.rl.tasks import Episode
-from empbench.scene import Scene
+from empbench.sim.envs import EmpowermentEnv, PixelRenderer
 
 
 def source_values(source: Any, scene: Scene, states: np.ndarray) -> np.ndarray:
@@ -26,7 +26,7 @@ def run_episode(model: Any, scene: Scene, source: Any, *, seed: int, determinist
     """One episode from the fixed start. A sampling policy draws its actions from torch seeded with ``seed``
     (and, with gSDE, a fresh exploration matrix every ``sde_sample_freq`` steps); the global torch RNG is
     restored afterwards so evaluating never changes what training does next. ``obs``: what the policy observes
-    (:data:`empbench.envs.OBSERVATIONS`, as in training)."""
+    (:data:`empbench.sim.envs.OBSERVATIONS`, as in training)."""
     env = EmpowermentEnv(scene, obs=obs, reset="start")
     rng_state = torch.get_rng_state()
     try:

@@ -6,9 +6,9 @@ from typing import Any
 
 import numpy as np
 
-from empbench.figures import png_bytes
+from empbench.contract.scene import Grid, Scene
 from empbench.rl.tasks import Episode
-from empbench.scene import Grid, Scene
+from empbench.viewing.figures import png_bytes
 
 
 def rl_figure(scene: Scene, grid: Grid, landscape: np.ndarray, episodes: list[Episode], greedy: Episode,

@@ -2,7 +2,7 @@
 
 :class:`EmpowermentReward` wraps any Gymnasium MuJoCo env whose MJCF carries an empbench channel block (the
 ``<custom><numeric name="empbench:..."/>`` elements of docs/scenes.md): Gymnasium's own ``MujocoEnv`` subclasses
-built from such a file, or :class:`empbench.envs.EmpowermentEnv` (``gymnasium.make("empbench/...")``). The scene
+built from such a file, or :class:`empbench.sim.envs.EmpowermentEnv` (``gymnasium.make("empbench/...")``). The scene
 is read from the env (its ``scene``, else the MJCF at ``env.unwrapped.fullpath``); after each step the reached
 state is read from the simulator and the source (:mod:`empbench.rl.sources`) gives its empowerment in nats.
 
@@ -21,9 +21,9 @@ import gymnasium
 import mujoco
 import numpy as np
 
-from empbench.errors import EmpbenchError
+from empbench.base.errors import EmpbenchError
+from empbench.contract.scene import Scene
 from empbench.rl.wrapper import check_weights, intrinsic_rewards, step_info
-from empbench.scene import Scene
 
 BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
@@ -63,7 +63,7 @@ class EmpowermentReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs
         self.source = source
         self.beta = float(beta)
         self.offset = float(offset)
-        self._renderer: Any = None  # an empbench.envs.PixelRenderer, made on the first pixel reward
+        self._renderer: Any = None  # an empbench.sim.envs.PixelRenderer, made on the first pixel reward
         base = env.unwrapped
         self._data = None if hasattr(base, "get_state") else getattr(base, "data", None)
         model = getattr(base, "model", None)
@@ -87,7 +87,7 @@ class EmpowermentReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs
         if self.source.needs != "pixels":
             return self.source.values(states=states)
         if self._renderer is None:
-            from empbench.envs import PixelRenderer
+            from empbench.sim.envs import PixelRenderer
 
             self._renderer = PixelRenderer(self.scene)
         return self.source.values(pixels=self._renderer.render(states))

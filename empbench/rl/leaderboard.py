@@ -10,10 +10,10 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from empbench import atomic
-from empbench.leaderboard import mean_std
+from empbench.base import atomic
+from empbench.boards.leaderboard import mean_std
 from empbench.rl.tasks import PPO_FLAGS
-from empbench.runs import distinct_ppo_seed, read_result_files, result_path
+from empbench.running.runs import distinct_ppo_seed, read_result_files, result_path
 
 RESULT_KEYS = ("run_id", "kind", "task", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug",
                "scene_hash", "seed", "ppo_seed", "ppo_changes", "preset", "beta", "beta_label", "reward_source",

@@ -6,7 +6,7 @@ what they need in :attr:`needs` (``"state"`` or ``"pixels"``):
 * :class:`DirectSource` calls the estimator plugin's ``evaluate`` on every batch (a pixel estimator gets the
   rendered observation, a state estimator the raw state), exactly as ``empbench run`` does on the grid.
 * :class:`LookupSource` evaluates the estimator once on a fine grid of states (through
-  :func:`empbench.runner.evaluate_grid`, so a pixel estimator still sees only rendered frames there, or through
+  :func:`empbench.running.runner.evaluate_grid`, so a pixel estimator still sees only rendered frames there, or through
   the reference's own cached ``landscape``), then answers by multilinear interpolation. Angles are wrapped into
   the grid; other components outside the grid are clamped to its edge (the value at the nearest edge cell);
   masked cells (e.g. inside walls) take the value of the nearest unmasked cell. This is the mode to use for
@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from empbench.errors import EmpbenchError
-from empbench.estimator import EstimatorInfo, ScoresItself, StateBatch
-from empbench.runner import check_output, evaluate_grid
-from empbench.scene import Grid, Scene
+from empbench.base.errors import EmpbenchError
+from empbench.contract.estimator import EstimatorInfo, ScoresItself, StateBatch
+from empbench.contract.scene import Grid, Scene
+from empbench.running.runner import check_output, evaluate_grid
 
 REWARD_SOURCES = ("lookup", "direct")
 DEFAULT_REFINE = 3  # the lookup grid has (n - 1) * refine + 1 cells along each varying axis of the declared grid
@@ -44,7 +44,7 @@ def landscape_on(estimator: Any, info: EstimatorInfo, scene: Scene, grid: Grid, 
     """The estimator's values over ``grid`` (flat, NaN where masked) and timing figures.
 
     An estimator with a ``landscape(grid)`` method (the reference) is asked for it, so its disk cache is used;
-    every other estimator goes through :func:`empbench.runner.evaluate_grid`.
+    every other estimator goes through :func:`empbench.running.runner.evaluate_grid`.
     """
     if isinstance(estimator, ScoresItself):
         t0 = time.perf_counter()
@@ -76,7 +76,7 @@ class DirectSource:
         self.estimator = estimator
         self.info = info
         self.scene = scene
-        self.seen = info.scene_for(scene)  # what the estimator observes of a state (empbench.observed)
+        self.seen = info.scene_for(scene)  # what the estimator observes of a state (empbench.contract.observed)
         self.needs = info.observation
         self.calls = 0
         self.states_evaluated = 0

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from empbench.scene import Scene
+from empbench.contract.scene import Scene
 
 UPRIGHT_RAD = 0.3
 TRAIN_RESETS = ("start", "random")  # where training episodes start: the scene's fixed start, or its reset box

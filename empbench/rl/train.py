@@ -31,13 +31,14 @@ from typing import Any
 
 import numpy as np
 
-from empbench import atomic, runs
-from empbench.errors import EmpbenchError
-from empbench.estimator import FitContext
-from empbench.plugins import get_plugins
+from empbench.base import atomic
+from empbench.base.errors import EmpbenchError
+from empbench.contract.estimator import FitContext
+from empbench.contract.registry import get_plugins
 from empbench.rl.tasks import LR_SCHEDULES, POLICY_OBSERVATIONS, PPO_FLAGS, TRAIN_RESETS
-from empbench.runs import DEFAULT_OUT, beta_label, env_slug, peak_rss_mb, provenance, seed_everything
-from empbench.scenes import load_scene
+from empbench.running import runs
+from empbench.running.runs import DEFAULT_OUT, beta_label, env_slug, peak_rss_mb, provenance, seed_everything
+from empbench.sim.scenes import load_scene
 
 DEFAULT_STEPS = 200_000
 DEFAULT_EVALS = 10  # evaluations during training (the learning curve)
@@ -196,7 +197,7 @@ def make_venv(scene: Any, settings: Any, seed: int):
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from empbench.envs import EmpowermentEnv
+    from empbench.sim.envs import EmpowermentEnv
 
     def make():
         return Monitor(EmpowermentEnv(scene, obs=settings.policy_obs, reset=settings.train_reset))

@@ -3,7 +3,7 @@
 ``offset`` is 0 for the seed's raw bonus (``--intrinsic raw``) and the landscape's maximum E_max for the safety
 penalty (``--intrinsic penalty``, r_int = beta * (E - E_max) <= 0 on the lookup source); see :data:`INTRINSIC_FORMS`.
 
-Wrap the ``VecEnv`` of :class:`empbench.envs.EmpowermentEnv` instances (each may be inside a
+Wrap the ``VecEnv`` of :class:`empbench.sim.envs.EmpowermentEnv` instances (each may be inside a
 ``stable_baselines3.common.monitor.Monitor``, which then keeps logging the *extrinsic* episode return)::
 
     venv = EmpowermentReward(DummyVecEnv([...]), source, beta=1 / 800)
@@ -17,7 +17,7 @@ source is given:
   policy sees ``"circular"`` states or pixels, taken from ``info["state"]`` (the step's own info, i.e. the terminal
   state on a terminal step);
 * pixels: the observation itself when the policy sees pixels, else rendered from the raw states
-  (:class:`empbench.envs.PixelRenderer`).
+  (:class:`empbench.sim.envs.PixelRenderer`).
 
 A step the env flags ``info["simulation_unstable"]`` (MuJoCo reset the state) earns no intrinsic reward (0, in
 either form). Each step's ``info`` gains ``reward_extrinsic``, ``reward_intrinsic`` (the reward actually added,
@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from empbench.scene import Scene
+from empbench.contract.scene import Scene
 
 #: The forms of the intrinsic reward (``empbench rl --intrinsic``): ``raw`` = beta * E(s') (the seed's, a
 #: non-negative bonus), ``penalty`` = beta * (E(s') - E_max), a non-positive cost for low-empowerment states.
@@ -73,14 +73,14 @@ class EmpowermentReward(VecEnvWrapper):
         source: a :class:`~empbench.rl.sources.DirectSource` or :class:`~empbench.rl.sources.LookupSource`.
         beta: the weight of the intrinsic reward (>= 0).
         scene: the scene of the envs (for decoding observations and rendering).
-        obs: what the envs observe, one of :data:`empbench.envs.OBSERVATIONS` (``"state"``: normalised states).
+        obs: what the envs observe, one of :data:`empbench.sim.envs.OBSERVATIONS` (``"state"``: normalised states).
         offset: nats subtracted from E before weighting (finite; 0 = the raw bonus, E_max = the penalty form).
     """
 
     def __init__(self, venv: VecEnv, source: Any, *, beta: float, scene: Scene, obs: str = "state",
                  offset: float = 0.0) -> None:
         check_weights(beta, offset)
-        from empbench.envs import OBSERVATIONS
+        from empbench.sim.envs import OBSERVATIONS
 
         if obs not in OBSERVATIONS:
             raise ValueError(f"obs must be one of {', '.join(OBSERVATIONS)}, got {obs!r}")
@@ -128,7 +128,7 @@ class EmpowermentReward(VecEnvWrapper):
         if self.obs_mode == "pixels":
             return np.asarray(reached_obs)
         if self._renderer is None:
-            from empbench.envs import PixelRenderer
+            from empbench.sim.envs import PixelRenderer
 
             self._renderer = PixelRenderer(self.scene)
         return self._renderer.render(states)

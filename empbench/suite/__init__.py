@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from empbench.hookspecs import hookimpl
+from empbench.contract.hookspecs import hookimpl
 from empbench.suite.tasks import Task, all_tasks, select, task
 
 __all__ = ["Task", "all_tasks", "register_envs", "select", "task"]
@@ -16,7 +16,7 @@ __all__ = ["Task", "all_tasks", "register_envs", "select", "task"]
 
 def _loader(t: Task) -> Callable[[], object]:
     def load() -> object:
-        from empbench.scene import Scene
+        from empbench.contract.scene import Scene
 
         return Scene.from_xml_string(t.mjcf(), name=t.name, source=t.name)
 

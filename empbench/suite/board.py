@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from empbench import atomic
+from empbench.base import atomic
 from empbench.suite.results import load_results
 from empbench.suite.tasks import FAMILIES, all_tasks
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import click
 
-from empbench.runs import rerunnable
+from empbench.running.runs import rerunnable
 from empbench.sweep.engines import ENGINES
 
 
@@ -45,7 +45,7 @@ def _suite(estimator: str | None, list_tasks: bool, pattern: str | None, preset:
            no_progress: bool) -> int:
     import datetime as dt
 
-    from empbench.errors import EmpbenchError
+    from empbench.base.errors import EmpbenchError
     from empbench.suite.run import SuiteConfig, run_suite, task_listing
 
     if list_tasks:

@@ -15,9 +15,9 @@ it over ``k`` zero-order-hold control steps of ``n_sub`` physics steps: ``s_k = 
 Truth. The channel is ``y = G_obs a + n`` with ``G_obs`` the rows of the declared state (positions, or positions
 and velocities) divided by their scale, ``n ~ N(0, sigma^2 I)`` and ``E||a||^2 <= P``: its capacity is Gaussian
 water-filling on the squared singular values of ``G_obs`` (:func:`empbench.suite.truth.waterfill_capacity`, a
-separate implementation from the estimators' :func:`empbench.channel.gaussian_capacity`), the same at every
+separate implementation from the estimators' :func:`empbench.maths.channel.gaussian_capacity`), the same at every
 state (the landscape is flat). A task with a ``warp`` declares ``empbench:observation_warp``: learned state
-estimators then observe the warped state (:mod:`empbench.observed`), while the channel, and so the truth, stay
+estimators then observe the warped state (:mod:`empbench.contract.observed`), while the channel, and so the truth, stay
 on the declared state.
 """
 
@@ -28,8 +28,8 @@ import math
 
 import numpy as np
 
+from empbench.contract.warps import WARPS
 from empbench.suite.params import ParamError, check_range, check_whole
-from empbench.warps import WARPS
 
 TIMESTEP = 0.01
 N_SUB = 10  # physics steps per control step: control dt 0.1 s
@@ -51,7 +51,7 @@ class LinearParams:
     levels: int = 2
     hold: int = 1
     pixels: bool = False
-    warp: str | None = None  # the empbench:observation_warp learned state estimators see (empbench.warps)
+    warp: str | None = None  # the empbench:observation_warp learned state estimators see (empbench.contract.warps)
     grid: int = 3  # grid points along each varying component
     grid_axes: int = 1  # how many leading state components vary over the (flat) grid
 

@@ -3,7 +3,7 @@
 * Pendulum at k = 5, 10, 20: the shipped pendulum (``envs_xml/pendulum.xml``) with a longer horizon and an 11 x 11
   grid. Linearisation holds at k = 5 and breaks as the horizon grows (the pole swings through the nonlinearity);
   at k = 10 and 20 the alphabet holds each action for 2 and 4 steps (2**5 sequences, see
-  ``empbench.alphabets``).
+  ``empbench.maths.alphabets``).
 * Boxes with a wall gap: a ball of radius 1 in a 12 x 12 box (top-down, velocity servos moving it at most 0.5 per
   step, as in the double tunnel) with a wall 3 thick across the middle and one gap of a given width in it. The gap
   is the tunnel of the double tunnel as a dose: the narrower it is, the fewer futures a ball inside it has.

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from empbench.errors import EmpbenchError
+from empbench.base.errors import EmpbenchError
 
 
 class ParamError(EmpbenchError):

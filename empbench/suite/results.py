@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from empbench import atomic
+from empbench.base import atomic
 from empbench.suite.score import same_channel, score_task
 from empbench.suite.tasks import Task
 
@@ -79,6 +79,6 @@ def write_result(leaderboard: Path, task: Task, result: dict[str, Any]) -> Path:
 
 def load_results(leaderboard: Path) -> list[dict[str, Any]]:
     """Every suite result under ``LEADERBOARD/suite/results``; an unreadable file raises naming it."""
-    from empbench.runs import read_result_files
+    from empbench.running.runs import read_result_files
 
     return read_result_files(sorted(results_root(leaderboard).glob("*/*/*.json")), "suite result")

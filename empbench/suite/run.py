@@ -83,7 +83,7 @@ def task_listing(pattern: str | None = None) -> str:
 
 def run_suite(config: SuiteConfig) -> SuiteReport:
     """Run the estimators on the selected tasks through the sweep machinery and score every finished run."""
-    from empbench.runs import check_writable
+    from empbench.running.runs import check_writable
     from empbench.suite import results as suite_results
     from empbench.suite.board import regenerate_suite
     from empbench.suite.tasks import task as get_task

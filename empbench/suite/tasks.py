@@ -5,8 +5,8 @@ Families (see each module for the physics):
 * ``linear`` — chains of 1-8 point masses with springs and dampers, horizons 1-20; truth: Gaussian-channel
   water-filling on the exact k-step matrix (closed form, flat). Tests absolute accuracy in nats.
 * ``warped`` — linear tasks whose learned state estimators observe an invertible warp of the state (asinh,
-  half-cube, spiral; ``empbench:observation_warp``, applied in :mod:`empbench.observed`); the truth is the linear
-  one (the channel is defined on the declared state, whatever an estimator sees).
+  half-cube, spiral; ``empbench:observation_warp``, applied in :mod:`empbench.contract.observed`); the truth is the
+  linear one (the channel is defined on the declared state, whatever an estimator sees).
 * ``pixels`` — linear tasks observed through rendered frames (two stacked 64 x 64 frames); the truth is the
   linear one (the channel is defined on the state, whatever an estimator sees).
 * ``alphabet`` — one mass on a spring, the reference's own channel (a discrete alphabet); truth: Blahut-Arimoto
@@ -33,7 +33,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from empbench.errors import EmpbenchError, UnknownNameError
+from empbench.base.errors import EmpbenchError, UnknownNameError
 from empbench.suite import linear, nonlinear, truth
 from empbench.suite.linear import LinearParams
 
@@ -113,7 +113,7 @@ def _alphabet_truth_mid(p: LinearParams) -> float:
 
 
 def _pendulum_task(horizon: int, levels: int, hold: int) -> Task:
-    from empbench.scenes import builtin_xml_path
+    from empbench.sim.scenes import builtin_xml_path
 
     name = f"{PREFIX}pendulum-k{horizon}"
     nonlinear.pendulum_mjcf("<custom></custom>", horizon=horizon, levels=levels, hold=hold)  # validates now

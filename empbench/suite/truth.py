@@ -3,7 +3,7 @@
 * :func:`waterfill_capacity`: Gaussian-channel capacity of ``y = G a + n``, ``n ~ N(0, sigma^2 I)``,
   ``E||a||^2 <= P``, in nats: ``1/2 sum_i ln(1 + s_i p_i / sigma^2)`` on the SQUARED singular values ``s_i`` of
   ``G`` (from ``np.linalg.svd``), the water level found by bisection to machine precision. It deliberately
-  shares no code with :func:`empbench.channel.gaussian_capacity` (eigenvalues of the Gram matrix and a sorted
+  shares no code with :func:`empbench.maths.channel.gaussian_capacity` (eigenvalues of the Gram matrix and a sorted
   closed form), which the analytic estimator uses: the suite checks one against the other.
 * :func:`alphabet_capacity`: capacity of the finite-alphabet channel ``a -> m_a + sigma eps`` for means ``m``
   (M, d) with d <= 2, by Blahut-Arimoto with every divergence ``D_a`` integrated by Gauss-Hermite quadrature,

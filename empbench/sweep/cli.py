@@ -55,7 +55,7 @@ def _sweep(grid_file: Path | None, estimators: str | None, envs: str | None, see
            engine: str, address: str | None, workers: int | None, cpus: float | None, gpus: float | None,
            memory: str | None, device: str | None, out: Path, leaderboard: Path, no_leaderboard: bool,
            resume: bool, no_progress: bool) -> int:
-    from empbench.runner import RunConfig
+    from empbench.running.runner import RunConfig
     from empbench.sweep.driver import SweepConfig, run_sweep
     from empbench.sweep.grid import Resources, build_grid, load_grid_file, parse_memory
 

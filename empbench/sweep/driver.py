@@ -28,7 +28,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from empbench.errors import EmpbenchError
+from empbench.base.errors import EmpbenchError
 from empbench.sweep.engines import make_engine
 from empbench.sweep.grid import Cell, GridSpec, Resources
 from empbench.sweep.manifest import Manifest, cell_states, read_events
@@ -165,9 +165,9 @@ def _load_definition(config: SweepConfig, out: Path, events: list[dict[str, Any]
 
 def run_sweep(config: SweepConfig) -> SweepSummary:
     """Run (or resume) a sweep to the end, or until SIGINT / SIGTERM; see the module docstring."""
-    from empbench.leaderboard import regenerate, write_result
-    from empbench.plugins import get_plugins
-    from empbench.runs import git_commit, hardware, package_versions, result_path
+    from empbench.boards.leaderboard import regenerate, write_result
+    from empbench.contract.registry import get_plugins
+    from empbench.running.runs import git_commit, hardware, package_versions, result_path
 
     started = time.monotonic()
     primary = primary_metric()

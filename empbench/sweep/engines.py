@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from empbench.errors import EmpbenchError, UnknownNameError
+from empbench.base.errors import EmpbenchError, UnknownNameError
 from empbench.sweep.grid import Resources
 
 ENGINES = ("local", "ray")

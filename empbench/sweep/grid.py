@@ -24,8 +24,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from empbench.errors import EmpbenchError
-from empbench.runs import cell_key
+from empbench.base.errors import EmpbenchError
+from empbench.running.runs import cell_key
 
 _SEED_ITEM = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
 _MEMORY = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*([kmgt]i?b?|b)?\s*$", re.IGNORECASE)
@@ -197,8 +197,8 @@ class GridSpec:
 
     def cells(self) -> list[Cell]:
         """Every cell, names checked against the installed plugins, default presets resolved, in a stable order."""
-        from empbench.plugins import get_plugins
-        from empbench.scenes import is_path
+        from empbench.contract.registry import get_plugins
+        from empbench.sim.scenes import is_path
 
         plugins = get_plugins()
         envs = []

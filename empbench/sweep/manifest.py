@@ -17,7 +17,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from empbench.errors import EmpbenchError
+from empbench.base.errors import EmpbenchError
 
 CELL_STATES = ("scheduled", "running", "done", "failed", "cancelled")
 

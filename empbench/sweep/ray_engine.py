@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from empbench.errors import EmpbenchError
+from empbench.base.errors import EmpbenchError
 from empbench.sweep import guardian
 from empbench.sweep.grid import Cell, Resources
 

@@ -10,7 +10,7 @@ from typing import IO, Any
 
 def primary_metric() -> str:
     """The metric a sweep's progress and summary show: the first registered one with a direction."""
-    from empbench.plugins import get_plugins
+    from empbench.contract.registry import get_plugins
 
     return get_plugins().headline(directed=True)[0].name
 

@@ -1,4 +1,4 @@
-"""One sweep cell in its own process: exactly ``empbench run`` (``empbench.runner.run`` with a ``RunConfig``).
+"""One sweep cell in its own process: exactly ``empbench run`` (``empbench.running.runner.run`` with a ``RunConfig``).
 
 ``execute(spec)`` runs a cell and returns its outcome (never raises for a failing run: the error and traceback
 are in the outcome, the run folder keeps its ``error.json``). ``execute_packed(spec)`` does the same into a
@@ -30,7 +30,7 @@ FORWARDED_ENV = ("EMPBENCH_CACHE", "EMPBENCH_DISABLE_PLUGIN_AUTOLOAD")
 
 def _run_folder_of(out: Path, spec: dict[str, Any], before: set[str]) -> Path | None:
     """The run folder a failed run left (its name ends with estimator-env-preset-seed)."""
-    from empbench.runs import env_slug
+    from empbench.running.runs import env_slug
 
     suffix = f"-{spec['estimator']}-{env_slug(spec['env'])}-{spec['preset']}-seed{spec['seed']}"
     new = sorted(p for p in out.iterdir() if p.name not in before and p.name.endswith(suffix) and p.is_dir())
@@ -49,7 +49,7 @@ def execute(spec: dict[str, Any]) -> dict[str, Any]:
         import torch
 
         torch.set_num_threads(int(spec.get("threads", 1)))
-        from empbench.runner import RunConfig, run
+        from empbench.running.runner import RunConfig, run
 
         out.mkdir(parents=True, exist_ok=True)
         before = {p.name for p in out.iterdir()}
@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the local engine's cell processes: ``SPEC.json OUTCOME.json``."""
     import json
 
-    from empbench import atomic
+    from empbench.base import atomic
 
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 2:

@@ -16,9 +16,9 @@ from collections.abc import Callable
 import numpy as np
 
 import empbench
-from empbench.channel import gaussian_capacity
-from empbench.estimator import FitContext, StateBatch
-from empbench.scene import Scene
+from empbench.contract.estimator import FitContext, StateBatch
+from empbench.contract.scene import Scene
+from empbench.maths.channel import gaussian_capacity
 
 PRESETS = ("default",)
 EPSILON = 1e-3  # finite-difference step, in action units (actions span ~[-1, 1])

@@ -18,7 +18,7 @@ read from the observation alone (see :mod:`empbench_contrastive.estimator`). Pre
 from __future__ import annotations
 
 import empbench
-from empbench.plugins import deferred, lazy_exports
+from empbench.contract.registry import deferred, lazy_exports
 from empbench_contrastive.presets import DEFAULT_PRESET, PRESETS
 
 __all__ = ["register_estimators", "ContrastiveEstimator"]

@@ -1,12 +1,12 @@
 """The contrastive estimator (InfoNCE, van den Oord et al. 2018; Poole et al. 2019): fit, evaluate, checkpoints.
 
-Data (:func:`empbench.collect.start_sets`): starts from the scene's own reset distribution and, from each, K action
+Data (:func:`empbench.sim.collect.start_sets`): starts from the scene's own reset distribution and, from each, K action
 sequences from a *fixed* source, uniform on the declared action box, executed in MuJoCo through the channel the
 scene declares (Gaussian noise of std ``noise_std`` on the scaled end state). The data are collected once, before
 training, and counted with ``context.count_transitions``. What the networks see of a start: the state's features
 (cos/sin of angles, raw/scale otherwise) or, from pixels, the fixed PCA code of its rendered frames
-(:class:`empbench.nn.PCAEncoder`); of an end point: its displacement from the start in scaled coordinates, or the
-displacement of its frames' code.
+(:class:`empbench.learning.nn.PCAEncoder`); of an end point: its displacement from the start in scaled coordinates, or
+the displacement of its frames' code.
 
 Training maximises the InfoNCE bound of :mod:`empbench_contrastive.model` with the other sequences from the same
 start as negatives, a lower bound on I(a; s' | s) of the uniform source, <= log K for every critic.
@@ -30,12 +30,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from empbench.checkpoints import CheckpointMixin
-from empbench.collect import start_sets
-from empbench.envs import evaluate_raw
-from empbench.estimator import FitContext, NullRecorder, StateBatch
-from empbench.nn import PCAEncoder, StateFeatures
-from empbench.scene import Scene
+from empbench.contract.estimator import FitContext, NullRecorder, StateBatch
+from empbench.contract.scene import Scene
+from empbench.learning.checkpoints import CheckpointMixin
+from empbench.learning.nn import PCAEncoder, StateFeatures
+from empbench.sim.collect import start_sets
+from empbench.sim.envs import evaluate_raw
 from empbench_contrastive.model import ContrastiveModel, SetTensors, set_bounds, train
 from empbench_contrastive.presets import Preset, get_preset
 
@@ -71,7 +71,7 @@ class ContrastiveEstimator(CheckpointMixin):
         spec, p = scene.spec, self.preset
         encoder = None
         if observation == "pixels":
-            from empbench.envs import IMAGE_SIZE
+            from empbench.sim.envs import IMAGE_SIZE
 
             self.frame_shape: tuple[int, ...] = (IMAGE_SIZE, IMAGE_SIZE, 3 * spec.frames)
             encoder = PCAEncoder(p, 3 * spec.frames, IMAGE_SIZE)
@@ -140,7 +140,7 @@ class ContrastiveEstimator(CheckpointMixin):
         m, k = len(raw), self.per_start
         a = torch.from_numpy(raw.actions.reshape(m, k, -1).astype(np.float32)).to(self.device)
         if self.observation == "pixels":
-            from empbench.envs import PixelRenderer
+            from empbench.sim.envs import PixelRenderer
 
             with PixelRenderer(self.scene) as renderer:
                 x = self._frames(renderer, raw.starts)
@@ -157,7 +157,7 @@ class ContrastiveEstimator(CheckpointMixin):
         enc = getattr(self.model, "encoder", None)
         if enc is None or bool(enc.fitted):
             return None
-        from empbench.envs import PixelRenderer
+        from empbench.sim.envs import PixelRenderer
 
         rng = np.random.default_rng(self.seed + PCA_SEED)
         states = self.scene.sample_reset(rng, self.preset.pca_frames)

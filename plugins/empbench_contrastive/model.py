@@ -36,7 +36,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from empbench.nn import mlp
+from empbench.learning.nn import mlp
 
 
 @dataclasses.dataclass

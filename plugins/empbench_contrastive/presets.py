@@ -7,11 +7,11 @@ the bound's ceiling log K), the data budget and the training schedule.
   a 32-dimensional product); the pixel critic is the ``gaussian`` one (a forward model in the embedding with a
   learned diagonal precision), because the two-tower critic memorised the pixel training sets more (held-out bound
   lower in a development run on the tunnel, 0.57 against 0.61 nats). The pixel estimator reads the latent
-  estimator's fixed embedding (:class:`empbench.nn.PCAEncoder`: 4x4-pooled frames, blur 1 px, principal directions
-  fitted to 4,096 reset-state frames) cut to its top d_z = 16 directions: the leading part of ``latent``'s and
-  ``variational``'s ``cpu-pca`` code (64). With all 64 the critic memorised the pendulum's training sets (held-out
-  bound -0.13 nats against +0.006 with 16, development runs on 2,048 sets; tunnel 0.61 and 0.62).
-  One torch thread: deterministic under a seed.
+  estimator's fixed embedding (:class:`empbench.learning.nn.PCAEncoder`: 4x4-pooled frames, blur 1 px, principal
+  directions fitted to 4,096 reset-state frames) cut to its top d_z = 16 directions: the leading part of ``latent``'s
+  and ``variational``'s ``cpu-pca`` code (64). With all 64 the critic memorised the pendulum's training sets (held-out
+  bound -0.13 nats against +0.006 with 16, development runs on 2,048 sets; tunnel 0.61 and 0.62). One torch thread:
+  deterministic under a seed.
 * ``tiny``: for tests, a second or two.
 * ``paper``: GPU-scale (K = 256, ceiling 5.55 nats; 65,536 starts; 512-wide critics; 20,000 steps of 64 starts).
   It runs on the CPU too (slowly); ``--device cuda`` only moves the networks.
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from empbench.estimator import preset_named
+from empbench.contract.estimator import preset_named
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,7 +42,7 @@ class Preset:
     d_critic: int = 32                              # dimension of the separable product phi(s, s') . psi(s, a)
     critic: str = "separable"                       # state critic: "separable" (two MLP towers) or "gaussian"
     critic_pixels: str = "gaussian"                 # pixel critic (see empbench_contrastive.model)
-    # pixels: the fixed PCA embedding (empbench.nn.PCAEncoder reads these)
+    # pixels: the fixed PCA embedding (empbench.learning.nn.PCAEncoder reads these)
     pool: int = 4
     blur: float = 1.0
     d_z: int = 16                                   # principal directions kept (pixels)

@@ -17,7 +17,7 @@ alphabet (:mod:`empbench_latent.alphabet`).
 from __future__ import annotations
 
 import empbench
-from empbench.plugins import deferred, lazy_exports
+from empbench.contract.registry import deferred, lazy_exports
 from empbench_latent.presets import DEFAULT_PRESETS, PRESETS
 
 __all__ = ["register_estimators", "LatentEstimator"]

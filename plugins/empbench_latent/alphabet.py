@@ -15,7 +15,7 @@ starts as the seed's linear model and learns only what it misses.
 
 At a state the head predicts the code of every alphabet sequence. The empowerment is the capacity of the channel
 a -> pred(z, a) + sqrt(noise) * eps over those inputs, eps ~ N(0, I), where ``noise`` is the preset's latent noise
-VARIANCE. The figure is the certified lower bound of :func:`empbench.channel.gaussian_mixture_capacity` (its
+VARIANCE. The figure is the certified lower bound of :func:`empbench.maths.channel.gaussian_mixture_capacity` (its
 pairwise-distance bound at the Blahut-Arimoto input distribution), because it is deterministic and certified: in 64
 latent dimensions I(q) itself has no quadrature, and Monte Carlo at a usable cost carries noise of the order of the
 tunnel's whole plateau. The upper bound is returned beside it.
@@ -30,8 +30,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from empbench.channel import gaussian_mixture_capacity
-from empbench.nn import mlp
+from empbench.learning.nn import mlp
+from empbench.maths.channel import gaussian_mixture_capacity
 
 READOUTS = ("water-filling", "alphabet")
 HEAD_BASES = ("identity", "linear")

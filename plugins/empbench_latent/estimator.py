@@ -12,12 +12,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from empbench.alphabets import action_alphabet, default_levels
-from empbench.checkpoints import CheckpointMixin
-from empbench.envs import evaluate_raw
-from empbench.estimator import FitContext, NullRecorder, StateBatch
-from empbench.scene import Scene
-from empbench.spec import Box
+from empbench.contract.estimator import FitContext, NullRecorder, StateBatch
+from empbench.contract.scene import Scene
+from empbench.contract.spec import Box
+from empbench.learning.checkpoints import CheckpointMixin
+from empbench.maths.alphabets import action_alphabet, default_levels
+from empbench.sim.envs import evaluate_raw
 from empbench_latent.alphabet import READOUTS, alphabet_capacity, fit_head
 from empbench_latent.evaluation import FusedPCAMap, channel_capacity
 from empbench_latent.model import LatentModel, PCAEncoder, StateFeatures
@@ -88,7 +88,7 @@ class LatentEstimator(CheckpointMixin):
         spec = scene.spec
         obs_shape = None
         if observation == "pixels":
-            from empbench.envs import IMAGE_SIZE
+            from empbench.sim.envs import IMAGE_SIZE
 
             obs_shape = (IMAGE_SIZE, IMAGE_SIZE, 3 * spec.frames)
         self.model = LatentModel(self.preset, observation=observation, action_dim=scene.action_dim,
@@ -137,7 +137,7 @@ class LatentEstimator(CheckpointMixin):
     def fit(self, context: FitContext) -> None:
         from tqdm.auto import tqdm
 
-        from empbench.collect import collect
+        from empbench.sim.collect import collect
 
         p = self.preset
         threads = p.threads if context.threads is None else int(context.threads)
@@ -493,8 +493,9 @@ class LatentEstimator(CheckpointMixin):
     def evaluate_states(self, raw_states: np.ndarray, **kwargs: Any) -> np.ndarray:
         """Convenience for development: render (if pixels) and evaluate raw states.
 
-        (Not called ``landscape``: that name is the optional member of :class:`empbench.estimator.ScoresItself`, which
-        the runner treats as an estimator scoring itself from its own grid landscape.)"""
+        (Not called ``landscape``: that name is the optional member of
+        :class:`empbench.contract.estimator.ScoresItself`, which the runner treats as an estimator scoring itself from
+        its own grid landscape.)"""
         return evaluate_raw(self, raw_states, **kwargs)
 
     # -------------------------------------------------------------------------------------- diagnostics
@@ -508,7 +509,7 @@ class LatentEstimator(CheckpointMixin):
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from empbench.envs import PixelRenderer
+        from empbench.sim.envs import PixelRenderer
 
         scene, k, nu = self.scene, self.scene.horizon, self.scene.nu
         spec = scene.spec
@@ -562,7 +563,7 @@ class LatentEstimator(CheckpointMixin):
         if path is not None:
             import io
 
-            from empbench.atomic import write_bytes
+            from empbench.base.atomic import write_bytes
 
             buf = io.BytesIO()
             fig.savefig(buf, format="png")

@@ -1,13 +1,13 @@
 """The latent estimator's evaluation path, made cheap: the fixed PCA embedding folded into one matrix applied to
-pooled sums, and the capacity of each A from the compiled kernels of :mod:`empbench.kernels` (numpy where they are
-not built).
+pooled sums, and the capacity of each A from the compiled kernels of :mod:`empbench_latent.kernels` (numpy where they
+are not built).
 
 * :class:`FusedPCAMap`: the PCA encoder with its pooling and blur is linear in the frames, so
   z = pooled_sums @ W - bias exactly (up to float rounding), W built once by pushing one frame per pooled
   pixel through the encoder's own ``prep`` (no second copy of its blur); rebuilt when the encoder's buffers change.
-  The pooled sums (:func:`empbench.kernels.pooled_sums`) come as float32 straight from the kernel;
+  The pooled sums (:func:`empbench_latent.kernels.pooled_sums`) come as float32 straight from the kernel;
 * :func:`channel_capacity`: C = water-filling on the squared singular values of each A, in float64
-  (:func:`empbench.kernels.gaussian_capacity`: the meaning of :func:`empbench.channel.gaussian_capacity`).
+  (:func:`empbench_latent.kernels.gaussian_capacity`: the meaning of :func:`empbench.maths.channel.gaussian_capacity`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from empbench import kernels
+from empbench_latent import kernels
 
 
 class FusedPCAMap:

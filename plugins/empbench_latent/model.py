@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from empbench.nn import (
+from empbench.learning.nn import (
     HeadsMLP,
     PCAEncoder,
     PixelEncoder,

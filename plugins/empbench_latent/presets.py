@@ -103,7 +103,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from empbench.estimator import preset_named
+from empbench.contract.estimator import preset_named
 
 
 @dataclasses.dataclass(frozen=True)

@@ -10,13 +10,13 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import empbench
-from empbench import alphabets
-from empbench.alphabets import MAX_SEQUENCES
-from empbench.cache import ArrayCache, make_key
-from empbench.channel import gaussian_mixture_capacity
-from empbench.errors import EmpbenchError
-from empbench.estimator import FitContext, StateBatch
-from empbench.scene import Grid, Scene
+from empbench.base.cache import ArrayCache, make_key
+from empbench.base.errors import EmpbenchError
+from empbench.contract.estimator import FitContext, StateBatch
+from empbench.contract.scene import Grid, Scene
+from empbench.maths import alphabets
+from empbench.maths.alphabets import MAX_SEQUENCES
+from empbench.maths.channel import gaussian_mixture_capacity
 from empbench_reference.rollouts import enumerated_finals, tree_finals
 
 MAX_ALPHABET = 16_384  # sequences per state at most: Blahut-Arimoto holds M x M matrices (2 GiB each at this M)
@@ -56,7 +56,7 @@ def check_alphabet(scene: Scene, levels: int, chunk: int = 16) -> None:
 
 
 def action_alphabet(scene: Scene, levels: int) -> np.ndarray:
-    """Every (structured, see :mod:`empbench.alphabets`) k-step sequence: (M, k, nu); refuses what
+    """Every (structured, see :mod:`empbench.maths.alphabets`) k-step sequence: (M, k, nu); refuses what
     cannot be enumerated."""
     return alphabets.action_alphabet(scene, levels)
 

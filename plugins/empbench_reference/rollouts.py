@@ -23,8 +23,8 @@ import itertools
 
 import numpy as np
 
-from empbench import alphabets
-from empbench.scene import Scene
+from empbench.contract.scene import Scene
+from empbench.maths import alphabets
 
 #: Leaf rollouts per ``mujoco.rollout`` call (bounds the (rollouts, substeps, nstate) output array).
 LEAVES_PER_CALL = 2**16
@@ -39,7 +39,7 @@ def step_choices(scene: Scene, levels: int) -> np.ndarray:
 
 
 def action_alphabet(scene: Scene, levels: int) -> np.ndarray:
-    """The scene's alphabet (:func:`empbench.alphabets.action_alphabet`: every k-step sequence over
+    """The scene's alphabet (:func:`empbench.maths.alphabets.action_alphabet`: every k-step sequence over
     ``levels`` values per actuator, blocks held for ``alphabet_hold`` steps), in the tree's order when hold is 1."""
     return alphabets.action_alphabet(scene, levels)
 

@@ -17,7 +17,7 @@ Presets: ``cpu`` (default) and ``tiny`` (:mod:`empbench_variational.presets`).
 from __future__ import annotations
 
 import empbench
-from empbench.plugins import deferred, lazy_exports
+from empbench.contract.registry import deferred, lazy_exports
 from empbench_variational.presets import DEFAULT_PRESET, PRESETS
 
 __all__ = ["register_estimators", "VariationalEstimator"]

@@ -33,11 +33,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from empbench.checkpoints import CheckpointMixin
-from empbench.envs import evaluate_raw
-from empbench.estimator import FitContext, NullRecorder, StateBatch
-from empbench.nn import StateFeatures
-from empbench.scene import Scene
+from empbench.contract.estimator import FitContext, NullRecorder, StateBatch
+from empbench.contract.scene import Scene
+from empbench.learning.checkpoints import CheckpointMixin
+from empbench.learning.nn import StateFeatures
+from empbench.sim.envs import evaluate_raw
 from empbench_variational.model import VariationalModel
 from empbench_variational.presets import Preset, get_preset
 from empbench_variational.sampler import ChannelSampler
@@ -73,7 +73,7 @@ class VariationalEstimator(CheckpointMixin):
         spec = scene.spec
         obs_shape = None
         if observation == "pixels":
-            from empbench.envs import IMAGE_SIZE
+            from empbench.sim.envs import IMAGE_SIZE
 
             obs_shape = (IMAGE_SIZE, IMAGE_SIZE, 3 * spec.frames)
         self.model = VariationalModel(self.preset, observation=observation, action_dim=scene.action_dim,
@@ -226,7 +226,7 @@ class VariationalEstimator(CheckpointMixin):
         """Fit the fixed embedding (``encoder="pca"``) to ``pca_frames`` frames of reset states, drawn by their own
         seeded sampler, once: a resumed model already carries it. Returns the fraction of the frames' variance kept
         (None when there is nothing to fit)."""
-        from empbench.nn import PCAEncoder
+        from empbench.learning.nn import PCAEncoder
 
         enc = self.model.encoder
         if not isinstance(enc, PCAEncoder) or bool(enc.fitted):

@@ -7,8 +7,8 @@ holds by construction. omega and q are full-covariance Gaussians (mean and Chole
 full-covariance Gaussian is an autoregressive linear-Gaussian model over the k*nu components conditioned on
 the exact sampled values, never on an argmax: there is no autoregressive sampling step to get wrong.
 
-The pixel encoders are the latent estimator's, shared through the core (:class:`empbench.nn.PixelEncoder`, or
-the fixed :class:`empbench.nn.PCAEncoder` with ``encoder="pca"``).
+The pixel encoders are the latent estimator's, shared through the core (:class:`empbench.learning.nn.PixelEncoder`, or
+the fixed :class:`empbench.learning.nn.PCAEncoder` with ``encoder="pca"``).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from empbench.nn import PCAEncoder, PixelEncoder, StateFeatures, mlp
+from empbench.learning.nn import PCAEncoder, PixelEncoder, StateFeatures, mlp
 from empbench_variational.presets import Preset
 
 LOG_2PI = math.log(2 * math.pi)

@@ -1,7 +1,7 @@
 """Presets of the variational estimator: network sizes, the sampling budget and the training schedule.
 
 * ``cpu`` (default): pixel encoder 2x2-pooled 32x32 frames, convs 16-32-64 (the latent estimator's cpu design,
-  built by :class:`empbench.nn.PixelEncoder`), d_z = 64; MLP heads 128-128; full-covariance Gaussian
+  built by :class:`empbench.learning.nn.PixelEncoder`), d_z = 64; MLP heads 128-128; full-covariance Gaussian
   source omega and planning distribution q over the k*nu-dimensional pre-squash action sequence. Each training
   step draws ``envs`` fresh action sequences from omega in the env (``envs_state`` for the state variant) and
   takes one on-policy gradient step on them (no replay). A fixed number of steps on one torch
@@ -9,7 +9,7 @@
   pendulum fit 77 s, Spearman 0.86; ``variational`` (pixels) pendulum fit 359 s, and it learns no bound yet
   (docs/variational.md).
 * ``cpu-pca``: the cpu sizes and budget with the latent estimator's *fixed* embedding instead of the learned CNN
-  (:class:`empbench.nn.PCAEncoder`: frames 4x4-averaged to 16x16, blurred 1 px, projected on their top
+  (:class:`empbench.learning.nn.PCAEncoder`: frames 4x4-averaged to 16x16, blurred 1 px, projected on their top
   d_z = 64 principal directions, fitted once to ``pca_frames`` reset-state frames before training). q sees the end
   point as the displacement of its code, standardised from the first batch, as the state variant sees the state's.
   The same embedding as ``latent``'s default ``cpu-pca``, so the two methods can be compared encoder for encoder.
@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from empbench.estimator import preset_named
+from empbench.contract.estimator import preset_named
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,7 +39,7 @@ class Preset:
     blur: float = 0.0                               # encoder="pca": Gaussian blur std in pooled pixels
     pca_frames: int = 4096                          # encoder="pca": reset-state frames the embedding is fitted to
     conv: tuple[int, ...] = (16, 32, 64)            # pixel encoder conv widths (4x4, stride 2)
-    seed_conv = False                               # (not a field) padded convs, as empbench.nn.EncoderSpec reads
+    seed_conv = False                               # (not a field) padded convs (empbench.learning.nn.EncoderSpec)
     d_z: int = 64                                   # observation embedding width (pixels and state)
     state_hidden: tuple[int, ...] = (128, 128)      # state encoder MLP widths
     hidden: tuple[int, ...] = (128, 128)            # omega, q and critic head widths

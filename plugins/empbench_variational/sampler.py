@@ -1,7 +1,7 @@
 """Experience for the variational bound: k-step action sequences from the source, executed in the env.
 
 :class:`ChannelSampler` runs ``n`` envs side by side. Each starts from the scene's own random-reset distribution
-(``scene.sample_reset``, as :func:`empbench.collect.collect` does), executes the k-step sequence it is given with
+(``scene.sample_reset``, as :func:`empbench.sim.collect.collect` does), executes the k-step sequence it is given with
 ``scene.rollout`` (exact MuJoCo physics, no derivatives read), and then passes the end point through the channel
 the scene declares: Gaussian noise of std ``noise_std`` on the end state in the declared *scaled* coordinates
 (raw / state_scale, angles not wrapped), exactly as the Blahut-Arimoto reference adds it
@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from empbench.scene import Scene
+from empbench.contract.scene import Scene
 
 
 class ChannelSampler:
@@ -41,7 +41,7 @@ class ChannelSampler:
         self.resets = 0
         self._renderer = None
         if self.pixels:
-            from empbench.envs import PixelRenderer
+            from empbench.sim.envs import PixelRenderer
 
             self._renderer = PixelRenderer(scene)
         self.states = np.empty((self.n, scene.state_dim))

@@ -8,8 +8,8 @@ fixtures come from empbench's pytest plugin.
 import numpy as np
 import pytest
 
-from empbench.estimator import StateBatch
-from empbench.plugins import get_plugins
+from empbench.contract.estimator import StateBatch
+from empbench.contract.registry import get_plugins
 from empbench_reachable import PRESETS, ReachableEstimator
 
 

@@ -21,8 +21,8 @@ from collections.abc import Callable
 import numpy as np
 
 import empbench
-from empbench.estimator import FitContext, StateBatch
-from empbench.scene import Scene
+from empbench.contract.estimator import FitContext, StateBatch
+from empbench.contract.scene import Scene
 
 __version__ = "0.1.0"
 

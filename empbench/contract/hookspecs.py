@@ -1,0 +1,44 @@
+"""The plugin contract: three register-callback hooks under the ``empbench`` project name.
+
+A plugin is a module (or object) with functions marked ``@empbench.hookimpl``; it is found through the
+``empbench`` entry-point group. Each hook receives a ``register`` callable and calls it once per thing it
+provides, so one plugin may add several estimators, envs or metrics.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import pluggy
+
+hookspec = pluggy.HookspecMarker("empbench")
+hookimpl = pluggy.HookimplMarker("empbench")
+
+
+@hookspec
+def register_estimators(register: Callable[..., None]) -> None:
+    """Register empowerment estimators.
+
+    Call ``register(name, factory, *, observation, needs_simulator, presets, default_preset, description)``
+    where ``factory(scene, *, preset, seed, device)`` returns an :class:`empbench.contract.estimator.Estimator`,
+    ``observation`` is ``"state"`` or ``"pixels"`` (what ``evaluate`` receives), and ``needs_simulator`` says
+    whether the estimator reads the simulator (derivatives, exact resets) rather than only experience.
+    """
+
+
+@hookspec
+def register_envs(register: Callable[..., None]) -> None:
+    """Register scenes (envs).
+
+    Call ``register(name, loader, *, description)`` where ``loader()`` returns an
+    :class:`empbench.contract.scene.Scene`.
+    """
+
+
+@hookspec
+def register_metrics(register: Callable[..., None]) -> None:
+    """Register scoring metrics.
+
+    Call ``register(name, fn, *, description, higher_is_better)`` where ``fn(inputs)`` takes a
+    :class:`empbench.maths.metrics.MetricInputs` and returns a float or a dict of named floats.
+    """

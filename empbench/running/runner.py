@@ -1,0 +1,303 @@
+"""``empbench run``: fit an estimator, evaluate it on the env's grid, score it against the reference, record.
+
+The run folder's life cycle (staging, error.json, provenance) is :mod:`empbench.running.runs`'.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from empbench.base import atomic
+from empbench.base.deadline import deadline
+from empbench.base.errors import EmpbenchError
+from empbench.contract.estimator import EstimatorInfo, FitContext, ScoresItself, StateBatch, report_of
+from empbench.contract.registry import get_plugins
+from empbench.contract.scene import Grid, Scene
+from empbench.maths.metrics import affine_fit, region_means, score
+from empbench.running import runs
+from empbench.sim.scenes import load_scene
+from empbench.viewing.leaderboard_figures import landscape_block
+
+EVAL_BATCH = 4096
+
+
+class EstimatorOutputError(EmpbenchError):
+    """An estimator returned values of the wrong shape, non-finite values or negative empowerment."""
+
+
+@dataclasses.dataclass
+class RunConfig:
+    """Everything that defines a run (the CLI's flags)."""
+
+    estimator: str
+    env: str
+    seed: int = 0
+    preset: str | None = None
+    out: Path = runs.DEFAULT_OUT
+    device: str = "cpu"
+    progress: bool = True
+    leaderboard: Path | None = None  # a leaderboards/ folder to also write results/<env>/<est>/... into
+    reference_preset: str = "default"
+    command: list[str] | None = None
+    horizon: int | None = None  # channel overrides (None: the env's own declaration)
+    noise_std: float | None = None
+    power: float | None = None
+    timeout: float | None = None  # seconds for fit + evaluation; past it the run fails with error.json
+    threads: int | None = None  # CPU threads the fit may use (FitContext.threads; None: the estimator's own choice)
+
+    def validate(self) -> None:
+        """Reject out-of-range values before anything is written, naming the flag and the fix."""
+        runs.check_seed(self.seed)
+        if self.device != "cpu" and not self.device.startswith("cuda"):
+            raise EmpbenchError(f"--device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
+        if self.horizon is not None:
+            runs.check_whole("--horizon", self.horizon, unit="agent steps")
+        for flag, value in (("--noise-std", self.noise_std), ("--power", self.power)):
+            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise EmpbenchError(f"{flag} must be a finite number > 0, got {value!r} (the channel needs "
+                                    "positive noise and power for its capacity to be finite and non-trivial)")
+        if self.threads is not None:
+            runs.check_whole("--threads", self.threads, unit="CPU threads",
+                             hint="leave it out to use the estimator's own setting")
+        if self.timeout is not None and not (math.isfinite(self.timeout) and self.timeout > 0):
+            raise EmpbenchError(f"--timeout must be a number of seconds > 0, got {self.timeout!r}")
+        if self.leaderboard is not None and self.channel_overrides:
+            raise EmpbenchError("leaderboard rows use each env's declared channel; drop --horizon/--noise-std/"
+                                "--power, or run without --leaderboard")
+
+    @property
+    def channel_overrides(self) -> dict[str, float]:
+        """The channel fields this run replaces, as Scene.with_channel takes them."""
+        return {k: v for k, v in (("horizon", self.horizon), ("noise_std", self.noise_std),
+                                  ("power", self.power)) if v is not None}
+
+
+@dataclasses.dataclass
+class RunResult:
+    run_dir: Path
+    metrics: dict[str, Any]
+    estimate: np.ndarray
+    reference: np.ndarray
+    grid: Grid
+
+
+# -------------------------------------------------------------------------------------------- evaluation
+def evaluate_grid(estimator: Any, info: EstimatorInfo, scene: Scene, grid: Grid, *,
+                  progress: bool = False) -> tuple[np.ndarray, dict[str, float]]:
+    """The estimate over the grid (NaN outside the mask), and timing figures. Validates the estimator's output."""
+    from tqdm.auto import tqdm
+
+    mask = grid.mask.ravel()
+    states = grid.points[mask]
+    seen = info.scene_for(scene)  # a state batch shows the estimator what it observes (empbench.contract.observed)
+    values = np.full(mask.size, np.nan)
+    out = np.empty(len(states))
+    render_seconds = eval_seconds = 0.0
+    from empbench.sim.envs import PixelRenderer
+
+    with (PixelRenderer(scene) if info.observation == "pixels" else contextlib.nullcontext()) as renderer, \
+            tqdm(total=len(states), desc=f"evaluate {info.name}", unit="state", disable=not progress,
+                 leave=False) as bar:
+        for lo in range(0, len(states), EVAL_BATCH):
+            block = states[lo: lo + EVAL_BATCH]
+            if renderer is not None:
+                t0 = time.perf_counter()
+                batch = StateBatch.from_pixels(scene, renderer.render(block))
+                render_seconds += time.perf_counter() - t0
+            else:
+                batch = StateBatch.from_states(seen, block)
+            t0 = time.perf_counter()
+            unstable_before = scene.faults.unstable
+            result = estimator.evaluate(batch)
+            eval_seconds += time.perf_counter() - t0
+            # NaN is legitimate only for states whose rollouts the simulator itself found unstable
+            out[lo: lo + len(block)] = check_output(result, len(block), info.name,
+                                                    allow_nan=scene.faults.unstable > unstable_before)
+            bar.update(len(block))
+    values[mask] = out
+    timing = {"eval_seconds": eval_seconds, "render_seconds": render_seconds,
+              "eval_states_per_s": len(states) / eval_seconds if eval_seconds > 0 else float("inf")}
+    return values, timing
+
+
+def check_output(result: Any, n: int, name: str, *, allow_nan: bool = False) -> np.ndarray:
+    """Validate an estimator's evaluate() output: (n,) finite, >= 0 (tiny negative round-off is clipped).
+
+    ``allow_nan`` admits NaN (never inf) for a batch in which the simulator reported unstable rollouts: those
+    states are dropped from scoring and counted, not scored as numbers."""
+    try:
+        arr = np.asarray(result, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise EstimatorOutputError(f"estimator {name!r} returned something that is not an array of numbers: "
+                                   f"{exc}") from exc
+    if arr.shape != (n,):
+        raise EstimatorOutputError(f"estimator {name!r} returned shape {arr.shape} for {n} states; evaluate() "
+                                   f"must return one value per state, shape ({n},)")
+    finite = np.isfinite(arr) | (allow_nan & np.isnan(arr))
+    if not np.all(finite):
+        raise EstimatorOutputError(f"estimator {name!r} returned {int(np.sum(~np.isfinite(arr)))} non-finite "
+                                   "value(s); empowerment must be finite")
+    if np.any(arr < -1e-9):  # NaN compares False
+        raise EstimatorOutputError(f"estimator {name!r} returned negative empowerment (min {arr.min():.3g} nats); "
+                                   "channel capacity is >= 0")
+    return np.maximum(arr, 0.0)
+
+
+def reference_for(scene: Scene, grid: Grid, *, preset: str = "default", progress: bool = False):
+    """The reference landscape (values with bounds) from the registered ``reference`` estimator."""
+    ref: Any = get_plugins().estimator("reference").build(scene, preset=preset, seed=0)
+    return ref, ref.landscape(grid, progress=progress)
+
+
+# ---------------------------------------------------------------------------------------------- the run
+def run(config: RunConfig) -> RunResult:
+    """Run one estimator on one env end to end (see module docstring)."""
+    config.validate()
+    info = get_plugins().estimator(config.estimator)
+    preset = info.resolve_preset(config.preset)  # before anything is written
+    scene = load_scene(config.env).with_channel(**config.channel_overrides)
+    grid = scene.grid()  # resource checks (grid states, the reference's alphabet and memory) before any work
+    reference = get_plugins().estimator("reference").build(scene, preset=config.reference_preset)
+    if config.leaderboard is not None:  # checked now, not after minutes of training
+        runs.check_writable(Path(config.leaderboard) / "results", "--leaderboard")
+    command = config.command or sys.argv
+    with runs.staged(config.out, f"{info.name}-{runs.env_slug(config.env)}-{preset}-seed{config.seed}",
+                     description=f"{info.name} on {config.env}, preset {preset}, seed {config.seed}",
+                     error_fields={"estimator": info.name, "plugin": info.plugin, "env": config.env,
+                                   "seed": config.seed, "preset": preset}, command=command) as staged:
+        result = _run_stages(config, info, preset, scene, grid, reference, staged, time.perf_counter())
+    result.run_dir = staged.dir
+    if config.leaderboard is not None:
+        from empbench.boards.leaderboard import write_result
+
+        write_result(config.leaderboard, result.metrics)
+    return result
+
+
+def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scene, grid: Grid, reference_estimator: Any,
+                staged: runs.StagedRun, started: float) -> RunResult:
+    staging, recording = staged.dir, staged.recording
+    runs.seed_everything(config.seed)
+    staged.stage = "build"
+    # the scene as this estimator observes it (empbench.contract.observed); one for build and fit
+    seen = info.scene_for(scene)
+    estimator = info.build(seen, preset=preset, seed=config.seed, device=config.device)
+    work_dir = staging / "work"
+    context = FitContext(scene=seen, seed=config.seed, device=config.device, work_dir=work_dir,
+                         recorder=recording, progress=config.progress, threads=config.threads)
+    work_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    staged.stage = "fit"
+    with deadline(config.timeout, f"fit of estimator {info.name!r} on {config.env!r}"):
+        estimator.fit(context)
+    recording.flush()  # the training curves survive whatever happens next
+    fit_seconds = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    staged.stage = "evaluate"
+    # the timeout covers the estimator's own work: fit above, and here what is left of it for evaluation
+    left = None if config.timeout is None else max(config.timeout - fit_seconds, 1e-3)
+    what = (f"evaluation of estimator {info.name!r} on {config.env!r} (--timeout {config.timeout:g} s in all)"
+            if config.timeout is not None else "")
+    if isinstance(estimator, ScoresItself):  # the reference scores itself from its own (cached) landscape
+        with deadline(left, what):
+            land = estimator.landscape(grid, progress=config.progress)
+        estimate = land.value
+        timing = {"eval_seconds": land.seconds, "render_seconds": 0.0,
+                  "eval_states_per_s": float(grid.mask.sum()) / land.seconds if land.seconds > 0 else float("inf")}
+    else:
+        with deadline(left, what):
+            estimate, timing = evaluate_grid(estimator, info, scene, grid, progress=config.progress)
+        staged.stage = "reference"
+        land = reference_estimator.landscape(grid, progress=config.progress)
+    reference = land.value
+    stage_eval = time.perf_counter() - t0
+    staged.stage = "score"
+
+    # states the simulator could not roll out faithfully (NaN in the estimate or the reference) are dropped
+    valid = grid.mask & np.isfinite(estimate).reshape(grid.shape) & np.isfinite(reference).reshape(grid.shape)
+    dropped = int(grid.mask.sum() - valid.sum())
+    if not valid.any():
+        raise EmpbenchError(f"every grid state of {config.env!r} was dropped as numerically unstable "
+                            f"({scene.faults.unstable} unstable rollouts); check the scene's timestep and contacts")
+    scored_grid = dataclasses.replace(grid, mask=valid)
+    scores = score(estimate, reference, scored_grid, scene)
+    report = report_of(estimator)
+    transitions = context.transitions + int(report.pop("eval_transitions", 0))
+    metrics: dict[str, Any] = {
+        "run_id": staged.run_id, "estimator": info.name, "plugin": info.plugin, "observation": info.observation,
+        "needs_simulator": info.needs_simulator, "env": config.env, "env_slug": runs.env_slug(config.env),
+        "scene_hash": scene.content_hash,
+        "seed": config.seed, "preset": preset, "device": config.device, "units": "nats",
+        "metrics": scores,
+        "region_means": {"estimate": region_means(estimate, scored_grid, scene),
+                         "reference": region_means(reference, scored_grid, scene)},
+        "simulation": {**scene.faults.as_dict(), "states_dropped": dropped,
+                       "states_scored": int(valid.sum())},
+        "reference": {"preset": config.reference_preset, "levels": int(land.levels),
+                      "sequences_per_state": int(land.sequences), "cached": bool(land.cached),
+                      "seconds": float(land.seconds),
+                      "mean_bound_gap": float(np.nanmean(land.upper - land.lower)),
+                      "value_range": [float(np.nanmin(reference)), float(np.nanmax(reference))]},
+        "estimate_range": [float(np.nanmin(estimate)), float(np.nanmax(estimate))],
+        "cost": {"fit_seconds": fit_seconds, "env_transitions": transitions, "peak_rss_mb": runs.peak_rss_mb(),
+                 **timing, "evaluate_and_reference_seconds": stage_eval},
+        "estimator_report": report,
+        "grid": {"shape": list(grid.shape), "labels": list(grid.labels), "states": int(grid.mask.sum())},
+        "landscape": landscape_block(estimate, grid.axes, grid.labels),  # the leaderboard's gallery thumbnail
+        "channel": scene.spec.as_dict(),
+        "channel_overrides": config.channel_overrides,
+        "provenance": runs.provenance(config.command or sys.argv, threads=config.threads),
+    }
+    metrics["cost"]["wall_seconds"] = time.perf_counter() - started
+
+    fitted = np.full_like(estimate, np.nan)
+    m = valid.ravel()
+    fitted[m] = affine_fit(estimate[m], reference[m])
+    error = fitted - reference
+    atomic.write_npz(staging / "landscape.npz", axes_names=np.array(grid.labels),
+                     **{f"axis_{i}": a for i, a in enumerate(grid.axes)}, mask=grid.mask,
+                     estimate=estimate.reshape(grid.shape), reference=reference.reshape(grid.shape),
+                     reference_lower=land.lower.reshape(grid.shape), reference_upper=land.upper.reshape(grid.shape),
+                     error_affine=error.reshape(grid.shape), scored=valid)
+    from empbench.viewing.figures import landscape_figure
+
+    panels = {"estimate": estimate, "reference": reference, "error": error}
+    atomic.write_bytes(staging / "landscape.png",
+                       landscape_figure(scored_grid, panels,
+                                        title=f"{info.name} on {config.env} (seed {config.seed})"))
+    _record(recording, scored_grid, panels, metrics)
+    atomic.write_json(staging / "metrics.json", metrics)
+    return RunResult(staging, metrics, estimate, reference, grid)
+
+
+def flat_metrics(metrics: dict[str, Any]) -> dict[str, float]:
+    """The numeric headline and cost figures of a metrics.json, flattened for tables and recordings."""
+    flat = {k: v for k, v in metrics["metrics"].items()}
+    for k in ("fit_seconds", "env_transitions", "eval_states_per_s", "peak_rss_mb", "wall_seconds"):
+        if k in metrics["cost"]:
+            flat[k] = metrics["cost"][k]
+    return flat
+
+
+def _record(recording: Any, grid: Grid, panels: dict[str, np.ndarray], metrics: dict[str, Any]) -> None:
+    varying = grid.varying
+    if len(varying) == 2:
+        axes = (grid.axes[varying[0]], grid.axes[varying[1]])
+        labels = (grid.labels[varying[0]], grid.labels[varying[1]])
+        shape2 = (len(axes[0]), len(axes[1]))
+        mask = grid.mask.reshape(shape2)
+        for name, values in panels.items():
+            recording.log_landscape(name, values.reshape(shape2), axes=axes, labels=labels, mask=mask,
+                                    signed=name == "error")
+    recording.log_metrics(flat_metrics(metrics))
+    recording.log_text(json.dumps({k: metrics[k] for k in ("estimator", "env", "seed", "preset")}))

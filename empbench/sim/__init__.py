@@ -1,0 +1,1 @@
+"""MuJoCo scenes as envs: built-in scene registration, offscreen rendering, Gymnasium envs and data collection."""

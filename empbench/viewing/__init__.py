@@ -1,0 +1,2 @@
+"""What a person looks at: Rerun recordings (the only module that imports rerun), the web viewer, landscape and
+leaderboard figures."""
