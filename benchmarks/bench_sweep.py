@@ -31,7 +31,8 @@ def main() -> None:
 
     from empbench.running.runner import reference_for
     from empbench.sim.scenes import load_scene
-    from empbench.sweep import SweepConfig, build_grid, run_sweep
+    from empbench.sweep.driver import SweepConfig, run_sweep
+    from empbench.sweep.grid import build_grid
 
     seeds = f"0-{max(1, args.cells // 2) - 1}"
     grid = build_grid(estimators="analytic,latent-state:tiny", envs=str(SCENE), seeds=seeds)

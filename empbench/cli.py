@@ -86,16 +86,31 @@ def metrics() -> None:
 
 
 @main.command()
-def estimators() -> None:
-    """List the registered estimators with their observation, presets and plugin."""
+@click.option("--all", "show_all", is_flag=True, help="Every preset (experimental and smoke-test ones too) and the "
+              "registered encoders.")
+def estimators(show_all: bool) -> None:
+    """List the registered estimators with their observation, recommended presets (tier, purpose, fit cost)."""
     from empbench.contract.registry import get_plugins
 
-    for info in sorted(get_plugins().estimators.values(), key=lambda e: e.name):
+    system = get_plugins()
+    for info in sorted(system.estimators.values(), key=lambda e: e.name):
         sim = "simulator" if info.needs_simulator else "experience"
-        click.echo(f"{info.name:<16} {info.observation:<6} {sim:<10} presets: {', '.join(info.presets)} "
-                   f"(default {info.default_preset}) [{info.plugin}]")
+        click.echo(f"{info.name:<18} {info.observation:<6} {sim:<10} [{info.plugin}]"
+                   + ("  takes --encoder" if info.takes_encoder else ""))
         if info.description:
-            click.echo(f"{'':<17}{info.description}")
+            click.echo(f"{'':<4}{info.description}")
+        shown = [p for p in info.preset_info if show_all or p.tier == "recommended" or p.name == info.default_preset]
+        for p in shown:
+            default = " (default)" if p.name == info.default_preset else ""
+            cost = f" Fit: {p.fit_cost}." if p.fit_cost else ""
+            click.echo(f"{'':<4}{p.name}{default} [{p.tier}, estimates: {p.channel}] {p.purpose}.{cost}")
+        hidden = len(info.preset_info) - len(shown)
+        if hidden:
+            click.echo(f"{'':<4}(+{hidden} more: --all)")
+    if show_all:
+        click.echo("\nencoders (empbench run ESTIMATOR ENV --encoder NAME):")
+        for enc in sorted(system.encoders.values(), key=lambda e: e.name):
+            click.echo(f"{enc.name:<18} {enc.observation:<6} [{enc.plugin}] {enc.description}")
 
 
 # ---------------------------------------------------------------------------------------------- running
@@ -118,12 +133,16 @@ def estimators() -> None:
 @click.option("--threads", type=int, default=None, help="CPU threads the fit may use (default: the estimator's "
               "preset; the latent presets use 1, so that two runs share 2 cores). A speed setting: the latent "
               "presets on a fixed embedding or a PCA-started encoder give the same result for any value.")
+@click.option("--encoder", default=None, help="NAME[:key=value,...]: a registered encoder, with its default settings "
+              "updated with these, in place of the preset's (e.g. learned, or pca:d_z=16); estimators that take one. "
+              "`empbench estimators --all` lists the encoders.")
 @click.option("--metric", "shown", multiple=True, help="Print only this metric (repeatable; metrics.json always "
               "holds every metric). See `empbench metrics`.")
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, device: str,
         leaderboard: Path | None, horizon: int | None, noise_std: float | None, power: float | None,
-        timeout: float | None, threads: int | None, shown: tuple[str, ...], no_progress: bool) -> None:
+        timeout: float | None, threads: int | None, encoder: str | None, shown: tuple[str, ...],
+        no_progress: bool) -> None:
     """Fit ESTIMATOR on ENV, evaluate it on the env's grid and score it against the reference.
 
     Writes OUT/<run-id>/ with metrics.json, landscape.npz, landscape.png and run.rrd.
@@ -137,7 +156,7 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
     result = do_run(RunConfig(estimator=estimator, env=env, seed=seed, preset=preset, out=out, device=device,
                               progress=not no_progress, leaderboard=leaderboard, command=_command_line(),
                               horizon=horizon, noise_std=noise_std, power=power, timeout=timeout,
-                              threads=threads))
+                              threads=threads, encoder=encoder))
     flat = flat_metrics(result.metrics)
     click.echo(f"run folder: {result.run_dir}")
     keys = [k for k in flat if k in shown or k.startswith(tuple(f"{m}_" for m in shown))] if shown else [
@@ -147,6 +166,9 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
         if key in flat:
             click.echo(f"  {key:<18} {flat[key]:.4g}")
     click.echo("  (empowerment in nats)")
+    if result.metrics.get("tier") == "smoke-test":
+        click.echo(f"  note: preset {result.metrics['preset']!r} is a smoke test: it checks that the pipeline runs, "
+                   "and its scores mean nothing", err=True)
     sim = result.metrics.get("simulation", {})
     if sim.get("unstable_rollouts"):
         click.echo(f"  simulation: {sim['unstable_rollouts']} of {sim['rollouts']} rollouts were unstable (MuJoCo "
@@ -163,14 +185,14 @@ def reference(env: str, levels: int | None, refine: bool, no_progress: bool) -> 
     """Compute (or show from the cache) the Blahut–Arimoto reference landscape of ENV."""
     import numpy as np
 
-    from empbench.contract.registry import get_plugins
+    from empbench.running.runner import reference_estimator
     from empbench.sim.scenes import load_scene
 
     if levels is not None and levels < 2:
         raise EmpbenchError(f"--levels must be >= 2, got {levels}")
     scene = load_scene(env)
     grid = scene.grid()
-    ref: Any = get_plugins().estimator("reference").build(scene)
+    ref = reference_estimator(scene)
     ref.levels = levels = levels or ref.levels
     land = ref.landscape(grid, progress=not no_progress)
     m = grid.mask.ravel()

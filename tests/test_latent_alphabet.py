@@ -144,15 +144,16 @@ def test_fit_head_lowers_its_loss_on_a_nonlinear_outcome():
 def test_bad_readouts_are_named_before_anything_is_fitted(pendulum, tunnel):
     with pytest.raises(ValueError, match="readout must be one of 'water-filling', 'alphabet'"):
         LatentEstimator(pendulum, preset="tiny", readout="bracket")
-    with pytest.raises(ValueError, match="space='latent'"):
-        LatentEstimator(pendulum, preset="tiny", readout="alphabet", space="output")
     with pytest.raises(AlphabetTooLarge, match="alphabet_hold"):  # 3 levels over 5 steps x 2 actuators: 59,049
         LatentEstimator(tunnel, preset="tiny", readout="alphabet", alphabet_levels=3)
     untrained = LatentEstimator(pendulum, preset="tiny", **HEAD)
+    untrained.build()
     with pytest.raises(ValueError, match="untrained"):
         untrained.alphabet_bounds(np.zeros((1, 64, 64, 3), dtype=np.uint8))
+    plain = LatentEstimator(pendulum, preset="tiny")
+    plain.build()
     with pytest.raises(ValueError, match="not 'alphabet'"):
-        LatentEstimator(pendulum, preset="tiny").alphabet_bounds(np.zeros((1, 64, 64, 3), dtype=np.uint8))
+        plain.alphabet_bounds(np.zeros((1, 64, 64, 3), dtype=np.uint8))
 
 
 def test_the_learned_alphabet_preset_is_learned_with_the_readout():
@@ -160,30 +161,9 @@ def test_the_learned_alphabet_preset_is_learned_with_the_readout():
 
     from empbench_latent.presets import PRESETS
 
-    mine, theirs = asdict(PRESETS["learned-alphabet"]), asdict(PRESETS["learned"])
-    assert {k for k in mine if mine[k] != theirs[k]} == {"name", "readout"}
-    longer = asdict(PRESETS["learned-alphabet-18000"])
-    assert {k for k in longer if longer[k] != mine[k]} == {"name", "head_steps"} and longer["head_steps"] == 18_000
-
-
-def test_a_linear_base_head_starts_as_the_seeds_model_and_learns_a_correction(pendulum, grid_pixels):
-    est = LatentEstimator(pendulum, preset="tiny", head_base="linear", **HEAD)
-    m = est.model
-    z = torch.randn(5, m.d_z)
-    a = m.scale_actions(torch.from_numpy(est.alphabet[:5].astype(np.float32)))
-    with torch.no_grad():
-        A, c, _ = m.transition(z)
-        seed = m.predict(A, m.act_encoder(a), c)
-        assert torch.equal(m.alphabet_prediction(z, a), seed)  # zero start: exactly the seed's prediction
-    est.fit(FitContext(scene=pendulum, seed=0, progress=False))
-    with torch.no_grad():
-        A, c, _ = m.transition(z)
-        moved = m.alphabet_prediction(z, a) - m.predict(A, m.act_encoder(a), c)
-    assert float(moved.abs().max()) > 0  # it trained a correction
-    values = est.evaluate(StateBatch.from_pixels(pendulum, grid_pixels))
-    assert np.all(np.isfinite(values)) and np.all(values >= 0)
-    with pytest.raises(ValueError, match="head_base must be one of 'identity', 'linear'"):
-        LatentEstimator(pendulum, preset="tiny", readout="alphabet", head_base="affine")
+    mine, theirs = asdict(PRESETS["learned-alphabet-18000"]), asdict(PRESETS["learned"])
+    assert {k for k in mine if mine[k] != theirs[k]} == {"name", "readout", "head_steps"}
+    assert mine["head_steps"] == 18_000 and mine["readout"] == "alphabet"
 
 
 def test_a_fit_cut_short_by_its_seconds_cap_still_trains_the_head(pendulum, grid_pixels):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -13,9 +15,10 @@ from empbench_latent import kernels
 from empbench_latent.estimator import LatentEstimator
 from empbench_latent.evaluation import channel_capacity
 from empbench_latent.model import pool_frames
+from empbench_latent.presets import PRESETS
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-PCA_BLUR = {"encoder": "pca", "action_code": "identity", "d_z": 6, "pool": 4, "blur": 1.0}
+PCA_BLUR = {"encoder": "pca", "trunk": "none", "action_code": "identity", "d_z": 6, "pool": 4, "blur": 1.0}
 
 
 @pytest.fixture(scope="module")
@@ -43,26 +46,15 @@ def test_channel_capacity_equals_the_core_water_filling():
         assert np.allclose(ours, gaussian_capacity(A, 1.7, 0.3), atol=1e-12)
 
 
-def test_fused_pca_evaluation_equals_the_models_own_forward(pendulum, frames):
-    est = LatentEstimator(pendulum, preset="tiny", seed=0, **PCA_BLUR)
+def test_fused_pca_evaluation_equals_the_encoders_own_forward(pendulum, frames):
+    est = LatentEstimator(pendulum, preset=dataclasses.replace(PRESETS["tiny"], **PCA_BLUR), seed=0)
     est.fit(FitContext(scene=pendulum, seed=0, progress=False))
     assert est.fused_pca_map() is not None  # the fast path is the one taken
     fast = est.evaluate(StateBatch.from_pixels(pendulum, frames))
     with kernels.numpy_fallback():  # the compiled kernels (where built) and numpy give the same evaluation
         assert np.allclose(est.evaluate(StateBatch.from_pixels(pendulum, frames)), fast, rtol=0, atol=1e-9)
-
-    def slow() -> np.ndarray:
-        with torch.no_grad():
-            m = est.model
-            A = m.channel(m.prep(torch.from_numpy(frames)), space="latent").double().numpy()
-        return gaussian_capacity(A, est.power(), est.preset.noise)
-
+    with torch.no_grad():  # through the encoder's own torch forward instead of the folded matrix
+        A = est.model.channel(torch.from_numpy(est.encoder.encode(frames))).double().numpy()
+    slow = gaussian_capacity(A, est.power(), est.preset.noise)
     assert np.ptp(fast) > 1e-3
-    assert np.allclose(fast, slow(), rtol=1e-4, atol=1e-5)
-    # new encoder buffers (a refit, a loaded checkpoint) rebuild the folded matrix
-    with torch.no_grad():
-        est.model.encoder.components.mul_(1.5)
-    again = est.evaluate(StateBatch.from_pixels(pendulum, frames))
-    assert not np.allclose(again, fast, rtol=1e-3)
-    assert np.allclose(again, slow(), rtol=1e-4, atol=1e-5)
-
+    assert np.allclose(fast, slow, rtol=1e-4, atol=1e-5)

@@ -8,17 +8,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from empbench.boards.leaderboard import load_results, regenerate
+from empbench.boards.figures import accuracy_figure, figure_names, gallery_figure
+from empbench.boards.leaderboard import regenerate
+from empbench.running.records import RunRecord, run_records, thumbnail
 from empbench.running.runner import RunConfig, run
-from empbench.viewing.leaderboard_figures import accuracy_figure, figure_names, gallery_figure, landscape_block
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _by_env(root: Path) -> dict[str, list[dict]]:
-    by: dict[str, list[dict]] = {}
-    for r in load_results(root):
-        by.setdefault(r["env_slug"], []).append(r)
+def _by_env(root: Path) -> dict[str, list[RunRecord]]:
+    by: dict[str, list[RunRecord]] = {}
+    for r in run_records(root):
+        by.setdefault(r.env_slug, []).append(r)
     return by
 
 
@@ -29,10 +30,10 @@ def test_committed_figures_regenerate_byte_for_byte():
         pytest.skip("no committed results yet")
     for slug, results in by_env.items():
         accuracy, gallery = figure_names(slug)
-        env = results[0]["env"]
+        env = results[0].env
         assert accuracy_figure(env, results) == (root / accuracy).read_bytes(), \
             f"leaderboards/{accuracy} is stale: run `empbench leaderboard`"
-        assert gallery_figure(env, results) == (root / gallery).read_bytes(), \
+        assert gallery_figure(env, results, "reference") == (root / gallery).read_bytes(), \
             f"leaderboards/{gallery} is stale: run `empbench leaderboard`"
         assert f"]({accuracy})" in (root / f"{slug}.md").read_text()
 
@@ -43,11 +44,11 @@ def _pixels(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
 
-def test_landscape_block_keeps_the_grid_and_marks_gaps():
+def test_the_thumbnail_keeps_the_grid_and_marks_gaps():
     axes = (np.linspace(-1, 1, 3), np.array([0.0]), np.linspace(0, 2, 2))
     values = np.arange(6, dtype=float).reshape(3, 1, 2) / 7
     values[1, 0, 1] = np.nan
-    block = landscape_block(values, axes, ("a", "b", "c"))
+    block = thumbnail(values, axes, ("a", "b", "c"))
     assert block["axes"] == [[-1.0, 1.0, 3], [0.0, 0.0, 1], [0.0, 2.0, 2]]
     assert block["estimate"][3] is None and block["estimate"][1] == pytest.approx(1 / 7, rel=1e-6)
 
@@ -56,24 +57,23 @@ def test_a_real_run_puts_its_landscape_into_the_gallery(tmp_path, data_dir):
     board = tmp_path / "board"
     result = run(RunConfig("analytic", str(data_dir / "pendulum_9x9.xml"), seed=0, out=tmp_path / "runs",
                            progress=False, leaderboard=board))
-    [row] = load_results(board)
-    assert len(row["landscape"]["estimate"]) == 81
-    assert np.allclose(np.array(row["landscape"]["estimate"], dtype=float), result.estimate, rtol=1e-5)
+    [row] = run_records(board)
+    assert len(row.landscape["estimate"]) == 81
+    assert np.allclose(np.array(row.landscape["estimate"], dtype=float), result.estimate, rtol=1e-5)
     written = regenerate(board)
     gallery = _pixels((board / "pendulum_9x9-landscapes.png").read_bytes())
-    without = dict(row)
-    del without["landscape"]
-    empty = _pixels(gallery_figure(row["env"], [without]))
+    without = RunRecord.from_json({k: v for k, v in row.to_json().items() if k != "landscape"})
+    empty = _pixels(gallery_figure(row.env, [without]))
     colourful = lambda img: int(((img.max(axis=2).astype(int) - img.min(axis=2)) > 60).sum())  # noqa: E731
     assert colourful(gallery) > 20 * max(colourful(empty), 1)  # the thumbnail is drawn; without data it is not
     assert regenerate(board) == written and (board / "pendulum_9x9.png").read_bytes() == \
-        accuracy_figure(row["env"], [row])
+        accuracy_figure(row.env, [row])
 
 
 def test_attach_landscape_only_from_an_identical_rerun(tmp_path, data_dir):
     import json
 
-    from empbench.viewing.leaderboard_figures import attach_landscape
+    from empbench.boards.figures import attach_landscape
 
     first = run(RunConfig("analytic", str(data_dir / "pendulum_9x9.xml"), seed=0, out=tmp_path / "a",
                           progress=False, leaderboard=tmp_path / "board"))

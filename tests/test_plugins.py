@@ -172,3 +172,35 @@ def test_a_source_tree_works_without_being_installed(tmp_path):
     assert lines[0] == str(tmp_path / "empbench" / "__init__.py")
     assert {"reference", "analytic", "latent", "variational"} <= set(ast.literal_eval(lines[1]))
     assert lines[2] == "pendulum"
+
+
+def test_the_documented_encoder_plugin_works_and_a_second_estimator_reuses_its_fit(tmp_path, data_dir, monkeypatch):
+    """docs/plugins.md's encoder plugin, exactly as written, registered as a plugin: a pixel estimator runs on its codes
+    (``--encoder randproj:d_z=8``), and a second estimator on the same scene and seed loads the fitted encoder from
+    the cache instead of fitting it again (its run's cost block says so)."""
+    import re
+    from pathlib import Path
+
+    from empbench.running.runner import RunConfig, run
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "plugins.md").read_text()
+    (code,) = [block for block in re.findall(r"```python\n(.*?)```", text, re.S) if "register_encoders" in block]
+    assert len(code.strip().splitlines()) <= 35
+    module = types.ModuleType("empbench_randproj")
+    exec(compile(code, "docs/plugins.md", "exec"), module.__dict__)
+    system = get_plugins()
+    system.add_plugin(module, name="randproj")
+    try:
+        assert system.encoder("randproj").observation == "pixels"
+        env = str(data_dir / "pendulum_9x9.xml")
+        first = run(RunConfig("contrastive", env, preset="tiny", encoder="randproj:d_z=8", out=tmp_path,
+                              progress=False))
+        second = run(RunConfig("variational", env, preset="tiny", encoder="randproj:d_z=8", out=tmp_path,
+                               progress=False))
+        (used_first,), (used_second,) = first.metrics["cost"]["encoders"], second.metrics["cost"]["encoders"]
+        assert used_first["source"] == "fit" and used_second["source"] == "cache"
+        assert used_first["key"] == used_second["key"] and used_second["settings"] == {"d_z": 8, "pool": 8}
+        assert first.metrics["encoder"] == second.metrics["encoder"] == "randproj"
+        assert np.all(np.isfinite(first.estimate[first.grid.mask.ravel()]))
+    finally:
+        system.remove_plugin("randproj")

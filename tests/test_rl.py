@@ -16,11 +16,12 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from empbench.cli import main
 from empbench.contract.estimator import StateBatch
 from empbench.contract.registry import get_plugins
-from empbench.rl.leaderboard import load_results, regenerate_downstream
+from empbench.rl.leaderboard import regenerate_downstream
 from empbench.rl.sources import DirectSource, LookupSource
 from empbench.rl.tasks import Episode, SwingUp, TunnelSafety
 from empbench.rl.train import RLConfig, beta_label, train
 from empbench.rl.wrapper import EmpowermentReward
+from empbench.running.records import rl_records
 from empbench.sim.envs import EmpowermentEnv, PixelRenderer
 from empbench.sim.scenes import load_scene
 from empbench.viewing.recording import read_recording
@@ -215,7 +216,8 @@ def test_a_seed_fixes_the_result(tiny_run):
 
 def test_downstream_leaderboard_regenerates_identically(tiny_run):
     _, _, board = tiny_run
-    (result,) = load_results(board)
+    (record,) = rl_records(board)
+    result = record.to_json()
     assert result["beta_label"] == "1" and result["estimator"] == "analytic"
     path = regenerate_downstream(board)
     text = path.read_text()

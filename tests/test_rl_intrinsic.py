@@ -17,10 +17,11 @@ from empbench.base.errors import EmpbenchError
 from empbench.cli import main
 from empbench.contract.registry import get_plugins
 from empbench.contract.scene import Scene
-from empbench.rl.leaderboard import load_results, render, result_path
+from empbench.rl.leaderboard import render
 from empbench.rl.sources import DirectSource, LookupSource, landscape_max
 from empbench.rl.train import RLConfig
 from empbench.rl.wrapper import EmpowermentReward
+from empbench.running.records import RLRecord, rl_records
 from empbench.sim.envs import EmpowermentEnv
 
 torch.set_num_threads(1)
@@ -148,16 +149,16 @@ def test_e_max_is_recorded_and_forms_do_not_collide(tmp_path):
     names = sorted(p.name for p in (board / "results" / "rl" / "double_tunnel" / "analytic").iterdir())
     assert names == ["lookup-default-n-envs-1-beta1over800-seed0.json",
                      "lookup-default-penalty-n-envs-1-beta1over800-seed0.json"]
-    assert result_path(board, by_form["penalty"]).name == names[1]
-    results = load_results(board)
-    assert {r["intrinsic"] for r in results} == {"raw", "penalty"}
+    assert RLRecord.from_json(by_form["penalty"]).path(board).name == names[1]
+    results = rl_records(board)
+    assert {r.intrinsic for r in results} == {"raw", "penalty"}
     text = render(results)
     assert "| estimator | source | preset | intrinsic | PPO changes | beta |" in text  # (--n-envs 1)
     assert "| analytic | lookup | default | penalty | n_envs=1 | 1/800 | 0 |" in text
     assert "| analytic | lookup | default | raw | n_envs=1 | 1/800 | 0 |" in text
     assert f"{by_form['penalty']['empowerment_max']:.3f}" in text
     # without the penalty row the table is the raw-only one: no intrinsic column
-    raw_only = render([r for r in results if r["intrinsic"] == "raw"])
+    raw_only = render([r for r in results if r.intrinsic == "raw"])
     assert "intrinsic |" not in raw_only and "E_max" not in raw_only
     assert "| analytic | lookup | default | n_envs=1 | 1/800 | 0 |" in raw_only
 
@@ -183,7 +184,7 @@ def test_the_committed_downstream_table_regenerates_unchanged():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1] / "leaderboards"
-    results = load_results(root)
+    results = rl_records(root)
     if not results:
         pytest.skip("no committed downstream results")
     assert render(results) == (root / "downstream.md").read_text(), "run `empbench leaderboard`"

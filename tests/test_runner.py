@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from empbench.base.errors import EmpbenchError
-from empbench.boards.leaderboard import load_results, regenerate, render_env_table
+from empbench.boards.leaderboard import regenerate, render_env_table
 from empbench.contract.registry import get_plugins
+from empbench.running.records import run_records
 from empbench.running.runner import EstimatorOutputError, RunConfig, run
 from empbench.viewing.recording import read_recording, rerun_command
 
@@ -88,12 +89,12 @@ def test_leaderboard_result_and_table(analytic_run):
 
 def test_committed_leaderboards_regenerate_unchanged():
     root = REPO / "leaderboards"
-    results = load_results(root)
+    results = run_records(root)
     if not results:
         pytest.skip("no committed results yet")
     by_env = {}
     for r in results:
-        by_env.setdefault(r["env_slug"], []).append(r)
+        by_env.setdefault(r.env_slug, []).append(r)
     for slug, rs in by_env.items():
         committed = (root / f"{slug}.md").read_text()
         assert render_env_table(slug, rs) == committed, f"leaderboards/{slug}.md is stale: run `empbench leaderboard`"

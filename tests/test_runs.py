@@ -13,7 +13,7 @@ from click.testing import CliRunner
 
 from empbench.base.errors import EmpbenchError
 from empbench.cli import main
-from empbench.running import runs
+from empbench.running import provenance, runs
 
 EMPBENCH = [sys.executable, "-c", "from empbench.cli import main; main()"]
 
@@ -67,9 +67,9 @@ def test_a_failed_run_keeps_its_error_and_its_name(tmp_path):
 def test_provenance_commands_hold_nothing_machine_specific():
     cmd = ["empbench", "run", "latent", "pendulum", "--out", "/home/me/x", "--leaderboard", "/home/me/leaderboards",
            "--seed", "1", "--out=/tmp/y"]
-    assert runs.rerunnable(cmd) == ["empbench", "run", "latent", "pendulum", "--leaderboard", "leaderboards",
+    assert provenance.rerunnable(cmd) == ["empbench", "run", "latent", "pendulum", "--leaderboard", "leaderboards",
                                     "--seed", "1"]
-    assert runs.provenance(cmd)["command"] == runs.rerunnable(cmd)
+    assert provenance.provenance(cmd)["command"] == provenance.rerunnable(cmd)
 
 
 @pytest.mark.parametrize("seed", [-1, 2**32, 2**64 + 5, True, 1.5])

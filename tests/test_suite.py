@@ -203,18 +203,19 @@ def test_spearman_is_undefined_not_zero_on_constant_landscapes():
 
 
 def test_a_run_on_a_suite_task_scores_at_round_off_and_regenerates_identically(tmp_path):
+    from empbench.running.records import suite_records
     from empbench.running.runner import RunConfig, run
     from empbench.suite.board import regenerate_suite
-    from empbench.suite.results import build_result, load_results, write_result
+    from empbench.suite.results import build_result
 
     t = task("suite/linear-1dof-k1")
     result = run(RunConfig("analytic", t.name, out=tmp_path / "runs", progress=False))
     assert result.metrics["env_slug"] == "suite-linear-1dof-k1"
     suite_result = build_result(t, result.run_dir, command=["empbench", "suite", "analytic"])
-    assert suite_result["same_channel"] and abs(suite_result["scores"]["error_nats"]) < 1e-9
-    assert abs(suite_result["scores"]["log_ratio"]) < 1e-9
-    write_result(tmp_path / "board", t, suite_result)
-    assert load_results(tmp_path / "board")[0]["task"] == t.name
+    assert suite_result.same_channel and abs(suite_result.scores["error_nats"]) < 1e-9
+    assert abs(suite_result.scores["log_ratio"]) < 1e-9
+    suite_result.save(tmp_path / "board")
+    assert suite_records(tmp_path / "board")[0].task == t.name
     md, png = regenerate_suite(tmp_path / "board")
     text, image = md.read_text(), png.read_bytes()
     assert "| suite/linear-1dof-k1 | analytic | default | 0 |" in text and image[:4] == b"\x89PNG"
@@ -223,14 +224,15 @@ def test_a_run_on_a_suite_task_scores_at_round_off_and_regenerates_identically(t
 
 
 def test_committed_suite_table_and_figure_regenerate_unchanged():
+    from empbench.running.records import suite_records
     from empbench.suite.board import render_figure, render_table
-    from empbench.suite.results import load_results
 
     root = REPO / "leaderboards"
-    results = load_results(root)
+    results = suite_records(root)
     if not results:
         pytest.skip("no committed suite results yet")
-    assert render_table(results) == (root / "suite.md").read_text(), "suite.md is stale: run `empbench leaderboard`"
+    assert render_table(results, reference_name="reference") == (root / "suite.md").read_text(), \
+        "suite.md is stale: run `empbench leaderboard`"
     assert render_figure(results) == (root / "suite.png").read_bytes(), "suite.png is stale"
 
 
@@ -304,7 +306,7 @@ def test_analytic_matches_the_closed_form_on_a_warped_task_through_the_runner(tm
     t = task("suite/warped-1dof-k5-halfcube")
     result = run(RunConfig("analytic", t.name, out=tmp_path / "runs", progress=False))
     scored = build_result(t, result.run_dir)
-    assert scored["scores"]["states"] == 25 and scored["scores"]["max_abs_error"] <= 1e-6
+    assert scored.scores["states"] == 25 and scored.scores["max_abs_error"] <= 1e-6
     assert abs(t.truth_value() - task("suite/linear-1dof-k5").truth_value()) < 1e-12  # the warp moves no truth
 
 
@@ -348,10 +350,10 @@ def test_acrobot_actuates_the_elbow_only():
 
 def test_committed_suite_rows_record_commands_another_machine_can_rerun():
     """A row's command is provenance: it must not name a folder only the machine that ran it has (``--out``), as
-    the suite's rows once did; ``empbench suite`` records what :func:`empbench.running.runs.rerunnable` keeps."""
+    the suite's rows once did; ``empbench suite`` records what :func:`empbench.running.provenance.rerunnable` keeps."""
     import json
 
-    from empbench.running.runs import rerunnable
+    from empbench.running.provenance import rerunnable
 
     results = sorted((REPO / "leaderboards" / "suite" / "results").rglob("*.json"))
     assert results

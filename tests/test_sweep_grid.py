@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from empbench.base.errors import EmpbenchError, UnknownNameError
-from empbench.boards.leaderboard import load_results
+from empbench.running.cells import sweep_command
+from empbench.running.records import run_records
 from empbench.sweep.driver import SweepConfig, run_sweep
 from empbench.sweep.engines import make_engine
 from empbench.sweep.grid import (
@@ -22,7 +23,6 @@ from empbench.sweep.grid import (
     parse_estimator,
     parse_memory,
     parse_seeds,
-    sweep_command,
 )
 from empbench.sweep.manifest import Manifest, ManifestError, cell_states, read_events
 
@@ -168,28 +168,25 @@ def _result_groups(results):
 
 
 def test_sweep_command_reproduces_the_committed_grid():
-    results = load_results(REPO / "leaderboards")
+    results = run_records(REPO / "leaderboards")
     if not results:
         pytest.skip("no committed results")
     by_env = {}
     for r in results:
-        by_env.setdefault(r["env_slug"], []).append(r)
+        by_env.setdefault(r.env_slug, []).append(r)
     for slug, rs in by_env.items():
-        cmd = sweep_command(rs[0]["env"], rs)
+        cmd = sweep_command(rs[0].env, [(r.estimator, r.preset, r.seed) for r in rs])
         assert cmd in (REPO / "leaderboards" / f"{slug}.md").read_text()
         args = cmd.split()
         assert args[:2] == ["empbench", "sweep"]
         flags = dict(zip(args[2::2], args[3::2]))
         grid = build_grid(estimators=flags["--estimators"], envs=flags["--envs"], seeds=flags["--seeds"])
         cells = grid.cells()
-        assert {(c.estimator, c.preset, c.seed) for c in cells} == {(r["estimator"], r["preset"], r["seed"])
-                                                                     for r in rs}
+        assert {(c.estimator, c.preset, c.seed) for c in cells} == {(r.estimator, r.preset, r.seed) for r in rs}
         assert len(cells) == len(rs)
 
 
 def test_sweep_command_uses_the_common_seeds():
-    rs = [{"estimator": "a", "preset": "p", "seed": s} for s in (0, 1, 2)] + \
-         [{"estimator": "b", "preset": "q", "seed": s} for s in (0, 1, 2)] + [{"estimator": "c", "preset": "r",
-                                                                              "seed": 4}]
+    rs = [("a", "p", s) for s in (0, 1, 2)] + [("b", "q", s) for s in (0, 1, 2)] + [("c", "r", 4)]
     assert sweep_command("pendulum", rs) == "empbench sweep --envs pendulum --estimators a:p,b:q,c:r@4 --seeds 0-2"
     assert Cell("a", "pendulum", "p", 0).file_key == "pendulum--a--p-seed0"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -10,6 +11,7 @@ import pytest
 import torch
 
 import empbench  # noqa: F401
+from empbench.base.errors import EmpbenchError
 from empbench.contract.estimator import FitContext, ObservationNotGranted, StateBatch
 from empbench.contract.registry import get_plugins
 from empbench.maths.channel import gaussian_capacity
@@ -48,8 +50,8 @@ def grid_pixels(pendulum):
         return r.render(pendulum.grid((5, 5)).points)
 
 
-def fit(scene, *, seed=0, observation="pixels", work_dir=None, recorder=None, **overrides):
-    est = VariationalEstimator(scene, preset="tiny", seed=seed, observation=observation, **overrides)
+def fit(scene, *, seed=0, observation="pixels", work_dir=None, recorder=None, preset="tiny", **overrides):
+    est = VariationalEstimator(scene, preset=preset, seed=seed, observation=observation, **overrides)
     ctx = FitContext(scene=scene, seed=seed, work_dir=work_dir, progress=False)
     if recorder is not None:
         ctx.recorder = recorder
@@ -184,28 +186,30 @@ def test_run_end_to_end_streams_the_bound_to_rerun(tmp_path, data_dir):
         assert len(rows) == p.steps_state // p.log_every
 
 
-PCA_TINY = dict(encoder="pca", pool=4, blur=1.0, pca_frames=256)
+def pca_tiny(**overrides):
+    """The tiny preset on the pca encoder, fitted to 256 reset-state frames (the cpu-pca form, small)."""
+    return dataclasses.replace(PRESETS["tiny"], encoder="pca", pool=4, blur=1.0, pca_frames=256, **overrides)
 
 
-def test_pca_variant_fits_a_fixed_embedding_and_resumes_exactly(pendulum, grid_pixels, tmp_path):
-    # the latent estimator's fixed embedding in front of omega, q and the critic (preset cpu-pca)
+def test_pca_variant_reads_the_pca_encoder_and_resumes_exactly(pendulum, grid_pixels, tmp_path):
+    # the shared fixed embedding in front of omega, q and the critic (preset cpu-pca)
     assert PRESETS["cpu-pca"].encoder == "pca" and PRESETS["cpu-pca"].blur > 0
     batch = StateBatch.from_pixels(pendulum, grid_pixels)
-    straight, _ = fit(pendulum, steps=12, **PCA_TINY)
-    enc = straight.model.encoder
-    assert bool(enc.fitted) and 0 < straight.report["pca_variance_kept"] <= 1
-    assert not any(True for _ in enc.parameters())  # nothing in training can move it
+    straight, _ = fit(pendulum, preset=pca_tiny(steps=12))
+    assert 0 < straight.report["pca_variance_kept"] <= 1
+    assert not any(isinstance(m, torch.nn.Conv2d) for m in straight.model.modules())  # the codes are the encoder's
     assert torch.all(straight.model.end_scale > 0) and not torch.all(straight.model.end_scale == 1)
     values = straight.evaluate(batch)
     assert values.shape == (25,) and np.all(np.isfinite(values)) and np.all(values >= 0)
-    fit(pendulum, steps=6, work_dir=tmp_path, **PCA_TINY)
-    resumed, _ = fit(pendulum, steps=12, work_dir=tmp_path, **PCA_TINY)
-    assert resumed.report.get("pca_variance_kept") is None  # carried by the checkpoint, not refitted
-    assert torch.equal(resumed.model.encoder.components, enc.components)
+    fit(pendulum, preset=pca_tiny(steps=6), work_dir=tmp_path)
+    resumed, _ = fit(pendulum, preset=pca_tiny(steps=12), work_dir=tmp_path)
     assert resumed.loss_history == straight.loss_history
     assert np.array_equal(resumed.terms(batch)[1], straight.terms(batch)[1])
+    loaded = VariationalEstimator(pendulum, preset=pca_tiny(steps=12))  # a checkpoint carries its encoder
+    loaded.load_checkpoint(tmp_path / CHECKPOINT)
+    assert np.array_equal(loaded.terms(batch)[1], straight.terms(batch)[1])
     cnn = VariationalEstimator(pendulum, preset="tiny")
     with pytest.raises(ValueError, match="encoder"):
         cnn.load_checkpoint(tmp_path / CHECKPOINT)
-    with pytest.raises(ValueError, match="encoder must be"):
+    with pytest.raises(EmpbenchError, match="encoder 'vit'"):
         VariationalEstimator(pendulum, preset="tiny", encoder="vit")

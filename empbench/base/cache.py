@@ -57,6 +57,13 @@ class ArrayCache:
             warnings.warn(f"ignoring cache entry {data_path} ({exc}); it will be recomputed", stacklevel=2)
             return None
 
+    def meta(self, key: str) -> dict[str, Any]:
+        """The metadata written with an entry (empty if there is none)."""
+        try:
+            return dict(json.loads(self._paths(key)[1].read_text()))
+        except (OSError, ValueError):
+            return {}
+
     def put(self, key: str, arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) -> Path:
         data_path, meta_path = self._paths(key)
         blob = atomic.npz_bytes(**arrays)

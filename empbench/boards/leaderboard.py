@@ -1,6 +1,6 @@
 """Leaderboards: one JSON result per run under ``leaderboards/results/<env>/<estimator>/<preset>-seed<N>.json``,
 and ``leaderboards/<env>.md`` generated from those files alone (mean ± std over seeds, every metric, provenance),
-with its figures (:mod:`empbench.viewing.leaderboard_figures`).
+with its figures (:mod:`empbench.boards.figures`). Every table reads :class:`~empbench.running.records.RunRecord`.
 
 Regenerating from the committed results must reproduce the committed tables byte for byte, so the tables
 contain nothing that is not in the result files (no dates of generation, no machine state).
@@ -15,25 +15,17 @@ from typing import Any
 import numpy as np
 
 from empbench.base import atomic
-from empbench.running.runs import read_result_files, result_path
-from empbench.sweep.grid import sweep_command
-from empbench.viewing.leaderboard_figures import figure_links, write_env_figures
+from empbench.boards.figures import figure_links, write_env_figures
+from empbench.running.cells import sweep_command
+from empbench.running.records import RunRecord, run_records
 
 DEFAULT_DIR = Path("leaderboards")
 COST = ("fit_seconds", "env_transitions", "eval_states_per_s", "peak_rss_mb", "wall_seconds")
-RESULT_KEYS = ("run_id", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug", "scene_hash",
-               "seed", "preset", "device", "units", "metrics", "region_means", "reference", "cost",
-               "estimator_report", "grid", "provenance", "landscape", "landscape_from")
 
 
-def write_result(root: Path, metrics: dict[str, Any]) -> Path:
-    """Write (atomically) the leaderboard result file of one finished run."""
-    return atomic.write_json(result_path(root, metrics), {k: metrics[k] for k in RESULT_KEYS if k in metrics})
-
-
-def load_results(root: Path) -> list[dict[str, Any]]:
-    """Every accuracy result under ``root/results/<env>/<estimator>/``."""
-    return read_result_files(sorted((Path(root) / "results").glob("*/*/*.json")), "leaderboard result")
+def _number(value: Any, missing: float = float("nan")) -> float:
+    """A table cell's number: ``missing`` for an absent or undefined (None) value."""
+    return missing if value is None else float(value)
 
 
 def mean_std(values: list[float]) -> str:
@@ -48,15 +40,15 @@ def mean_std(values: list[float]) -> str:
     return f"{mean:.{digits}f} ± {float(arr.std(ddof=1)):.{digits}f}"
 
 
-def render_env_table(env_slug: str, results: list[dict[str, Any]]) -> str:
+def render_env_table(env_slug: str, results: list[RunRecord]) -> str:
     """The Markdown leaderboard of one env."""
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     for r in results:
-        groups[(r["estimator"], r["preset"])].append(r)
+        groups[(r.estimator, r.preset)].append(r)
     from empbench.contract.registry import get_plugins
 
     registered = get_plugins().headline()
-    seen = {k for r in results for k in r["metrics"]}
+    seen = {k for r in results for k in r.metrics}
     metric_names = [m.name for m in registered if m.name in seen]
     metric_names += sorted(seen - set(metric_names))
     direction = {m.name: m.higher_is_better for m in registered if m.name in seen}
@@ -65,7 +57,7 @@ def render_env_table(env_slug: str, results: list[dict[str, Any]]) -> str:
 
     def names(better: bool | None) -> str:
         return ", ".join(m for m, d in direction.items() if d is better) or "none"
-    env = results[0]["env"]
+    env = results[0].env
     lines = [
         f"# Leaderboard: {env}",
         "",
@@ -75,7 +67,8 @@ def render_env_table(env_slug: str, results: list[dict[str, Any]]) -> str:
         f"Higher is better for {names(True)}; lower for {names(False)}; no direction for {names(None)} (see "
         f"`empbench metrics`). Rows are ranked by {rank}.",
         "",
-        f"Reproduce this table (every row, then the table itself): `{sweep_command(env, results)}`. "
+        "Reproduce this table (every row, then the table itself): "
+        f"`{sweep_command(env, [(r.estimator, r.preset, r.seed) for r in results])}`. "
         f"One row: `empbench run ESTIMATOR {env} --preset PRESET --seed N --leaderboard leaderboards`, "
         "then `empbench leaderboard`.",
         "",
@@ -85,19 +78,19 @@ def render_env_table(env_slug: str, results: list[dict[str, Any]]) -> str:
         "| estimator | preset | seeds | " + " | ".join(metric_names) + " |",
         "|---|---|---|" + "---|" * len(metric_names),
     ]
-    ordered = sorted(groups.items(), key=lambda kv: sign * np.mean([r["metrics"].get(rank, -sign * np.inf)
+    ordered = sorted(groups.items(), key=lambda kv: sign * np.mean([_number(r.metrics.get(rank), -sign * np.inf)
                                                                     for r in kv[1]]))
     for (est, preset), rs in ordered:
-        seeds = ",".join(str(r["seed"]) for r in sorted(rs, key=lambda r: r["seed"]))
-        cells = [mean_std([r["metrics"].get(m, float("nan")) for r in rs]) for m in metric_names]
+        seeds = ",".join(str(r.seed) for r in sorted(rs, key=lambda r: r.seed))
+        cells = [mean_std([_number(r.metrics.get(m)) for r in rs]) for m in metric_names]
         lines.append(f"| {est} | {preset} | {seeds} | " + " | ".join(cells) + " |")
     lines += ["", "## Cost", "", "| estimator | preset | " + " | ".join(COST) + " | reference levels |",
               "|---|---|" + "---|" * (len(COST) + 1)]
     for (est, preset), rs in ordered:
-        cells = [mean_std([r["cost"].get(c, float("nan")) for r in rs]) for c in COST]
-        levels = sorted({str(r["reference"]["levels"]) for r in rs})
+        cells = [mean_std([_number(r.cost.get(c)) for r in rs]) for c in COST]
+        levels = sorted({str(r.reference["levels"]) for r in rs})
         lines.append(f"| {est} | {preset} | " + " | ".join(cells) + f" | {','.join(levels)} |")
-    region_names = sorted({k for r in results for k in r.get("region_means", {}).get("estimate", {})})
+    region_names = sorted({k for r in results for k in (r.region_means or {}).get("estimate", {})})
     if region_names:
         lines += ["", "## Region means (estimate / reference, nats)", "",
                   "| estimator | preset | " + " | ".join(region_names) + " |",
@@ -105,15 +98,15 @@ def render_env_table(env_slug: str, results: list[dict[str, Any]]) -> str:
         for (est, preset), rs in ordered:
             cells = []
             for name in region_names:
-                e = mean_std([r["region_means"]["estimate"].get(name, float("nan")) for r in rs])
-                f = mean_std([r["region_means"]["reference"].get(name, float("nan")) for r in rs])
+                e = mean_std([_number((r.region_means or {}).get("estimate", {}).get(name)) for r in rs])
+                f = mean_std([_number((r.region_means or {}).get("reference", {}).get(name)) for r in rs])
                 cells.append(f"{e} / {f}")
             lines.append(f"| {est} | {preset} | " + " | ".join(cells) + " |")
     lines += ["", "## Provenance", "", "| estimator | preset | seed | command | git commit | versions | hardware |",
               "|---|---|---|---|---|---|---|"]
     for (est, preset), rs in ordered:
-        for r in sorted(rs, key=lambda r: r["seed"]):
-            p = r["provenance"]
+        for r in sorted(rs, key=lambda r: r.seed):
+            p = r.provenance
             v = p["versions"]
             versions = ", ".join(f"{k} {v[k]}" for k in ("empbench", "mujoco", "torch", "numpy") if k in v)
             hw = p["hardware"]
@@ -121,7 +114,7 @@ def render_env_table(env_slug: str, results: list[dict[str, Any]]) -> str:
             command = " ".join(p["command"]).replace("|", "\\|")
             commit = str(p.get("git_commit"))
             commit = commit[:12] + ("-dirty" if commit.endswith("-dirty") else "")
-            lines.append(f"| {est} | {preset} | {r['seed']} | `{command}` | {commit} | "
+            lines.append(f"| {est} | {preset} | {r.seed} | `{command}` | {commit} | "
                          f"{versions} | {hardware} |")
     return "\n".join(lines) + "\n"
 
@@ -130,11 +123,14 @@ def regenerate(root: Path = DEFAULT_DIR) -> list[Path]:
     """Rewrite every ``<env>.md`` and its figures from the accuracy result files; returns the paths written
     (``downstream.md`` is
     :func:`empbench.rl.leaderboard.regenerate_downstream`'s)."""
-    by_env: dict[str, list[dict[str, Any]]] = defaultdict(list)
-    for r in load_results(root):
-        by_env[r["env_slug"]].append(r)
+    from empbench.contract.registry import get_plugins
+
+    by_env: dict[str, list[RunRecord]] = defaultdict(list)
+    for r in run_records(root):
+        by_env[r.env_slug].append(r)
+    reference = get_plugins().reference().name
     written = []
     for slug, results in sorted(by_env.items()):
         written.append(atomic.write_text(Path(root) / f"{slug}.md", render_env_table(slug, results)))
-        written += write_env_figures(Path(root), slug, results)  # <env>.png, <env>-landscapes.png
+        written += write_env_figures(Path(root), slug, results, reference=reference)  # <env>.png, -landscapes.png
     return written

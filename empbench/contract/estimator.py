@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Protocol, Self, runtime_checkable
 
 import numpy as np
 
+from empbench.contract.presets import PresetInfo
 from empbench.contract.scene import Grid, Scene
 
 OBSERVATIONS = ("state", "pixels")
@@ -111,14 +112,27 @@ class FitContext:
     # speed setting, never a knob on the estimate: a seed fixes the result at a given thread count, and where an
     # estimator's result also does not depend on the count, its docs say so
     threads: int | None = None
+    # where fitted encoders come from (empbench.running.encoders.EncoderService; the runner passes its own, which
+    # records what it fitted or loaded into the run's cost block); None: a service on the user's cache
+    encoders: EncoderSource | None = None
     transitions: int = 0
     extras: dict[str, Any] = dataclasses.field(default_factory=dict)
+    # what an estimator and the encoders it fits in the same run share (a collected data set: see
+    # empbench.sim.collect.collect_shared), and the data sources already counted in ``transitions``
+    shared: dict[str, Any] = dataclasses.field(default_factory=dict)
+    counted_sources: set[str] = dataclasses.field(default_factory=set)
 
     @property
     def rng(self) -> np.random.Generator:
         return np.random.default_rng(self.seed)
 
-    def count_transitions(self, n: int) -> None:
+    def count_transitions(self, n: int, *, source: str | None = None) -> None:
+        """Add ``n`` environment transitions; a named ``source`` (a data set's key) is counted once however often
+        the estimate's parts use it."""
+        if source is not None:
+            if source in self.counted_sources:
+                return
+            self.counted_sources.add(source)
         self.transitions += int(n)
 
 
@@ -138,13 +152,50 @@ class Estimator(Protocol):
     def evaluate(self, batch: StateBatch) -> np.ndarray: ...
 
 
+class EncoderSource(Protocol):
+    """Where an estimator gets a fitted encoder (:mod:`empbench.contract.encoder`) by name and settings, on its fit's
+    scene (``empbench.running.encoders.EncoderService``)."""
+
+    def get(self, name: str, context: FitContext, *, settings: Mapping[str, Any] | None = None,
+            observation: str | None = None, seed: int | None = None) -> Any: ...
+
+
+@dataclasses.dataclass
+class GridLandscape:
+    """A whole grid's landscape as an estimator that scores itself returns it: ``value``, certified ``lower`` and
+    ``upper`` bounds (flat over the grid, nats), the alphabet it enumerated and what it cost."""
+
+    value: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    levels: int
+    sequences: int
+    transitions: int
+    seconds: float
+    cached: bool = False
+
+
 @runtime_checkable
 class ScoresItself(Protocol):
     """An estimator that computes its whole grid landscape itself (the reference does, from its cache). The runner
-    then calls ``landscape`` instead of ``evaluate``; the result has ``value``, ``lower`` and ``upper`` (flat over
-    the grid, nats) and ``levels``, ``sequences``, ``cached``, ``seconds``."""
+    then calls ``landscape`` instead of ``evaluate``."""
 
-    def landscape(self, grid: Grid, *, progress: bool = False) -> Any: ...
+    def landscape(self, grid: Grid, *, progress: bool = False) -> GridLandscape: ...
+
+
+#: Capabilities an estimator may declare at registration. ``"reference"``: it is the truth landscapes are scored
+#: against (:class:`ReferenceProvider`); the runner finds it by this capability, never by name.
+CAPABILITIES = ("reference",)
+
+
+@runtime_checkable
+class ReferenceProvider(ScoresItself, Protocol):
+    """The ``"reference"`` capability: a certified landscape of the scene's alphabet channel (``levels`` per
+    actuator), and a report of how much it moves with one more level."""
+
+    levels: int
+
+    def refinement_report(self, *, progress: bool = False) -> str: ...
 
 
 def report_of(estimator: Any) -> dict[str, Any]:
@@ -154,16 +205,36 @@ def report_of(estimator: Any) -> dict[str, Any]:
 
 @dataclasses.dataclass(frozen=True)
 class EstimatorInfo:
-    """A registered estimator: how to build it and what it declares."""
+    """A registered estimator: how to build it and what it declares (its presets with their metadata, the channel it
+    estimates, its capabilities, and whether it takes a shared encoder)."""
 
     name: str
     factory: Callable[..., Estimator]
     observation: str
     needs_simulator: bool
-    presets: Sequence[str]
+    preset_info: tuple[PresetInfo, ...]
     default_preset: str
     description: str
     plugin: str = "?"
+    capabilities: tuple[str, ...] = ()
+    takes_encoder: bool = False  # the factory accepts ``encoder=NAME`` (``empbench run --encoder``)
+
+    def __post_init__(self) -> None:  # preset names alone (a factory checked before it is registered) are accepted
+        from empbench.contract.presets import preset_infos
+
+        object.__setattr__(self, "preset_info", preset_infos(self.preset_info, channel="own"))
+
+    @property
+    def presets(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.preset_info)
+
+    def preset(self, name: str | None = None) -> PresetInfo:
+        """The named preset's metadata (the default's when None); an unknown one raises with suggestions."""
+        return next(p for p in self.preset_info if p.name == self.resolve_preset(name))
+
+    def channel(self, preset: str | None = None) -> str:
+        """The channel the preset estimates (:data:`empbench.contract.presets.CHANNELS`)."""
+        return str(self.preset(preset).channel)
 
     def resolve_preset(self, preset: str | None) -> str:
         """The preset to use (the default when None); an unknown one raises with suggestions."""
@@ -182,8 +253,23 @@ class EstimatorInfo:
 
         return scene_seen_by(scene, observation=self.observation, needs_simulator=self.needs_simulator)
 
-    def build(self, scene: Scene, *, preset: str | None = None, seed: int = 0, device: str = "cpu") -> Estimator:
-        return self.factory(self.scene_for(scene), preset=self.resolve_preset(preset), seed=seed, device=device)
+    def build(self, scene: Scene, *, preset: str | None = None, seed: int = 0, device: str = "cpu",
+              encoder: str | None = None, encoder_settings: Mapping[str, Any] | None = None) -> Estimator:
+        """The estimator on ``scene`` (its observed view), with ``encoder`` (its defaults updated with
+        ``encoder_settings``) in place of its preset's where given."""
+        options: dict[str, Any] = {}
+        if encoder is not None:
+            if not self.takes_encoder:
+                from empbench.base.errors import EmpbenchError
+
+                raise EmpbenchError(f"estimator {self.name!r} takes no encoder (it reads the {self.observation} "
+                                    "directly); drop --encoder, or pick an estimator that takes one "
+                                    "(`empbench estimators --all`)")
+            options["encoder"] = encoder
+            if encoder_settings:
+                options["encoder_settings"] = dict(encoder_settings)
+        return self.factory(self.scene_for(scene), preset=self.resolve_preset(preset), seed=seed, device=device,
+                            **options)
 
 
 def preset_named(presets: Mapping[str, Any], name: str, estimator: str, **overrides: Any) -> Any:

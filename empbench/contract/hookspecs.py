@@ -19,10 +19,24 @@ hookimpl = pluggy.HookimplMarker("empbench")
 def register_estimators(register: Callable[..., None]) -> None:
     """Register empowerment estimators.
 
-    Call ``register(name, factory, *, observation, needs_simulator, presets, default_preset, description)``
-    where ``factory(scene, *, preset, seed, device)`` returns an :class:`empbench.contract.estimator.Estimator`,
-    ``observation`` is ``"state"`` or ``"pixels"`` (what ``evaluate`` receives), and ``needs_simulator`` says
-    whether the estimator reads the simulator (derivatives, exact resets) rather than only experience.
+    Call ``register(name, factory, *, observation, needs_simulator, presets, default_preset, description, channel,
+    capabilities, takes_encoder)`` where ``factory(scene, *, preset, seed, device)`` returns an
+    :class:`empbench.contract.estimator.Estimator`, ``observation`` is ``"state"`` or ``"pixels"`` (what
+    ``evaluate`` receives), and ``needs_simulator`` says whether the estimator reads the simulator (derivatives,
+    exact resets) rather than only experience. ``presets`` are names or :class:`empbench.contract.presets.PresetInfo`
+    (tier, purpose, fit cost, channel); ``channel`` is what the estimator estimates where a preset says nothing
+    (``"gaussian"``, ``"alphabet"`` or ``"own"``, the default); ``capabilities`` may hold ``"reference"``; with
+    ``takes_encoder`` the factory also accepts ``encoder=NAME``.
+    """
+
+
+@hookspec
+def register_encoders(register: Callable[..., None]) -> None:
+    """Register encoders: representations of observations that estimators share, fitted once and cached.
+
+    Call ``register(name, *, fit, load, observation, settings, description, format)`` where ``fit(scene,
+    settings, seed, context)`` returns an :class:`empbench.contract.encoder.Encoder` and ``load(scene, arrays,
+    meta)`` rebuilds one from what its ``state()`` returned (see :mod:`empbench.contract.encoder`).
     """
 
 

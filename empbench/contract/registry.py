@@ -27,16 +27,18 @@ import pluggy
 from empbench.base.deadline import deadline
 from empbench.base.errors import EmpbenchError, UnknownNameError
 from empbench.contract import hookspecs
-from empbench.contract.estimator import OBSERVATIONS, EstimatorInfo
+from empbench.contract.encoder import EncoderInfo
+from empbench.contract.estimator import CAPABILITIES, OBSERVATIONS, EstimatorInfo
+from empbench.contract.presets import preset_infos
 
 GROUP = "empbench"
-DEFAULT_PLUGINS = {"scenes": "empbench.sim.scenes", "suite": "empbench.suite", "metrics": "empbench.maths.metrics",
-                   "reference": "empbench_reference",
-                   "analytic": "empbench_analytic", "latent": "empbench_latent", "variational": "empbench_variational",
-                   "contrastive": "empbench_contrastive"}
+DEFAULT_PLUGINS = {"scenes": "empbench.sim.scenes", "suite": "empbench.suite.plugin",
+                   "metrics": "empbench.maths.metrics", "reference": "empbench_reference",
+                   "analytic": "empbench_analytic", "encoders": "empbench_encoders", "latent": "empbench_latent",
+                   "variational": "empbench_variational", "contrastive": "empbench_contrastive"}
 SOURCE_PLUGINS = Path(__file__).resolve().parents[2] / "plugins"  # where a source tree keeps the built-ins
 DISABLE_ENV = "EMPBENCH_DISABLE_PLUGIN_AUTOLOAD"
-HOOKS = ("register_estimators", "register_envs", "register_metrics")
+HOOKS = ("register_estimators", "register_encoders", "register_envs", "register_metrics")
 TIMEOUT_ENV = "EMPBENCH_PLUGIN_TIMEOUT"
 DEFAULT_TIMEOUT = 60.0
 
@@ -88,13 +90,14 @@ class PluginRecord:
 
 
 class PluginSystem:
-    """A pluggy manager plus the estimator / env / metric registries filled by its hooks."""
+    """A pluggy manager plus the estimator / encoder / env / metric registries filled by its hooks."""
 
     def __init__(self) -> None:
         self.pm = pluggy.PluginManager(GROUP)
         self.pm.add_hookspecs(hookspecs)
         self.records: dict[str, PluginRecord] = {}
         self.estimators: dict[str, EstimatorInfo] = {}
+        self.encoders: dict[str, EncoderInfo] = {}
         self.envs: dict[str, EnvInfo] = {}
         self.metrics: dict[str, MetricInfo] = {}
 
@@ -135,7 +138,8 @@ class PluginSystem:
         hooks = tuple(h.name for h in (self.pm.get_hookcallers(plugin) or []))
         provides: list[str] = []
         errors: list[str] = []
-        for hook_name, adder in (("register_estimators", self._add_estimator), ("register_envs", self._add_env),
+        for hook_name, adder in (("register_estimators", self._add_estimator),
+                                 ("register_encoders", self._add_encoder), ("register_envs", self._add_env),
                                  ("register_metrics", self._add_metric)):
             impl = next((i for i in getattr(self.pm.hook, hook_name).get_hookimpls() if i.plugin is plugin), None)
             if impl is None:
@@ -152,7 +156,7 @@ class PluginSystem:
             except Exception as exc:  # noqa: BLE001
                 errors.append(f"{hook_name} raised {type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
                 for added_name in added:  # roll back half-finished registrations of this hook
-                    for table in (self.estimators, self.envs, self.metrics):
+                    for table in self._tables():
                         if added_name in table and table[added_name].plugin == name:
                             del table[added_name]
                 continue
@@ -167,7 +171,7 @@ class PluginSystem:
         plugin = self.pm.get_plugin(name)
         if plugin is not None:
             self.pm.unregister(plugin)
-        for table in (self.estimators, self.envs, self.metrics):
+        for table in self._tables():
             for key in [k for k, v in table.items() if v.plugin == name]:
                 del table[key]
         self.records.pop(name, None)
@@ -178,21 +182,39 @@ class PluginSystem:
         return record
 
     # ------------------------------------------------------------------------------------- registration
+    def _tables(self) -> tuple[dict[str, Any], ...]:
+        return self.estimators, self.encoders, self.envs, self.metrics
+
     def _add_estimator(self, name: str, factory: Callable[..., Any], *, plugin_name: str,
                        observation: str = "state", needs_simulator: bool = False,
-                       presets: Iterable[str] = ("default",), default_preset: str | None = None,
-                       description: str = "") -> None:
-        presets = tuple(presets)
+                       presets: Iterable[Any] = ("default",), default_preset: str | None = None,
+                       description: str = "", channel: str = "own", capabilities: Iterable[str] = (),
+                       takes_encoder: bool = False) -> None:
         if observation not in OBSERVATIONS:
             raise ValueError(f"estimator {name!r}: observation must be one of {OBSERVATIONS}, got {observation!r}")
-        if not presets:
+        try:
+            infos = preset_infos(presets, channel=channel)
+        except ValueError as exc:
+            raise ValueError(f"estimator {name!r}: {exc}") from None
+        if not infos:
             raise ValueError(f"estimator {name!r}: needs at least one preset")
-        default_preset = default_preset or presets[0]
-        if default_preset not in presets:
-            raise ValueError(f"estimator {name!r}: default preset {default_preset!r} not in {presets}")
+        names = tuple(p.name for p in infos)
+        default_preset = default_preset or names[0]
+        if default_preset not in names:
+            raise ValueError(f"estimator {name!r}: default preset {default_preset!r} not in {names}")
+        capabilities = tuple(capabilities)
+        if unknown := sorted(set(capabilities) - set(CAPABILITIES)):
+            raise ValueError(f"estimator {name!r}: unknown capabilities {unknown}; known: {CAPABILITIES}")
         self._check_free(self.estimators, "estimator", name, plugin_name)
-        self.estimators[name] = EstimatorInfo(name, factory, observation, bool(needs_simulator), presets,
-                                              default_preset, description, plugin_name)
+        self.estimators[name] = EstimatorInfo(name, factory, observation, bool(needs_simulator), infos,
+                                              default_preset, description, plugin_name, capabilities,
+                                              bool(takes_encoder))
+
+    def _add_encoder(self, name: str, *, plugin_name: str, fit: Callable[..., Any], load: Callable[..., Any],
+                     observation: str, settings: Any = None, description: str = "", format: str = "1") -> None:
+        self._check_free(self.encoders, "encoder", name, plugin_name)
+        self.encoders[name] = EncoderInfo(name, fit, load, observation, dict(settings or {}), description,
+                                          str(format), plugin_name)
 
     def _add_env(self, name: str, loader: Callable[[], Any], *, plugin_name: str, description: str = "") -> None:
         self._check_free(self.envs, "env", name, plugin_name)
@@ -216,6 +238,26 @@ class PluginSystem:
             raise UnknownNameError("estimator", name, self.estimators)
         return self.estimators[name]
 
+    def encoder(self, name: str) -> EncoderInfo:
+        if name not in self.encoders:
+            raise UnknownNameError("encoder", name, self.encoders)
+        return self.encoders[name]
+
+    def with_capability(self, capability: str) -> EstimatorInfo:
+        """The estimator that declares ``capability`` (the first registered, built-ins first); an error naming the
+        capability when none does."""
+        found = [info for info in self.estimators.values() if capability in info.capabilities]
+        if not found:
+            failed = "; ".join(f"{n}: {r.error.splitlines()[0]}" for n, r in self.failures.items() if r.error)
+            raise EmpbenchError(f"no installed estimator declares the {capability!r} capability"
+                                + (f" (plugins that failed to load: {failed})" if failed else "")
+                                + "; `empbench plugins` lists what is installed")
+        return found[0]
+
+    def reference(self) -> EstimatorInfo:
+        """The estimator that provides the reference landscapes runs are scored against."""
+        return self.with_capability("reference")
+
     def env(self, name: str) -> EnvInfo:
         if name not in self.envs:
             raise UnknownNameError("env", name, self.envs)
@@ -237,12 +279,12 @@ class PluginSystem:
 
 
 def deferred(path: str, **fixed: Any) -> Callable[..., Any]:
-    """A factory for ``module:Class`` that imports the module only when an estimator is built, so listing plugins
-    imports no torch: ``register("latent", deferred("empbench_latent.estimator:LatentEstimator", observation=...))``."""
+    """A factory for ``module:callable`` that imports the module only when it is called, so listing plugins imports
+    no torch: ``register("latent", deferred("empbench_latent.estimator:LatentEstimator", observation=...))``."""
     module, _, name = path.partition(":")
 
-    def factory(scene: Any, **options: Any) -> Any:
-        return getattr(importlib.import_module(module), name)(scene, **fixed, **options)
+    def factory(*args: Any, **options: Any) -> Any:
+        return getattr(importlib.import_module(module), name)(*args, **fixed, **options)
 
     factory.__name__ = f"{name}_factory"
     return factory

@@ -89,10 +89,12 @@ def training_tensors(model: Any, optimizers: Mapping[str, Any] | None = None) ->
 
 def load_training_tensors(tensors: Mapping[str, Any], model: Any, optimizers: Mapping[str, Any] | None = None,
                           *, device: Any = "cpu") -> None:
-    """Restore what :func:`training_tensors` stored (an optimizer only where the file holds its state)."""
+    """Restore what :func:`training_tensors` stored (the model unless it is None; an optimizer only where the file
+    holds its state)."""
     import torch
 
-    model.load_state_dict({k.removeprefix("model/"): v for k, v in tensors.items() if k.startswith("model/")})
+    if model is not None:
+        model.load_state_dict({k.removeprefix("model/"): v for k, v in tensors.items() if k.startswith("model/")})
     for prefix, opt in (optimizers or {}).items():
         state: dict[int, dict[str, Any]] = {}
         for key, v in tensors.items():
@@ -134,6 +136,17 @@ class CheckpointMixin:
     def _load_extra(self, tensors: dict[str, Any], meta: dict[str, str], **options: Any) -> None:
         pass
 
+    def _prepare_load(self, tensors: dict[str, Any], meta: dict[str, str]) -> None:
+        """Called once the checkpoint is known to be this estimator's, before its tensors load: build what an
+        unfitted estimator lacks (its model, a frozen encoder from the file's ``encoder/`` tensors)."""
+
+    def _encoder_from(self, name: str, tensors: dict[str, Any], meta: dict[str, str]) -> Any:
+        """The frozen encoder ``name`` rebuilt from a checkpoint's ``encoder/`` tensors and ``encoder_meta``."""
+        from empbench.contract.registry import get_plugins
+
+        arrays = {k.removeprefix("encoder/"): v.numpy() for k, v in tensors.items() if k.startswith("encoder/")}
+        return get_plugins().encoder(name).load(self.scene, arrays, json.loads(meta.get("encoder_meta", "{}")))
+
     def save_checkpoint(self, path: str | Path, *, optimizer: bool = True, extra: dict[str, str] | None = None,
                         tensors: dict[str, Any] | None = None) -> Path:
         """Write the model (and optimizer) state atomically as safetensors (no pickle)."""
@@ -150,6 +163,7 @@ class CheckpointMixin:
         tensors, meta = read_tensors(path)
         check_identity(path, meta, estimator=self.checkpoint_name, observation=self.observation,
                        preset=self.preset, arch_fields=self.arch_fields)
+        self._prepare_load(tensors, meta)
         load_training_tensors(tensors, self.model, self._optimizers() if optimizer else None, device=self.device)
         self._load_extra(tensors, meta, **options)
         self.model.eval()

@@ -162,6 +162,11 @@ class PCAEncoder(nn.Module):
     carry it). Its local metric is the (pooled) pixel metric restricted to those directions, the same at every
     state: nothing in training can warp it, which the jointly learned CNN encoder's metric is free to do."""
 
+    mean: torch.Tensor  # buffers (annotated: torch types them as Tensor | Module)
+    components: torch.Tensor
+    scale: torch.Tensor
+    fitted: torch.Tensor
+
     def __init__(self, p: EncoderSpec, channels: int, size: int) -> None:
         super().__init__()
         self.pool = p.pool
@@ -170,6 +175,7 @@ class PCAEncoder(nn.Module):
         self.register_buffer("components", torch.zeros(dim, p.d_z))
         self.register_buffer("scale", torch.tensor(1.0))
         self.register_buffer("fitted", torch.tensor(False))
+        self.blur = float(p.blur)
         self.kernel = gaussian_taps(p.blur)  # 1-D Gaussian taps (a constant of the preset, not state)
 
     def prep(self, frames: torch.Tensor) -> torch.Tensor:

@@ -12,16 +12,10 @@ downstream leaderboard.
 
 from __future__ import annotations
 
+from empbench.contract.registry import lazy_exports
+
 __all__ = ["DirectSource", "EmpowermentReward", "LookupSource", "make_source"]
-
-
-def __getattr__(name: str):  # lazy: `empbench --help` must not import stable-baselines3 and torch
-    if name == "EmpowermentReward":
-        from empbench.rl.wrapper import EmpowermentReward
-
-        return EmpowermentReward
-    if name in ("DirectSource", "LookupSource", "make_source"):
-        from empbench.rl import sources
-
-        return getattr(sources, name)
-    raise AttributeError(name)
+# lazy: `empbench --help` must not import stable-baselines3 and torch
+__getattr__ = lazy_exports({"EmpowermentReward": "empbench.rl.wrapper:EmpowermentReward",
+                            **{name: f"empbench.rl.sources:{name}" for name in ("DirectSource", "LookupSource",
+                                                                                 "make_source")}})

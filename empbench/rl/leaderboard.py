@@ -8,19 +8,13 @@ from __future__ import annotations
 
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
 
 from empbench.base import atomic
 from empbench.boards.leaderboard import mean_std
 from empbench.rl.tasks import PPO_FLAGS
-from empbench.running.runs import distinct_ppo_seed, read_result_files, result_path
+from empbench.running.names import distinct_ppo_seed
+from empbench.running.records import RLRecord, rl_records
 
-RESULT_KEYS = ("run_id", "kind", "task", "estimator", "plugin", "observation", "needs_simulator", "env", "env_slug",
-               "scene_hash", "seed", "ppo_seed", "ppo_changes", "preset", "beta", "beta_label", "reward_source",
-               "intrinsic",
-               "empowerment_max", "empowerment_offset", "units", "headline",
-               "metrics", "deterministic", "episodes", "deterministic_episode", "learning_curve", "source", "ppo",
-               "cost", "provenance")
 TASK_TEXT = {
     "swing-up": "Pendulum swing-up from hanging at rest, reward = beta * E(s) only. `upright_fraction`: share of the "
                 "last quarter of each evaluation episode within 0.3 rad of upright (mean over the evaluation "
@@ -34,52 +28,37 @@ INTRINSIC_TEXT = ("`intrinsic`: `raw` = beta * E(s') (the seed's bonus); `penalt
                   "`empowerment_max` in the result file).")
 
 
-def intrinsic_form(result: dict[str, Any]) -> str:
-    """The intrinsic-reward form of a result (``raw`` for results written before the form was recorded)."""
-    return result.get("intrinsic") or "raw"
-
-
-def write_result(root: Path, metrics: dict[str, Any]) -> Path:
-    """Write (atomically) the downstream result file of one finished RL run."""
-    return atomic.write_json(result_path(root, metrics), {k: metrics[k] for k in RESULT_KEYS if k in metrics})
-
-
-def load_results(root: Path) -> list[dict[str, Any]]:
-    """Every result under ``root/results/rl/``."""
-    return read_result_files(sorted((Path(root) / "results" / "rl").glob("*/*/*.json")), "downstream result")
-
-
 def _cell(values: list[float]) -> str:
     return mean_std([float(v) for v in values])
 
 
-def _seed_label(result: dict[str, Any]) -> str:
+def _seed_label(result: RLRecord) -> str:
     """A run's seed as the tables show it: the estimator's seed, with ``/pN`` where PPO ran on its own seed N (the
     same landscape trained on again: ``empbench rl --ppo-seed``)."""
-    own = distinct_ppo_seed(result["seed"], result.get("ppo_seed"))
-    return str(result["seed"]) + ("" if own is None else f"/p{own}")
+    own = distinct_ppo_seed(result.seed, result.ppo_seed)
+    return str(result.seed) + ("" if own is None else f"/p{own}")
 
 
-def _changes_label(result: dict[str, Any]) -> str:
+def _changes_label(result: RLRecord) -> str:
     """A run's changes to its task's PPO settings as the tables show them (``train_reset=random``), "" for none."""
-    return ", ".join(f"{k}={v}" for k, v in sorted((result.get("ppo_changes") or {}).items()))
+    return ", ".join(f"{k}={v}" for k, v in sorted((result.ppo_changes or {}).items()))
 
 
-def _seed_order(result: dict[str, Any]) -> tuple[int, int]:
-    own = distinct_ppo_seed(result["seed"], result.get("ppo_seed"))
-    return result["seed"], -1 if own is None else own
+def _seed_order(result: RLRecord) -> tuple[int, int]:
+    own = distinct_ppo_seed(result.seed, result.ppo_seed)
+    return result.seed, -1 if own is None else own
 
 
-def _first_above(group: list[dict[str, Any]], key: str, level: float = 0.5) -> str:
+def _first_above(group: list[RLRecord], key: str, level: float = 0.5) -> str:
     """Per seed, the first evaluation step of the learning curve at which ``key`` exceeds ``level`` ("never")."""
     out = []
     for r in group:
-        steps = [c["step"] for c in r.get("learning_curve", []) if c.get(key, float("nan")) > level]
+        steps = [c["step"] for c in (r.learning_curve or []) if c.get(key, float("nan")) > level]
         out.append(str(min(steps)) if steps else "never")
     return ",".join(out)
 
 
-def render(results: list[dict[str, Any]]) -> str:
+def render(results: list[RLRecord]) -> str:
     """The Markdown of ``downstream.md``."""
     lines = [
         "# Downstream: empowerment as intrinsic reward",
@@ -97,15 +76,15 @@ def render(results: list[dict[str, Any]]) -> str:
         "Reproduce a row: the command in its Provenance line (with the flags shown after `+`, where a row was "
         "recorded before its task's default changed), then `empbench leaderboard`.",
     ]
-    by_env: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    by_env: dict[str, list[RLRecord]] = defaultdict(list)
     for r in results:
-        by_env[r["env_slug"]].append(r)
+        by_env[r.env_slug].append(r)
     for _slug, rs in sorted(by_env.items()):
-        task = rs[0]["task"]
-        headline = list(rs[0]["headline"])
-        groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
+        task = str(rs[0].task)
+        headline = list(rs[0].headline or [])
+        groups: dict[tuple, list[RLRecord]] = defaultdict(list)
         for r in rs:
-            groups[(r["estimator"], r["reward_source"], r["preset"], intrinsic_form(r), r["beta"],
+            groups[(r.estimator, r.reward_source, r.preset, r.form, r.beta,
                     _changes_label(r))].append(r)
         # the intrinsic column appears only when a non-default form is present (raw-only tables stay as they were)
         forms = any(key[3] != "raw" for key in groups)
@@ -113,7 +92,7 @@ def render(results: list[dict[str, Any]]) -> str:
         # and the PPO-changes column only when some run changed its task's PPO settings
         changed = any(key[5] for key in groups)
         change_head, change_rule = ("PPO changes | ", "---|") if changed else ("", "")
-        lines += ["", f"## {rs[0]['env']} ({task})", "", TASK_TEXT.get(task, "")
+        lines += ["", f"## {rs[0].env} ({task})", "", TASK_TEXT.get(task, "")
                   + (" " + INTRINSIC_TEXT if forms else ""), "",
                   f"| estimator | source | preset | {form_head}{change_head}beta | seeds | PPO steps | "
                   + " | ".join(headline) +
@@ -123,23 +102,23 @@ def render(results: list[dict[str, Any]]) -> str:
         for (est, src, preset, form, _beta, change), g in order:
             g = sorted(g, key=_seed_order)
             seeds = ",".join(_seed_label(r) for r in g)
-            steps = ",".join(sorted({str(r["ppo"]["total_timesteps"]) for r in g}))
-            cells = [_cell([r["metrics"].get(m, float("nan")) for r in g]) for m in headline]
-            det = _cell([r["deterministic"].get(headline[0], float("nan")) for r in g])
+            steps = ",".join(sorted({str((r.ppo or {}).get("total_timesteps")) for r in g}))
+            cells = [_cell([r.metrics.get(m, float("nan")) for r in g]) for m in headline]
+            det = _cell([(r.deterministic or {}).get(headline[0], float("nan")) for r in g])
             form_cell = f"{form} | " if forms else ""
             change_cell = f"{change or '—'} | " if changed else ""
-            lines.append(f"| {est} | {src} | {preset} | {form_cell}{change_cell}{g[0]['beta_label']} | {seeds} | "
+            lines.append(f"| {est} | {src} | {preset} | {form_cell}{change_cell}{g[0].beta_label} | {seeds} | "
                          f"{steps} | "
                          + " | ".join(cells) + f" | {det} | {_first_above(g, headline[0])} | "
-                         f"{_cell([r['cost']['train_seconds'] for r in g])} | "
-                         f"{_cell([r['cost']['env_steps_per_s'] for r in g])} |")
+                         f"{_cell([r.cost['train_seconds'] for r in g])} | "
+                         f"{_cell([r.cost['env_steps_per_s'] for r in g])} |")
         e_max_head, e_max_rule = ("E_max | ", "---|") if forms else ("", "")
         lines += ["", "Provenance:", "", f"| estimator | source | {form_head}beta | seed | command | git commit | "
                   f"lookup grid | {e_max_head}wall s | versions | hardware |",
                   f"|---|---|{form_rule}---|---|---|---|---|{e_max_rule}---|---|---|"]
         for (est, src, _preset, form, _beta, _change), g in order:
             for r in sorted(g, key=_seed_order):
-                p = r["provenance"]
+                p = r.provenance
                 v = p["versions"]
                 versions = ", ".join(f"{k} {v[k]}" for k in ("empbench", "stable-baselines3", "torch", "mujoco")
                                      if k in v)
@@ -149,31 +128,31 @@ def render(results: list[dict[str, Any]]) -> str:
                 extra = " ".join(_missing_flags(r))
                 commit = str(p.get("git_commit"))
                 commit = commit[:12] + ("-dirty" if commit.endswith("-dirty") else "")
-                grid = "x".join(str(n) for n in r["source"].get("lookup_grid", [])) or "—"
+                grid = "x".join(str(n) for n in (r.source_block or {}).get("lookup_grid", [])) or "—"
                 form_cell = f"{form} | " if forms else ""
-                e_max = r.get("empowerment_max")
+                e_max = r.empowerment_max
                 e_max_cell = ((f"{e_max:.3f} | " if e_max is not None else "— | ") if forms else "")
                 shown = f"`{command}`" + (f" + `{extra}`" if extra else "")
-                lines.append(f"| {est} | {src} | {form_cell}{r['beta_label']} | {_seed_label(r)} | {shown} | "
-                             f"{commit} | {grid} | {e_max_cell}{r['cost']['wall_seconds']:.0f} | {versions} | "
+                lines.append(f"| {est} | {src} | {form_cell}{r.beta_label} | {_seed_label(r)} | {shown} | "
+                             f"{commit} | {grid} | {e_max_cell}{r.cost['wall_seconds']:.0f} | {versions} | "
                              f"{hardware} |")
     return "\n".join(lines) + "\n"
 
 
-def _missing_flags(result: dict[str, Any]) -> list[str]:
+def _missing_flags(result: RLRecord) -> list[str]:
     """``--flag value`` for each PPO change of a row that its recorded command does not pass: the row was recorded
     before its task's default changed (e.g. ``--policy-obs state``), and its command needs the flag to rerun it."""
-    command = result["provenance"]["command"]
-    return [f"{PPO_FLAGS[k]} {v}" for k, v in sorted((result.get("ppo_changes") or {}).items())
+    command = result.provenance["command"]
+    return [f"{PPO_FLAGS[k]} {v}" for k, v in sorted((result.ppo_changes or {}).items())
             if PPO_FLAGS.get(k) and PPO_FLAGS[k] not in command]
 
 
 def regenerate_downstream(root: Path) -> Path | None:
     """Rewrite ``root/downstream.md`` from ``root/results/rl/``; None (nothing written) when there are no results."""
-    results = load_results(root)
+    results = rl_records(root)
     if not results:
         return None
     return atomic.write_text(Path(root) / "downstream.md", render(results))
 
 
-__all__ = ["intrinsic_form", "load_results", "regenerate_downstream", "render", "result_path", "write_result"]
+__all__ = ["regenerate_downstream", "render"]

@@ -36,8 +36,11 @@ from empbench.base.errors import EmpbenchError
 from empbench.contract.estimator import FitContext
 from empbench.contract.registry import get_plugins
 from empbench.rl.tasks import LR_SCHEDULES, POLICY_OBSERVATIONS, PPO_FLAGS, TRAIN_RESETS
-from empbench.running import runs
-from empbench.running.runs import DEFAULT_OUT, beta_label, env_slug, peak_rss_mb, provenance, seed_everything
+from empbench.running import names, runs
+from empbench.running.names import beta_label, env_slug
+from empbench.running.provenance import peak_rss_mb, provenance
+from empbench.running.records import RLRecord
+from empbench.running.runs import DEFAULT_OUT, seed_everything
 from empbench.sim.scenes import load_scene
 
 DEFAULT_STEPS = 200_000
@@ -153,7 +156,7 @@ def ppo_changes(config: RLConfig, task: Any) -> dict[str, Any]:
 
 def ppo_seed_note(config: RLConfig) -> str:
     """``, PPO seed N`` for titles where PPO ran on its own seed, else ""."""
-    own = runs.distinct_ppo_seed(config.seed, config.ppo_seed)
+    own = names.distinct_ppo_seed(config.seed, config.ppo_seed)
     return "" if own is None else f", PPO seed {own}"
 
 
@@ -176,7 +179,7 @@ def train(config: RLConfig) -> RLResult:
     task = task_for(scene)
     beta = task.default_beta if config.beta is None else float(config.beta)
     changes = ppo_changes(config, task)
-    name = f"rl-{info.name}-{env_slug(config.env)}-" + runs.rl_name(
+    name = f"rl-{info.name}-{env_slug(config.env)}-" + names.rl_name(
         config.reward_source, preset, config.intrinsic, changes, beta, config.seed, config.ppo_seed)
     with runs.staged(config.out, name, command=config.command or sys.argv, layout="rl",
                      description=f"PPO on {config.env} ({task.name}) with intrinsic reward "
@@ -187,9 +190,7 @@ def train(config: RLConfig) -> RLResult:
                                    "reward_source": config.reward_source, "intrinsic": config.intrinsic}) as staged:
         metrics = _stages(config, info, preset, scene, task, beta, changes, staged, time.perf_counter())
     if config.leaderboard is not None:
-        from empbench.rl.leaderboard import write_result
-
-        write_result(config.leaderboard, metrics)
+        RLRecord.from_json(metrics, source=staged.dir).save(config.leaderboard)
     return RLResult(staged.dir, metrics)
 
 
@@ -311,7 +312,7 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
         title=f"PPO, {info.name} empowerment ({config.reward_source}), reward {reward_label(beta, config.intrinsic)} "
               f"on {config.env}, {env_steps} steps, seed {config.seed}{ppo_seed_note(config)}"))
     _record(recording, scene, land_grid, land_values, episodes, greedy, metrics)
-    atomic.write_json(staging / "metrics.json", metrics)
+    atomic.write_json(staging / "metrics.json", RLRecord.from_json(metrics).to_json())
     return metrics
 
 

@@ -19,13 +19,22 @@ import numpy as np
 from empbench.base import atomic
 from empbench.base.deadline import deadline
 from empbench.base.errors import EmpbenchError
-from empbench.contract.estimator import EstimatorInfo, FitContext, ScoresItself, StateBatch, report_of
+from empbench.contract.estimator import (
+    EstimatorInfo,
+    FitContext,
+    GridLandscape,
+    ReferenceProvider,
+    ScoresItself,
+    StateBatch,
+    report_of,
+)
 from empbench.contract.registry import get_plugins
 from empbench.contract.scene import Grid, Scene
 from empbench.maths.metrics import affine_fit, region_means, score
-from empbench.running import runs
+from empbench.running import names, provenance, runs
+from empbench.running.encoders import EncoderService, parse_encoder
+from empbench.running.records import RunRecord, thumbnail
 from empbench.sim.scenes import load_scene
-from empbench.viewing.leaderboard_figures import landscape_block
 
 EVAL_BATCH = 4096
 
@@ -53,6 +62,7 @@ class RunConfig:
     power: float | None = None
     timeout: float | None = None  # seconds for fit + evaluation; past it the run fails with error.json
     threads: int | None = None  # CPU threads the fit may use (FitContext.threads; None: the estimator's own choice)
+    encoder: str | None = None  # NAME[:key=value,...]: an encoder in place of the preset's (estimators that take one)
 
     def validate(self) -> None:
         """Reject out-of-range values before anything is written, naming the flag and the fix."""
@@ -83,11 +93,18 @@ class RunConfig:
 
 @dataclasses.dataclass
 class RunResult:
+    """A finished run: its folder, its record (what metrics.json holds), and the landscapes over the grid."""
+
     run_dir: Path
-    metrics: dict[str, Any]
+    record: RunRecord
     estimate: np.ndarray
     reference: np.ndarray
     grid: Grid
+
+    @property
+    def metrics(self) -> dict[str, Any]:
+        """metrics.json as a dict."""
+        return self.record.to_json()
 
 
 # -------------------------------------------------------------------------------------------- evaluation
@@ -152,9 +169,19 @@ def check_output(result: Any, n: int, name: str, *, allow_nan: bool = False) -> 
     return np.maximum(arr, 0.0)
 
 
-def reference_for(scene: Scene, grid: Grid, *, preset: str = "default", progress: bool = False):
-    """The reference landscape (values with bounds) from the registered ``reference`` estimator."""
-    ref: Any = get_plugins().estimator("reference").build(scene, preset=preset, seed=0)
+def reference_estimator(scene: Scene, *, preset: str = "default") -> ReferenceProvider:
+    """The estimator that declares the ``reference`` capability, built on ``scene`` (its alphabet checked now)."""
+    ref = get_plugins().reference().build(scene, preset=preset, seed=0)
+    if not isinstance(ref, ReferenceProvider):
+        raise EmpbenchError(f"estimator {get_plugins().reference().name!r} declares the 'reference' capability but "
+                            "lacks what it needs (landscape, refinement_report, levels)")
+    return ref
+
+
+def reference_for(scene: Scene, grid: Grid, *, preset: str = "default",
+                  progress: bool = False) -> tuple[ReferenceProvider, GridLandscape]:
+    """The reference landscape (values with certified bounds) of ``grid``, from the reference provider."""
+    ref = reference_estimator(scene, preset=preset)
     return ref, ref.landscape(grid, progress=progress)
 
 
@@ -164,41 +191,54 @@ def run(config: RunConfig) -> RunResult:
     config.validate()
     info = get_plugins().estimator(config.estimator)
     preset = info.resolve_preset(config.preset)  # before anything is written
+    if config.encoder:  # an unknown encoder or setting, or an estimator that takes none, is refused now
+        name, settings = parse_encoder(config.encoder)
+        if not info.takes_encoder:
+            raise EmpbenchError(f"estimator {info.name!r} takes no encoder (it reads the {info.observation} "
+                                "directly); drop --encoder, or pick one that does (`empbench estimators --all`)")
+        encoder_info = get_plugins().encoder(name)
+        encoder_info.resolve(settings)
+        if encoder_info.observation != info.observation:
+            raise EmpbenchError(f"encoder {name!r} reads {encoder_info.observation}; estimator {info.name!r} observes "
+                                f"{info.observation}")
     scene = load_scene(config.env).with_channel(**config.channel_overrides)
     grid = scene.grid()  # resource checks (grid states, the reference's alphabet and memory) before any work
-    reference = get_plugins().estimator("reference").build(scene, preset=config.reference_preset)
+    reference = reference_estimator(scene, preset=config.reference_preset)
     if config.leaderboard is not None:  # checked now, not after minutes of training
         runs.check_writable(Path(config.leaderboard) / "results", "--leaderboard")
     command = config.command or sys.argv
-    with runs.staged(config.out, f"{info.name}-{runs.env_slug(config.env)}-{preset}-seed{config.seed}",
+    with runs.staged(config.out, f"{info.name}-{names.env_slug(config.env)}-{preset}-seed{config.seed}",
                      description=f"{info.name} on {config.env}, preset {preset}, seed {config.seed}",
                      error_fields={"estimator": info.name, "plugin": info.plugin, "env": config.env,
                                    "seed": config.seed, "preset": preset}, command=command) as staged:
         result = _run_stages(config, info, preset, scene, grid, reference, staged, time.perf_counter())
-    result.run_dir = staged.dir
+    result.run_dir = result.record.source = staged.dir
     if config.leaderboard is not None:
-        from empbench.boards.leaderboard import write_result
-
-        write_result(config.leaderboard, result.metrics)
+        result.record.save(config.leaderboard)
     return result
 
 
-def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scene, grid: Grid, reference_estimator: Any,
+def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scene, grid: Grid,
+                reference_estimator: ReferenceProvider,
                 staged: runs.StagedRun, started: float) -> RunResult:
     staging, recording = staged.dir, staged.recording
     runs.seed_everything(config.seed)
     staged.stage = "build"
     # the scene as this estimator observes it (empbench.contract.observed); one for build and fit
     seen = info.scene_for(scene)
-    estimator = info.build(seen, preset=preset, seed=config.seed, device=config.device)
+    encoder, encoder_settings = parse_encoder(config.encoder) if config.encoder else (None, {})
+    estimator = info.build(seen, preset=preset, seed=config.seed, device=config.device, encoder=encoder,
+                           encoder_settings=encoder_settings)
+    encoders = EncoderService()
     work_dir = staging / "work"
     context = FitContext(scene=seen, seed=config.seed, device=config.device, work_dir=work_dir,
-                         recorder=recording, progress=config.progress, threads=config.threads)
+                         recorder=recording, progress=config.progress, threads=config.threads, encoders=encoders)
     work_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     staged.stage = "fit"
     with deadline(config.timeout, f"fit of estimator {info.name!r} on {config.env!r}"):
         estimator.fit(context)
+    context.shared.clear()  # the fit's data sets (possibly GBs of frames) are not needed to evaluate
     recording.flush()  # the training curves survive whatever happens next
     fit_seconds = time.perf_counter() - t0
 
@@ -235,9 +275,10 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
     transitions = context.transitions + int(report.pop("eval_transitions", 0))
     metrics: dict[str, Any] = {
         "run_id": staged.run_id, "estimator": info.name, "plugin": info.plugin, "observation": info.observation,
-        "needs_simulator": info.needs_simulator, "env": config.env, "env_slug": runs.env_slug(config.env),
+        "needs_simulator": info.needs_simulator, "env": config.env, "env_slug": names.env_slug(config.env),
         "scene_hash": scene.content_hash,
-        "seed": config.seed, "preset": preset, "device": config.device, "units": "nats",
+        "seed": config.seed, "preset": preset, "tier": info.preset(preset).tier, "estimates": info.channel(preset),
+        "encoder": next((u["encoder"] for u in encoders.used), None), "device": config.device, "units": "nats",
         "metrics": scores,
         "region_means": {"estimate": region_means(estimate, scored_grid, scene),
                          "reference": region_means(reference, scored_grid, scene)},
@@ -249,14 +290,15 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
                       "mean_bound_gap": float(np.nanmean(land.upper - land.lower)),
                       "value_range": [float(np.nanmin(reference)), float(np.nanmax(reference))]},
         "estimate_range": [float(np.nanmin(estimate)), float(np.nanmax(estimate))],
-        "cost": {"fit_seconds": fit_seconds, "env_transitions": transitions, "peak_rss_mb": runs.peak_rss_mb(),
+        "cost": {"fit_seconds": fit_seconds, "env_transitions": transitions, "peak_rss_mb": provenance.peak_rss_mb(),
+                 "encoders": encoders.used,
                  **timing, "evaluate_and_reference_seconds": stage_eval},
         "estimator_report": report,
         "grid": {"shape": list(grid.shape), "labels": list(grid.labels), "states": int(grid.mask.sum())},
-        "landscape": landscape_block(estimate, grid.axes, grid.labels),  # the leaderboard's gallery thumbnail
+        "landscape": thumbnail(estimate, grid.axes, grid.labels),  # the leaderboard's gallery thumbnail
         "channel": scene.spec.as_dict(),
         "channel_overrides": config.channel_overrides,
-        "provenance": runs.provenance(config.command or sys.argv, threads=config.threads),
+        "provenance": provenance.provenance(config.command or sys.argv, threads=config.threads),
     }
     metrics["cost"]["wall_seconds"] = time.perf_counter() - started
 
@@ -276,8 +318,9 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
                        landscape_figure(scored_grid, panels,
                                         title=f"{info.name} on {config.env} (seed {config.seed})"))
     _record(recording, scored_grid, panels, metrics)
-    atomic.write_json(staging / "metrics.json", metrics)
-    return RunResult(staging, metrics, estimate, reference, grid)
+    record = RunRecord.from_json(metrics, source=staging)
+    atomic.write_json(staging / "metrics.json", record.to_json())
+    return RunResult(staging, record, estimate, reference, grid)
 
 
 def flat_metrics(metrics: dict[str, Any]) -> dict[str, float]:

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from empbench.contract.estimator import FitContext
 from empbench.contract.scene import Scene
 from empbench.contract.spec import Box
 
@@ -182,6 +183,31 @@ def collect(scene: Scene, n_trajectories: int, steps_per_trajectory: int, *, see
             frames = _render_trajectories(scene, states, render_size, render_workers, bar.update)
     return Dataset(scene_name=scene.name, states=states, actions=actions, frames=frames, seed=int(seed),
                    process_noise=float(process_noise), dropped_unstable=int(n - len(states)))
+
+
+def data_key(scene: Scene, n_trajectories: int, steps_per_trajectory: int, *, seed: int, pixels: bool,
+             process_noise: float = 0.0) -> str:
+    """What names a :func:`collect` data set: the scene's content and channel, the sizes, the seed and the noise."""
+    return (f"trajectories:{scene.content_hash}:{int(n_trajectories)}x{int(steps_per_trajectory)}:seed{int(seed)}:"
+            f"{'pixels' if pixels else 'states'}:noise{float(process_noise)!r}")
+
+
+def collect_shared(context: FitContext, n_trajectories: int, steps_per_trajectory: int, *, pixels: bool,
+                   seed: int | None = None, process_noise: float = 0.0, render_workers: int = 1) -> Dataset:
+    """:func:`collect` on ``context.scene`` with ``seed`` (default ``context.seed``), once per fit: an estimator and
+    the encoders it fits in the same run that ask for the same data set get the same one (kept in
+    ``context.shared``), counted once in the run's transitions (its :func:`data_key` is the source)."""
+    scene = context.scene
+    seed = context.seed if seed is None else int(seed)
+    key = data_key(scene, n_trajectories, steps_per_trajectory, seed=seed, pixels=pixels,
+                   process_noise=process_noise)
+    data = context.shared.get(key)
+    if data is None:
+        data = collect(scene, n_trajectories, steps_per_trajectory, seed=seed, pixels=pixels,
+                       progress=context.progress, process_noise=process_noise, render_workers=render_workers)
+        context.shared[key] = data
+    context.count_transitions(data.transitions, source=key)
+    return data
 
 
 def _render_trajectories(scene: Scene, states: np.ndarray, size: int | None, workers: int,

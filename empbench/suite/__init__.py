@@ -1,29 +1,5 @@
 """``empbench suite``: a ladder of tasks with known empowerment (see :mod:`empbench.suite.tasks`).
 
-Every task is an ordinary env, registered here through the ``register_envs`` hook under ``suite/<family>-<variant>``,
-so it works wherever an env name goes (``empbench run analytic suite/linear-2dof-k5``).
+Every task is an ordinary env, registered through the ``register_envs`` hook under ``suite/<family>-<variant>``
+(:mod:`empbench.suite.plugin`), so it works wherever an env name goes (``empbench run analytic suite/linear-2dof-k5``).
 """
-
-from __future__ import annotations
-
-from collections.abc import Callable
-
-from empbench.contract.hookspecs import hookimpl
-from empbench.suite.tasks import Task, all_tasks, select, task
-
-__all__ = ["Task", "all_tasks", "register_envs", "select", "task"]
-
-
-def _loader(t: Task) -> Callable[[], object]:
-    def load() -> object:
-        from empbench.contract.scene import Scene
-
-        return Scene.from_xml_string(t.mjcf(), name=t.name, source=t.name)
-
-    return load
-
-
-@hookimpl
-def register_envs(register: Callable[..., None]) -> None:
-    for t in all_tasks().values():
-        register(t.name, _loader(t), description=f"{t.family}: truth {t.truth_kind} ({t.truth_source})")

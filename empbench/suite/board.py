@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from empbench.base import atomic
-from empbench.suite.results import load_results
+from empbench.running.records import SuiteRecord, suite_records
 from empbench.suite.tasks import FAMILIES, all_tasks
 
 TABLE = "suite.md"
@@ -37,10 +37,10 @@ def _mean(values: list[Any]) -> float | None:
     return float(arr.mean()) if arr.size else None
 
 
-def _group(results: list[dict[str, Any]]) -> dict[tuple[str, str, str], list[dict[str, Any]]]:
-    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
+def _group(results: list[SuiteRecord]) -> dict[tuple[str, str, str], list[SuiteRecord]]:
+    groups: dict[tuple[str, str, str], list[SuiteRecord]] = defaultdict(list)
     for r in results:
-        groups[(r["task"], r["estimator"], r["preset"])].append(r)
+        groups[(r.task, r.estimator, r.preset)].append(r)
     return groups
 
 
@@ -49,12 +49,13 @@ def _order(task: str) -> int:
     return names.index(task) if task in names else len(names)
 
 
-def _seeds(rs: list[dict[str, Any]]) -> str:
-    return ",".join(str(r["seed"]) for r in sorted(rs, key=lambda r: r["seed"]))
+def _seeds(rs: list[SuiteRecord]) -> str:
+    return ",".join(str(r.seed) for r in sorted(rs, key=lambda r: r.seed))
 
 
-def render_table(results: list[dict[str, Any]]) -> str:
-    """The Markdown of ``suite.md``."""
+def render_table(results: list[SuiteRecord], *, reference_name: str = "") -> str:
+    """The Markdown of ``suite.md`` (``reference_name``: the reference provider, whose row gives each task's bracket
+    first)."""
     groups = _group(results)
     keys = sorted(groups, key=lambda k: (_order(k[0]), k[1], k[2]))
     estimators = sorted({(k[1], k[2]) for k in keys})
@@ -84,10 +85,10 @@ def render_table(results: list[dict[str, Any]]) -> str:
     ]
     for t in tasks:
         r = first[t]
-        tr = r["truth"]
+        tr = r.truth
         value = _num(tr["value"], 6) if tr["flat"] else f"landscape {_num(min(tr['values']))}–{_num(max(tr['values']))}"
-        d = r["dims"]
-        lines.append(f"| {t} | {r['family']} | {d['state']} | {d['horizon']} | {d['actuators']} | {tr['kind']} | "
+        d = r.dims or {}
+        lines.append(f"| {t} | {r.family} | {d['state']} | {d['horizon']} | {d['actuators']} | {tr['kind']} | "
                      f"{value} | {tr['source']} |")
 
     lines += ["", "## Summary (task x estimator)", "",
@@ -102,10 +103,10 @@ def render_table(results: list[dict[str, Any]]) -> str:
             if not rs:
                 cells.append("")
                 continue
-            s = [r["scores"] for r in rs]
-            if first[t]["truth"]["flat"]:
+            s = [r.scores for r in rs]
+            if first[t].truth["flat"]:
                 mean_err = _mean([x.get("error_nats") for x in s])
-                cells.append(_num(mean_err, 6) if rs[0]["same_channel"] else
+                cells.append(_num(mean_err, 6) if rs[0].same_channel else
                              f"· ({_num(_mean([x['estimate_mean'] for x in s]))})")
             else:
                 rho = [x.get("spearman") for x in s]
@@ -118,16 +119,16 @@ def render_table(results: list[dict[str, Any]]) -> str:
               "|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in keys:
         rs = groups[k]
-        if not rs[0]["truth"]["flat"]:
+        if not rs[0].truth["flat"]:
             continue
-        s = [r["scores"] for r in rs]
-        lines.append(f"| {k[0]} | {k[1]} | {k[2]} | {_seeds(rs)} | {_num(rs[0]['truth']['value'], 6)} | "
+        s = [r.scores for r in rs]
+        lines.append(f"| {k[0]} | {k[1]} | {k[2]} | {_seeds(rs)} | {_num(rs[0].truth['value'], 6)} | "
                      f"{_num(_mean([x['estimate_mean'] for x in s]), 6)} | "
                      f"{_num(_mean([x.get('error_nats') for x in s]), 6)} | "
                      f"{_num(_mean([x.get('max_abs_error') for x in s]), 6)} | "
                      f"{_num(_mean([x.get('log_ratio') for x in s]), 6)} | "
-                     f"{_num(_mean([r['cost'].get('fit_seconds') for r in rs]), 2)} | "
-                     f"{_num(_mean([r['cost'].get('wall_seconds') for r in rs]), 2)} |")
+                     f"{_num(_mean([(r.cost or {}).get('fit_seconds') for r in rs]), 2)} | "
+                     f"{_num(_mean([(r.cost or {}).get('wall_seconds') for r in rs]), 2)} |")
 
     lines += ["", "## Landscape tasks: ranks", "",
               "| task | estimator | preset | seeds | spearman | top-10% IoU | error (nats) | estimate range | "
@@ -135,32 +136,32 @@ def render_table(results: list[dict[str, Any]]) -> str:
               "|---|---|---|---|---|---|---|---|---|---|"]
     for k in keys:
         rs = groups[k]
-        if rs[0]["truth"]["flat"]:
+        if rs[0].truth["flat"]:
             continue
-        s = [r["scores"] for r in rs]
+        s = [r.scores for r in rs]
         rho = [x.get("spearman") for x in s]
-        est = [v for r in rs for v in r["estimate"]]
+        est = [v for r in rs for v in r.estimate]
         lines.append(f"| {k[0]} | {k[1]} | {k[2]} | {_seeds(rs)} | "
                      f"{'undef' if all(v is None for v in rho) else _num(_mean(rho))} | "
                      f"{_num(_mean([x['top10_iou'] for x in s]))} | {_num(_mean([x.get('error_nats') for x in s]))} | "
                      f"{_num(min(est))}–{_num(max(est))} | "
-                     f"{_num(_mean([r['cost'].get('fit_seconds') for r in rs]), 2)} | "
-                     f"{_num(_mean([r['cost'].get('wall_seconds') for r in rs]), 2)} |")
+                     f"{_num(_mean([(r.cost or {}).get('fit_seconds') for r in rs]), 2)} | "
+                     f"{_num(_mean([(r.cost or {}).get('wall_seconds') for r in rs]), 2)} |")
 
     lines += ["", "## Family ranks", "",
               "Mean Spearman over a family's landscape tasks (undefined ones left out) and mean |error| in nats over "
               "its flat tasks where the channels agree.", "",
               "| family | estimator | preset | mean spearman | mean abs error (nats) | tasks |",
               "|---|---|---|---|---|---|"]
-    fam: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
+    fam: dict[tuple[str, str, str], list[SuiteRecord]] = defaultdict(list)
     for r in results:
-        fam[(r["family"], r["estimator"], r["preset"])].append(r)
+        fam[(str(r.family), r.estimator, r.preset)].append(r)
     for (f, e, p) in sorted(fam, key=lambda k: (FAMILIES.index(k[0]) if k[0] in FAMILIES else 99, k[1], k[2])):
         rs = fam[(f, e, p)]
-        family_rho = _mean([r["scores"].get("spearman") for r in rs])
-        errs = [abs(r["scores"]["error_nats"]) for r in rs if r["truth"]["flat"] and "error_nats" in r["scores"]]
+        family_rho = _mean([r.scores.get("spearman") for r in rs])
+        errs = [abs(r.scores["error_nats"]) for r in rs if r.truth["flat"] and "error_nats" in r.scores]
         lines.append(f"| {f} | {e} | {p} | {_num(family_rho)} | {_num(_mean(errs), 6)} | "
-                     f"{len({r['task'] for r in rs})} |")
+                     f"{len({r.task for r in rs})} |")
 
     lines += ["", "## The reference's certified bounds", "",
               "Every run also computes the reference on its task (the declared alphabet; KT bounds). Where the task's "
@@ -169,32 +170,32 @@ def render_table(results: list[dict[str, Any]]) -> str:
               "contains truth |", "|---|---|---|---|---|---|"]
     for t in tasks:
         ref_runs = [r for (tt, e, _), rs in groups.items() if tt == t for r in rs]
-        r = sorted(ref_runs, key=lambda r: (r["estimator"] != "reference", r["estimator"], r["seed"]))[0]
-        ref, tr = r["reference"], r["truth"]
+        r = sorted(ref_runs, key=lambda r: (r.estimator != reference_name, r.estimator, r.seed))[0]
+        ref, tr = r.reference, r.truth
         bounds = f"[{_num(min(ref['lower']))}, {_num(max(ref['upper']))}]"
         truth = f"[{_num(tr['bounds'][0], 6)}, {_num(tr['bounds'][1], 6)}]" if "bounds" in tr else "—"
-        contains = {True: "yes", False: "NO"}.get(ref.get("contains_truth"), "—")
+        contains = {True: "yes", False: "NO", None: "—"}[ref.get("contains_truth")]
         lines.append(f"| {t} | {ref['sequences']} | {_num(ref['mean_gap'])} | {bounds} | {truth} | {contains} |")
 
     lines += ["", "## Provenance", "",
               "| task | estimator | preset | seed | command | git commit | versions | hardware |",
               "|---|---|---|---|---|---|---|---|"]
     for k in keys:
-        for r in sorted(groups[k], key=lambda r: r["seed"]):
-            p = r["provenance"]
-            v = p["versions"]
+        for r in sorted(groups[k], key=lambda r: r.seed):
+            prov = r.provenance
+            v = prov["versions"]
             versions = ", ".join(f"{n} {v[n]}" for n in ("empbench", "mujoco", "numpy") if n in v)
-            hw = p["hardware"]
+            hw = prov["hardware"]
             hardware = f"{hw.get('cpu')} ×{hw.get('cpu_count')}" + (f", {hw['gpu']}" if hw.get("gpu") else "")
-            command = " ".join(p.get("suite_command") or p["command"]).replace("|", "\\|")
-            commit = str(p.get("git_commit"))
+            command = " ".join(prov.get("suite_command") or prov["command"]).replace("|", "\\|")
+            commit = str(prov.get("git_commit"))
             commit = commit[:12] + ("-dirty" if commit.endswith("-dirty") else "")
-            lines.append(f"| {k[0]} | {k[1]} | {k[2]} | {r['seed']} | `{command}` | {commit} | {versions} | "
+            lines.append(f"| {k[0]} | {k[1]} | {k[2]} | {r.seed} | `{command}` | {commit} | {versions} | "
                          f"{hardware} |")
     return "\n".join(lines) + "\n"
 
 
-def render_figure(results: list[dict[str, Any]]) -> bytes:
+def render_figure(results: list[SuiteRecord]) -> bytes:
     """PNG: estimate against truth, one panel per family, one colour per estimator (bmi's style). Flat tasks give
     one point per run (mean over states); landscape tasks one point per grid state; hollow markers where the
     estimator estimates another channel than the truth's. Log axes where all values are positive and span over a
@@ -204,8 +205,8 @@ def render_figure(results: list[dict[str, Any]]) -> bytes:
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    families = [f for f in FAMILIES if any(r["family"] == f for r in results)]
-    estimators = sorted({r["estimator"] for r in results})
+    families = [f for f in FAMILIES if any(r.family == f for r in results)]
+    estimators = sorted({r.estimator for r in results})
     colours = {e: plt.get_cmap("tab10")(i % 10) for i, e in enumerate(estimators)}
     n = max(1, len(families))
     cols = min(n, PANELS_PER_ROW)
@@ -214,23 +215,23 @@ def render_figure(results: list[dict[str, Any]]) -> bytes:
     for ax in axes.ravel()[len(families):]:
         ax.set_visible(False)
     for ax, family in zip(axes.ravel(), families):
-        rs = sorted((r for r in results if r["family"] == family), key=lambda r: (r["estimator"], r["task"], r["seed"]))
+        rs = sorted((r for r in results if r.family == family), key=lambda r: (r.estimator, r.task, r.seed))
         xs_all, ys_all = [], []
         for e in estimators:
             for matched in (True, False):
                 xs, ys = [], []
                 for r in rs:
-                    if r["estimator"] != e or r["same_channel"] != matched:
+                    if r.estimator != e or r.same_channel != matched:
                         continue
-                    if r["truth"]["flat"]:
-                        xs.append(r["truth"]["value"])
-                        ys.append(float(np.mean(r["estimate"])))
+                    if r.truth["flat"]:
+                        xs.append(r.truth["value"])
+                        ys.append(float(np.mean(r.estimate)))
                     else:
-                        xs.extend(r["truth"]["values"])
-                        ys.extend(r["estimate"])
+                        xs.extend(r.truth["values"])
+                        ys.extend(r.estimate)
                 if not xs:
                     continue
-                flat = rs[0]["truth"]["flat"]
+                flat = rs[0].truth["flat"]
                 label = e if matched else f"{e} (other channel)"
                 # hollow markers: the estimator estimates another channel than the truth's (ranks only)
                 ax.scatter(xs, ys, s=30 if flat else 6, alpha=0.85 if flat else 0.35, label=label,
@@ -268,9 +269,11 @@ def render_figure(results: list[dict[str, Any]]) -> bytes:
 
 def regenerate_suite(leaderboard: Path) -> list[Path]:
     """Rewrite ``suite.md`` and ``suite.png`` from the suite result files; [] when there are none."""
-    results = load_results(leaderboard)
+    results = suite_records(leaderboard)
     if not results:
         return []
     root = Path(leaderboard)
-    return [atomic.write_text(root / TABLE, render_table(results)),
+    from empbench.contract.registry import get_plugins
+
+    return [atomic.write_text(root / TABLE, render_table(results, reference_name=get_plugins().reference().name)),
             atomic.write_bytes(root / FIGURE, render_figure(results))]

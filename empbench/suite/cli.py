@@ -8,7 +8,7 @@ from typing import Any
 
 import click
 
-from empbench.running.runs import rerunnable
+from empbench.running.provenance import rerunnable
 from empbench.sweep.engines import ENGINES
 
 

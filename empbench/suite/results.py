@@ -1,4 +1,4 @@
-"""Suite result files: one JSON per (task, estimator, preset, seed) under
+"""Suite records (:class:`empbench.running.records.SuiteRecord`): one per (task, estimator, preset, seed) under
 ``LEADERBOARD/suite/results/<task-slug>/<estimator>/<preset>-seed<N>.json``, built from a finished run folder.
 
 A file holds everything ``suite.md`` and the figure show, so both regenerate from the files alone: the task's truth
@@ -8,31 +8,21 @@ bounds from the same run, the scores, the cost and the run's provenance (seed, v
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from empbench.base import atomic
-from empbench.suite.score import same_channel, score_task
+from empbench.running.records import RunRecord, SuiteRecord
+from empbench.suite.score import score_task
 from empbench.suite.tasks import Task
 
-SUBDIR = "suite"
 
-
-def results_root(leaderboard: Path) -> Path:
-    return Path(leaderboard) / SUBDIR / "results"
-
-
-def result_path(leaderboard: Path, task: Task, estimator: str, preset: str, seed: int) -> Path:
-    return results_root(leaderboard) / task.slug / estimator / f"{preset}-seed{seed}.json"
-
-
-def build_result(task: Task, run_dir: Path, *, command: list[str] | None = None) -> dict[str, Any]:
-    """The suite result of one finished run folder of ``task``."""
+def build_result(task: Task, run_dir: Path, *, command: list[str] | None = None) -> SuiteRecord:
+    """The suite record of one finished run folder of ``task``. Absolute errors are scored only where the run's
+    preset estimates the channel the task's truth belongs to (what the run recorded in ``estimates``)."""
     run_dir = Path(run_dir)
-    metrics = json.loads((run_dir / "metrics.json").read_text())
+    run = RunRecord.read(run_dir / "metrics.json")
     with np.load(run_dir / "landscape.npz") as land:
         scored = land["scored"].ravel()
         estimate = land["estimate"].ravel()[scored]
@@ -44,9 +34,9 @@ def build_result(task: Task, run_dir: Path, *, command: list[str] | None = None)
         truth = np.full(len(estimate), task.truth_value())
     else:
         truth = ref_value  # the certified reference of the task's declared alphabet is this task's truth
-    matched = same_channel(metrics["estimator"], task.truth_kind)
+    matched = run.estimates == task.truth_kind
     scores = score_task(flat=task.flat, estimate=estimate, truth=truth, matched=matched)
-    reference = {"levels": metrics["reference"]["levels"], "sequences": metrics["reference"]["sequences_per_state"],
+    reference = {"levels": run.reference["levels"], "sequences": run.reference["sequences_per_state"],
                  "lower": ref_lower.tolist(), "upper": ref_upper.tolist(),
                  "mean_gap": float(np.mean(ref_upper - ref_lower))}
     truth_block: dict[str, Any] = {"kind": task.truth_kind, "source": task.truth_source, "flat": task.flat}
@@ -59,26 +49,10 @@ def build_result(task: Task, run_dir: Path, *, command: list[str] | None = None)
             reference["contains_truth"] = bool(np.all(ref_lower <= hi + 1e-9) and np.all(ref_upper >= lo - 1e-9))
     else:
         truth_block["values"] = truth.tolist()
-    return {
-        "task": task.name, "family": task.family, "variant": task.variant, "estimator": metrics["estimator"],
-        "plugin": metrics["plugin"], "observation": metrics["observation"], "preset": metrics["preset"],
-        "seed": metrics["seed"], "units": "nats", "same_channel": matched,
-        "dims": {"state": task.state_dim, "horizon": task.horizon, "actuators": task.actuators},
-        "truth": truth_block, "estimate": estimate.tolist(), "reference": reference, "scores": scores,
-        "cost": {k: metrics["cost"][k] for k in ("fit_seconds", "env_transitions", "wall_seconds")
-                 if k in metrics["cost"]},
-        "run_id": metrics["run_id"], "scene_hash": metrics["scene_hash"],
-        "provenance": {**metrics["provenance"], "suite_command": command},
-    }
-
-
-def write_result(leaderboard: Path, task: Task, result: dict[str, Any]) -> Path:
-    path = result_path(leaderboard, task, result["estimator"], result["preset"], result["seed"])
-    return atomic.write_json(path, result)
-
-
-def load_results(leaderboard: Path) -> list[dict[str, Any]]:
-    """Every suite result under ``LEADERBOARD/suite/results``; an unreadable file raises naming it."""
-    from empbench.running.runs import read_result_files
-
-    return read_result_files(sorted(results_root(leaderboard).glob("*/*/*.json")), "suite result")
+    return SuiteRecord(
+        task=task.name, family=task.family, variant=task.variant, estimator=run.estimator, plugin=run.plugin,
+        observation=run.observation, preset=run.preset, seed=run.seed, units="nats", same_channel=matched,
+        dims={"state": task.state_dim, "horizon": task.horizon, "actuators": task.actuators},
+        truth=truth_block, estimate=estimate.tolist(), reference=reference, scores=scores,
+        cost={k: run.cost[k] for k in ("fit_seconds", "env_transitions", "wall_seconds") if k in run.cost},
+        run_id=run.run_id, scene_hash=run.scene_hash, provenance={**run.provenance, "suite_command": command})

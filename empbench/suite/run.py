@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from empbench.running.records import SuiteRecord
 from empbench.suite.tasks import select
 
 
@@ -28,7 +29,7 @@ class SuiteConfig:
 
 @dataclasses.dataclass
 class SuiteReport:
-    results: list[dict[str, Any]]
+    results: list[SuiteRecord]
     failed: list[str]
     written: list[Path]
     manifest: Path
@@ -44,20 +45,21 @@ def _fmt(x: Any, digits: int = 6) -> str:
     return f"{x:.2e}" if x != 0 and abs(x) < 1e-3 else f"{x:.{digits}f}"
 
 
-def result_table(results: list[dict[str, Any]], *, failed: tuple[str, ...] | list[str] = (),
+def result_table(results: list[SuiteRecord], *, failed: tuple[str, ...] | list[str] = (),
                  written: tuple[Path, ...] | list[Path] = (),
                  manifest: Path | None = None) -> str:
     """The printed table: one row per run (nats; errors only where the estimator estimates the truth's channel)."""
     head = ["task", "estimator", "seed", "truth", "estimate", "error", "log-ratio", "spearman", "top10-iou", "fit s"]
     rows = [head]
     for r in results:
-        s = r["scores"]
-        truth = r["truth"]["value"] if r["truth"]["flat"] else None
+        s = r.scores
+        truth = r.truth["value"] if r.truth["flat"] else None
         rho = s.get("spearman")
-        rows.append([r["task"], r["estimator"], str(r["seed"]), _fmt(truth), _fmt(s["estimate_mean"]),
+        rows.append([r.task, r.estimator, str(r.seed), _fmt(truth), _fmt(s["estimate_mean"]),
                      _fmt(s.get("error_nats")) if "error_nats" in s else "·", _fmt(s.get("log_ratio")),
-                     ("undef" if rho is None else _fmt(rho, 3)) if not r["truth"]["flat"] else "",
-                     _fmt(s.get("top10_iou"), 3) if "top10_iou" in s else "", _fmt(r["cost"].get("fit_seconds"), 2)])
+                     ("undef" if rho is None else _fmt(rho, 3)) if not r.truth["flat"] else "",
+                     _fmt(s.get("top10_iou"), 3) if "top10_iou" in s else "",
+                     _fmt((r.cost or {}).get("fit_seconds"), 2)])
     widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in rows]
     lines.append("(empowerment in nats; error = estimate - truth, shown only where the estimator estimates the "
@@ -83,6 +85,7 @@ def task_listing(pattern: str | None = None) -> str:
 
 def run_suite(config: SuiteConfig) -> SuiteReport:
     """Run the estimators on the selected tasks through the sweep machinery and score every finished run."""
+    from empbench.running.records import suite_results as suite_results_root
     from empbench.running.runs import check_writable
     from empbench.suite import results as suite_results
     from empbench.suite.board import regenerate_suite
@@ -95,7 +98,7 @@ def run_suite(config: SuiteConfig) -> SuiteReport:
                       preset=config.preset)
     cells = {c.key: c for c in grid.cells()}  # names checked before anything runs
     if config.leaderboard is not None:
-        check_writable(suite_results.results_root(config.leaderboard), "--leaderboard")
+        check_writable(suite_results_root(config.leaderboard), "--leaderboard")
     summary = run_sweep(SweepConfig(grid=grid, out=config.out, engine=config.engine, workers=config.workers,
                                     resources=Resources(), leaderboard=None, resume=config.resume,
                                     progress=config.progress,
@@ -110,7 +113,7 @@ def run_suite(config: SuiteConfig) -> SuiteReport:
         result = suite_results.build_result(t, Path(row.run_dir), command=config.command)
         scored.append(result)
         if config.leaderboard is not None:
-            suite_results.write_result(config.leaderboard, t, result)
+            result.save(config.leaderboard)
     if config.leaderboard is not None and scored:
         written = regenerate_suite(config.leaderboard)
     return SuiteReport(scored, failed, written, summary.manifest)

@@ -8,8 +8,8 @@
 * Absolute figures (errors, log-ratio) only when the estimator's channel is the truth's: an estimator of the
   Gaussian channel with power P is not wrong for differing from the capacity of a 2-level alphabet.
 
-:data:`ESTIMATOR_CHANNELS` says which channel each built-in estimator estimates; any other estimator is scored on
-ranks only.
+Which channel a run estimates is its preset's declaration (``estimates`` in its record, from the registration); a
+preset of its own channel (``own``) is scored on ranks only.
 """
 
 from __future__ import annotations
@@ -20,8 +20,6 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-ESTIMATOR_CHANNELS = {"analytic": "gaussian", "latent": "gaussian", "latent-state": "gaussian",
-                      "reference": "alphabet"}
 CONSTANT_RTOL = 1e-9  # a landscape whose range is below this times its size is constant (round-off only)
 
 
@@ -43,10 +41,6 @@ def top10_iou(estimate: np.ndarray, truth: np.ndarray) -> float:
     a = set(np.argsort(-np.asarray(estimate), kind="stable")[:n].tolist())
     b = set(np.argsort(-np.asarray(truth), kind="stable")[:n].tolist())
     return len(a & b) / len(a | b)
-
-
-def same_channel(estimator: str, truth_kind: str) -> bool:
-    return ESTIMATOR_CHANNELS.get(estimator) == truth_kind
 
 
 def score_task(*, flat: bool, estimate: np.ndarray, truth: np.ndarray, matched: bool) -> dict[str, Any]:

@@ -6,10 +6,3 @@ process), :mod:`~empbench.sweep.local_engine` / :mod:`~empbench.sweep.ray_engine
 :mod:`~empbench.sweep.driver` (scheduling, resume, cancellation), :mod:`~empbench.sweep.report` (progress and
 summary) and :mod:`~empbench.sweep.cli` (the command). See ``docs/sweep.md``.
 """
-
-from __future__ import annotations
-
-from empbench.sweep.driver import SweepConfig, SweepSummary, run_sweep
-from empbench.sweep.grid import Cell, GridSpec, Resources, build_grid
-
-__all__ = ["Cell", "GridSpec", "Resources", "SweepConfig", "SweepSummary", "build_grid", "run_sweep"]

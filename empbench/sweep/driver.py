@@ -8,7 +8,7 @@ Layout of a sweep folder ``OUT``::
     OUT/ray/             the private Ray instance's temp dir (Ray engine, when the path is short enough)
 
 The driver is the only writer of the manifest, of installed run folders and of leaderboard result files
-(``write_result`` after a cell's run folder is complete; then the ``done`` event), so a SIGKILL at any moment
+(the cell's record saved after its run folder is complete; then the ``done`` event), so a SIGKILL at any moment
 loses at most the cells in flight, which ``--resume`` redoes. SIGINT / SIGTERM cancel cleanly: running cells
 are stopped, recorded as ``cancelled``, the engine is closed (``ray.shutdown()``) in ``finally``.
 """
@@ -165,9 +165,10 @@ def _load_definition(config: SweepConfig, out: Path, events: list[dict[str, Any]
 
 def run_sweep(config: SweepConfig) -> SweepSummary:
     """Run (or resume) a sweep to the end, or until SIGINT / SIGTERM; see the module docstring."""
-    from empbench.boards.leaderboard import regenerate, write_result
+    from empbench.boards.leaderboard import regenerate
     from empbench.contract.registry import get_plugins
-    from empbench.running.runs import git_commit, hardware, package_versions, result_path
+    from empbench.running.provenance import git_commit, hardware, package_versions
+    from empbench.running.records import RunRecord
 
     started = time.monotonic()
     primary = primary_metric()
@@ -189,9 +190,9 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
                                         (last.get("headline") or {}).get(primary), str(run_dir),
                                         earlier=True)
             if board is not None:
-                metrics = json.loads((run_dir / "metrics.json").read_text())
-                if not result_path(board, metrics).is_file():  # restore a deleted result from its run folder
-                    write_result(board, metrics)
+                record = RunRecord.read(run_dir / "metrics.json")
+                if not record.path(board).is_file():  # restore a deleted result from its run folder
+                    record.save(board)
         else:
             todo.append(cell)
 
@@ -224,7 +225,7 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
                       "log": outcome.get("log")}
             if outcome.get("status") == "done":
                 metrics = outcome["metrics"]
-                result = str(write_result(board, metrics)) if board is not None else None
+                result = str(RunRecord.from_json(metrics).save(board)) if board is not None else None
                 headline = {m.name: metrics["metrics"].get(m.name) for m in get_plugins().headline()}
                 manifest.append("done", result=result, run_id=metrics.get("run_id"), headline=headline, **common)
                 progress.walls.append(float(outcome.get("wall_seconds") or 0.0))

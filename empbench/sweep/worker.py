@@ -30,7 +30,7 @@ FORWARDED_ENV = ("EMPBENCH_CACHE", "EMPBENCH_DISABLE_PLUGIN_AUTOLOAD")
 
 def _run_folder_of(out: Path, spec: dict[str, Any], before: set[str]) -> Path | None:
     """The run folder a failed run left (its name ends with estimator-env-preset-seed)."""
-    from empbench.running.runs import env_slug
+    from empbench.running.names import env_slug
 
     suffix = f"-{spec['estimator']}-{env_slug(spec['env'])}-{spec['preset']}-seed{spec['seed']}"
     new = sorted(p for p in out.iterdir() if p.name not in before and p.name.endswith(suffix) and p.is_dir())

@@ -227,7 +227,7 @@ def empbench_scene(pytestconfig: pytest.Config):
 @pytest.fixture
 def empbench_reference(pytestconfig: pytest.Config):
     """``empbench_reference(env=None, preset="default")`` -> the reference landscape over the env's grid
-    (:class:`empbench_reference.compute.ReferenceLandscape`: ``value``, ``lower``, ``upper`` in nats)."""
+    (:class:`empbench.contract.estimator.GridLandscape`: ``value``, ``lower``, ``upper`` in nats)."""
     store = _store(pytestconfig)
     return lambda env=None, preset="default": store.reference(env, preset)
 
@@ -287,7 +287,7 @@ class EmpbenchSuite(pytest.Collector):
     def collect(self) -> list[pytest.Collector]:
         from empbench.base.errors import EmpbenchError
         from empbench.contract.registry import get_plugins
-        from empbench.running.runs import env_slug
+        from empbench.running.names import env_slug
 
         store = _store(self.config)
         envs = self.config.option.empbench_envs or [DEFAULT_ENV]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+from pathlib import Path
 
 import numpy as np
 
@@ -57,3 +58,41 @@ def png_bytes(fig) -> bytes:  # noqa: ANN001 - a matplotlib Figure
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
     return buf.getvalue()
+
+
+def prediction_panels(start: np.ndarray, true: np.ndarray, predicted: np.ndarray, labels: list[str], *,
+                      title: str = "", path: str | Path | None = None) -> np.ndarray:
+    """The seed's Fig. 3 layout: the start frame, then for each action sequence the true frame at t+k above the
+    model's decoded prediction. Frames are RGB floats in [0, 1] (``start`` uint8 or float); returns the figure as
+    an RGB uint8 image, and writes it as PNG to ``path`` when given."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    count = len(true)
+    fig, axes = plt.subplots(2, count + 1, figsize=(2.2 * (count + 1), 4.6), dpi=80)
+    axes[0, 0].imshow(start)
+    axes[0, 0].set_title("S_t")
+    axes[1, 0].axis("off")
+    for j in range(count):
+        axes[0, j + 1].imshow(np.clip(true[j], 0, 1))
+        axes[0, j + 1].set_title(f"true S_t+k\na={labels[j]}", fontsize=8)
+        axes[1, j + 1].imshow(np.clip(predicted[j], 0, 1))
+        axes[1, j + 1].set_title("dec(A(z)b)", fontsize=8)
+    for ax in axes.ravel():
+        ax.set_xticks([])
+        ax.set_yticks([])
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.canvas.draw()
+    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()  # type: ignore[attr-defined]  # Agg's canvas
+    if path is not None:
+        from empbench.base.atomic import write_bytes
+
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
+        write_bytes(path, buf.getvalue())
+    plt.close(fig)
+    return image

@@ -17,10 +17,12 @@ import numpy as np
 
 import empbench
 from empbench.contract.estimator import FitContext, StateBatch
+from empbench.contract.presets import PresetInfo
 from empbench.contract.scene import Scene
 from empbench.maths.channel import gaussian_capacity
 
-PRESETS = ("default",)
+PRESETS = (PresetInfo("default", "recommended", "the linearised k-step channel of the known dynamics, water-filled",
+                      "no fit; about 2,000 states/s"),)
 EPSILON = 1e-3  # finite-difference step, in action units (actions span ~[-1, 1])
 
 
@@ -73,5 +75,5 @@ def _factory(scene: Scene, *, preset: str, seed: int, device: str) -> AnalyticEs
 
 @empbench.hookimpl
 def register_estimators(register: Callable[..., None]) -> None:
-    register("analytic", _factory, observation="state", needs_simulator=True, presets=PRESETS,
+    register("analytic", _factory, observation="state", needs_simulator=True, presets=PRESETS, channel="gaussian",
              description="Salge et al. 2013: finite-difference linearisation of the k-step dynamics + water-filling")

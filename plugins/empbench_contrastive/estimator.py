@@ -22,6 +22,8 @@ same starts (``heldout_bound_amortised``), and ``log_k``, the ceiling.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import time
 from pathlib import Path
@@ -33,16 +35,16 @@ import torch
 from empbench.contract.estimator import FitContext, NullRecorder, StateBatch
 from empbench.contract.scene import Scene
 from empbench.learning.checkpoints import CheckpointMixin
-from empbench.learning.nn import PCAEncoder, StateFeatures
+from empbench.learning.training import StepLoop, device_for, seeded_build, use_threads
 from empbench.sim.collect import start_sets
 from empbench.sim.envs import evaluate_raw
-from empbench_contrastive.model import ContrastiveModel, SetTensors, set_bounds, train
+from empbench_contrastive.model import ContrastiveModel, SetTensors, batch_step, set_bounds
 from empbench_contrastive.presets import Preset, get_preset
 
 CHECKPOINT = "contrastive_checkpoint.safetensors"
-FORMAT_VERSION = "1"
-ARCH_FIELDS = ("hidden", "d_critic", "critic", "critic_pixels", "pool", "blur", "d_z")
-DATA_SEED, HELDOUT_SEED, PCA_SEED = 1_000_003, 7_919, 104_729  # offsets: each random stream its own
+FORMAT_VERSION = "2"
+ARCH_FIELDS = ("hidden", "d_critic", "critic", "critic_pixels", "pixel_encoder", "pool", "blur", "d_z")
+DATA_SEED, HELDOUT_SEED = 1_000_003, 7_919  # offsets: each random stream its own
 
 torch.set_flush_denormal(True)  # denormals slow CPU training (GUIDE section 4)
 
@@ -50,44 +52,58 @@ torch.set_flush_denormal(True)  # denormals slow CPU training (GUIDE section 4)
 class ContrastiveEstimator(CheckpointMixin):
     """Contrastive empowerment: E(s) = clip(c(s), 0, log K) in nats, c regressed on the InfoNCE bound.
 
-    ``observation`` "pixels" (default) or "state". After :meth:`fit`, :attr:`report` holds the held-out bound and
-    training statistics (for metrics.json), :attr:`bound_history` the mean training bound per step.
+    ``observation`` "pixels" (default) or "state"; ``encoder`` (pixels) replaces the preset's with its default
+    settings. After :meth:`fit`, :attr:`report` holds the held-out bound and training statistics (for metrics.json),
+    :attr:`bound_history` the mean training bound per step.
     """
 
     checkpoint_name, checkpoint_format, arch_fields = "contrastive", FORMAT_VERSION, ARCH_FIELDS
 
     def __init__(self, scene: Scene, *, preset: str | Preset = "cpu", seed: int = 0, device: str = "cpu",
-                 observation: str = "pixels", **overrides: Any) -> None:
+                 observation: str = "pixels", encoder: str | None = None,
+                 encoder_settings: dict[str, Any] | None = None, **overrides: Any) -> None:
         if observation not in ("pixels", "state"):
             raise ValueError(f"observation must be 'pixels' or 'state', got {observation!r}")
         self.scene = scene
-        self.preset = get_preset(preset, **overrides) if isinstance(preset, str) else preset
+        p = get_preset(preset, **overrides) if isinstance(preset, str) else preset
+        if encoder is not None and (encoder != p.pixel_encoder or encoder_settings):
+            # another representation: the encoder's defaults updated with these settings
+            p = dataclasses.replace(p, pixel_encoder=_known_encoder(encoder),
+                                    encoder_settings=dict(encoder_settings or {}))
+        self.preset = p
         self.seed = int(seed)
-        self.device = torch.device(device)
+        self.device = device_for(device)
         self.observation = observation
         self.report: dict[str, float] = {}
         self.bound_history: list[float] = []
-        torch.manual_seed(self.seed)
-        spec, p = scene.spec, self.preset
-        encoder = None
         if observation == "pixels":
             from empbench.sim.envs import IMAGE_SIZE
 
-            self.frame_shape: tuple[int, ...] = (IMAGE_SIZE, IMAGE_SIZE, 3 * spec.frames)
-            encoder = PCAEncoder(p, 3 * spec.frames, IMAGE_SIZE)
-            start_dim = end_dim = p.d_z
-        else:
-            self.features = StateFeatures(spec.state_scale, spec.state_wrap)
-            start_dim, end_dim = self.features.dim, scene.state_dim
-        self.model = ContrastiveModel(start_dim=start_dim, action_dim=scene.action_dim, end_dim=end_dim,
-                                      hidden=p.hidden, d_critic=p.d_critic, action_low=spec.action_low,
-                                      action_high=spec.action_high, encoder=encoder,
-                                      critic=p.critic_pixels if observation == "pixels" else p.critic
-                                      ).to(self.device)
-        self.optimizer = torch.optim.Adam([q for n, q in self.model.named_parameters()
-                                           if not n.startswith("encoder.")], lr=p.lr)
+            self.frame_shape: tuple[int, ...] = (IMAGE_SIZE, IMAGE_SIZE, 3 * scene.spec.frames)
+        self.encoder: Any = None
+        self.model: ContrastiveModel | None = None
+        self.optimizer: torch.optim.Optimizer | None = None
         self.generator = torch.Generator(device="cpu")
         self.generator.manual_seed(self.seed)
+
+    def encoder_settings(self) -> dict[str, Any]:
+        """What the preset asks its encoder for: the ``pca`` encoder on reset-state frames from the preset's fields,
+        the ``identity`` encoder of the state, or a plugin encoder's listed settings."""
+        p = self.preset
+        if self.observation == "pixels" and p.pixel_encoder == "pca" and p.encoder_settings is None:
+            return {"d_z": p.d_z, "pool": p.pool, "blur": p.blur, "frames": p.pca_frames, "source": "resets"}
+        return dict(p.encoder_settings or {}) if self.observation == "pixels" else {}
+
+    def build(self, code_dim: int) -> ContrastiveModel:
+        """The critic towers and head (and their optimizer) from the seed, for starts seen as ``code_dim`` codes."""
+        spec, p = self.scene.spec, self.preset
+        end_dim = code_dim if self.observation == "pixels" else self.scene.state_dim
+        self.model = seeded_build(self.seed, lambda: ContrastiveModel(
+            start_dim=code_dim, action_dim=self.scene.action_dim, end_dim=end_dim, hidden=p.hidden,
+            d_critic=p.d_critic, action_low=spec.action_low, action_high=spec.action_high,
+            critic=p.critic_pixels if self.observation == "pixels" else p.critic).to(self.device))
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=p.lr)
+        return self.model
 
     # -------------------------------------------------------------------------------------------- info
     @property
@@ -105,7 +121,12 @@ class ContrastiveEstimator(CheckpointMixin):
 
     @property
     def n_parameters(self) -> int:
-        return sum(q.numel() for n, q in self.model.named_parameters() if not n.startswith("encoder."))
+        return sum(q.numel() for q in self._model().parameters())
+
+    def _model(self) -> ContrastiveModel:
+        if self.model is None:
+            raise ValueError("the estimator is not fitted: call fit (or load_checkpoint) first")
+        return self.model
 
     # ------------------------------------------------------------------------------------ embeddings
     def _check_obs(self, obs: np.ndarray) -> None:
@@ -117,14 +138,10 @@ class ContrastiveEstimator(CheckpointMixin):
 
     @torch.no_grad()
     def start_features(self, obs: np.ndarray) -> torch.Tensor:
-        """Start observations (raw states (n, d), or uint8 frames (n, H, W, C)) -> features (n, d_s) float32."""
+        """Start observations (raw states (n, d), or uint8 frames (n, H, W, C)) -> the encoder's codes (n, d_s)
+        float32."""
         self._check_obs(obs)
-        t = torch.from_numpy(np.ascontiguousarray(obs)).to(self.device)
-        if self.observation == "pixels":
-            enc = self.model.encoder
-            return enc(enc.prep(t))
-        f = self.features(t.cpu()).float()
-        return f.to(self.device)
+        return torch.from_numpy(self.encoder.encode(np.ascontiguousarray(obs))).to(self.device)
 
     def _frames(self, renderer: Any, raw: np.ndarray) -> torch.Tensor:
         """Render raw states in chunks and embed them (pixels): codes (n, d_z)."""
@@ -151,29 +168,18 @@ class ContrastiveEstimator(CheckpointMixin):
             y = torch.from_numpy(disp.astype(np.float32)).to(self.device)
         return SetTensors(x, a, y), raw.transitions, raw.dropped_unstable
 
-    def _fit_pca(self) -> float | None:
-        """Fit the fixed embedding (pixels) to ``pca_frames`` reset-state frames, once (a resumed model carries
-        it). Returns the variance fraction kept."""
-        enc = getattr(self.model, "encoder", None)
-        if enc is None or bool(enc.fitted):
-            return None
-        from empbench.sim.envs import PixelRenderer
-
-        rng = np.random.default_rng(self.seed + PCA_SEED)
-        states = self.scene.sample_reset(rng, self.preset.pca_frames)
-        with PixelRenderer(self.scene) as renderer:
-            x = enc.prep(torch.from_numpy(renderer.render(states)).to(self.device))
-        return enc.fit(x)
-
     # --------------------------------------------------------------------------------------- training
     def fit(self, context: FitContext) -> None:
-        """Collect the start sets, then train the critic and the head for the preset's fixed number of steps."""
-        from tqdm.auto import tqdm
+        """The encoder, the start sets, then the critic and the head for the preset's fixed number of steps."""
+        from empbench.running.encoders import EncoderService
 
         p = self.preset
-        if p.threads is not None:
-            torch.set_num_threads(int(p.threads))
-        torch.manual_seed(self.seed)
+        use_threads(p.threads if context.threads is None else context.threads)
+        name = p.pixel_encoder if self.observation == "pixels" else "identity"
+        self.encoder = (context.encoders or EncoderService()).get(name, context, settings=self.encoder_settings(),
+                                                                  observation=self.observation, seed=self.seed)
+        model = self.build(int(self.encoder.code_dim))
+        assert self.optimizer is not None
         ckpt = Path(context.work_dir) / CHECKPOINT if context.work_dir is not None else None
         train_seconds = 0.0
         if ckpt is not None and ckpt.is_file():
@@ -181,44 +187,40 @@ class ContrastiveEstimator(CheckpointMixin):
             train_seconds = float(meta.get("train_seconds", 0.0))
             self.bound_history = [float(v) for v in meta.get("bound_history", "").split(",") if v]
         t0 = time.perf_counter()
-        pca_kept = self._fit_pca()
         data, transitions, dropped = self._sets(self.n_starts, self.seed + DATA_SEED)
-        if int(self.model.steps_done) == 0:
-            self.model.set_end_scale(data.y, float(self.scene.spec.noise_std) if self.observation == "state"
-                                     else 1e-3)
+        if int(model.steps_done) == 0:
+            model.set_end_scale(data.y, float(self.scene.spec.noise_std) if self.observation == "state" else 1e-3)
         collect_seconds = time.perf_counter() - t0
         recorder = context.recorder or NullRecorder()
-        bar = tqdm(total=p.steps, initial=int(self.model.steps_done), disable=not context.progress, leave=False,
-                   desc=f"contrastive[{p.name}] {self.scene.name}", unit="step")
-        start = time.perf_counter() - train_seconds
+        optimizer = self.optimizer
 
-        def on_step(step: int, bound: float, head_loss: float) -> None:
-            self.bound_history.append(bound)
-            bar.update(1)
-            if step % p.log_every == 0 or step == p.steps:
-                recorder.log_scalars(step, {"contrastive/bound": bound, "contrastive/head_loss": head_loss,
-                                            "contrastive/log_k": self.log_k}, prefix="train")
-                bar.set_postfix({"B": f"{bound:.3g}", "logK": f"{self.log_k:.3g}"})
-            if ckpt is not None and step % p.checkpoint_every == 0 and step < p.steps:
-                self._save_training(ckpt, time.perf_counter() - start)
+        def step(i: int) -> dict[str, float]:
+            terms = batch_step(model, optimizer, data, batch_starts=p.batch_starts, generator=self.generator,
+                               grad_clip=p.grad_clip)
+            self.bound_history.append(terms["bound"])
+            return {**terms, "log_k": self.log_k}
 
-        with bar:
-            train(self.model, self.optimizer, data, steps=p.steps, batch_starts=p.batch_starts,
-                  generator=self.generator, grad_clip=p.grad_clip, on_step=on_step)
-        train_seconds = time.perf_counter() - start
+        loop = StepLoop(name=f"contrastive[{p.name}] {self.scene.name}", steps=p.steps, prefix="contrastive",
+                        log_every=p.log_every, checkpoint_every=p.checkpoint_every, loss_key="bound",
+                        save=None if ckpt is None else lambda s: self._save_training(ckpt, loop.elapsed),
+                        recorder=recorder, progress=context.progress, elapsed=train_seconds,
+                        shown=("bound", "log_k"))
+        model.train()
+        loop.run(int(model.steps_done), step)
+        model.eval()
+        train_seconds = loop.elapsed
         if ckpt is not None:
             self._save_training(ckpt, train_seconds)
-        train_bound, _ = set_bounds(self.model, data)
-        del data
+        train_bound, _ = set_bounds(model, data)
         held, held_transitions, held_dropped = self._sets(p.heldout, self.seed + HELDOUT_SEED)
-        bmc, bam = set_bounds(self.model, held)
+        bmc, bam = set_bounds(model, held)
         context.count_transitions(transitions + held_transitions)
         last = self.bound_history[-50:]
         self.report = {
             "log_k": self.log_k,
             "per_start": float(self.per_start),
             "train_starts": float(self.n_starts),
-            "train_steps": float(int(self.model.steps_done)),
+            "train_steps": float(int(model.steps_done)),
             "train_seconds": float(train_seconds),
             "collect_seconds": float(collect_seconds),
             "train_transitions": float(transitions),
@@ -232,20 +234,21 @@ class ContrastiveEstimator(CheckpointMixin):
             "heldout_bound_max": float(bmc.max()),
             "heldout_starts": float(len(bmc)),
         }
-        if pca_kept is not None:
-            self.report["pca_variance_kept"] = pca_kept
+        if hasattr(self.encoder, "variance_kept"):
+            self.report["pca_variance_kept"] = float(self.encoder.variance_kept)
 
     # ------------------------------------------------------------------------------------- evaluation
     @torch.no_grad()
     def amortised(self, batch: StateBatch) -> np.ndarray:
         """c(s) per state of the batch, nats, unclipped."""
-        self.model.eval()
+        model = self._model()
+        model.eval()
         obs = batch.pixels if self.observation == "pixels" else batch.states
         self._check_obs(np.asarray(obs))
         out = np.empty(len(obs))
         with torch.inference_mode():
             for s in range(0, len(obs), self.preset.eval_chunk):
-                c = self.model.value(self.start_features(obs[s:s + self.preset.eval_chunk]))
+                c = model.value(self.start_features(obs[s:s + self.preset.eval_chunk]))
                 out[s:s + len(c)] = c.double().cpu().numpy()
         return out
 
@@ -260,12 +263,34 @@ class ContrastiveEstimator(CheckpointMixin):
 
     # -------------------------------------------------------------------------------------- checkpoints
     def _extra_tensors(self) -> dict[str, torch.Tensor]:
-        return {"generator": self.generator.get_state()}
+        """The generator, and the encoder's own state so that a checkpoint loads without the encoder cache."""
+        arrays, _ = self.encoder.state()
+        return {"generator": self.generator.get_state(),
+                **{f"encoder/{k}": torch.from_numpy(np.ascontiguousarray(v)) for k, v in arrays.items()}}
 
     def _save_training(self, path: Path, seconds: float) -> None:
         self.save_checkpoint(path, extra={"train_seconds": repr(seconds),
-                                          "bound_history": ",".join(repr(b) for b in self.bound_history)})
+                                          "bound_history": ",".join(repr(b) for b in self.bound_history),
+                                          "encoder": self.encoder_name,
+                                          "encoder_meta": json.dumps(self.encoder.state()[1])})
+
+    @property
+    def encoder_name(self) -> str:
+        return self.preset.pixel_encoder if self.observation == "pixels" else "identity"
+
+    def _prepare_load(self, tensors: dict[str, Any], meta: dict[str, str]) -> None:
+        """An unfitted estimator gets its encoder from the checkpoint, then its networks."""
+        if self.model is None:
+            self.encoder = self._encoder_from(self.encoder_name, tensors, meta)
+            self.build(int(self.encoder.code_dim))
 
     def _load_extra(self, tensors: dict[str, Any], meta: dict[str, str], **options: Any) -> None:
         if "generator" in tensors:
             self.generator.set_state(tensors["generator"])
+
+
+def _known_encoder(name: str) -> str:
+    """``name`` if an encoder of that name is registered; else the registry's error with suggestions."""
+    from empbench.contract.registry import get_plugins
+
+    return get_plugins().encoder(name).name

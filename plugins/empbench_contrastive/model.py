@@ -30,13 +30,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
 
 import numpy as np
 import torch
 from torch import nn
 
 from empbench.learning.nn import mlp
+from empbench.learning.training import StepLoop
 
 
 @dataclasses.dataclass
@@ -73,8 +73,7 @@ class ContrastiveModel(nn.Module):
     """The separable critic (towers ``phi`` and ``psi``) and the amortised head ``c`` (see module docstring).
 
     ``action_low``/``action_high`` (per actuator) map each action to [-1, 1] before psi; ``end_scale`` (set from the
-    training data by :meth:`set_end_scale`) standardises the end features; ``encoder`` is an optional fixed
-    embedding module kept here so that checkpoints carry it."""
+    training data by :meth:`set_end_scale`) standardises the end features."""
 
     act_mid: torch.Tensor  # buffers (annotated: torch types them as Tensor | Module)
     act_half: torch.Tensor
@@ -82,7 +81,7 @@ class ContrastiveModel(nn.Module):
     steps_done: torch.Tensor
 
     def __init__(self, *, start_dim: int, action_dim: int, end_dim: int, hidden: tuple[int, ...], d_critic: int,
-                 action_low: np.ndarray, action_high: np.ndarray, encoder: nn.Module | None = None,
+                 action_low: np.ndarray, action_high: np.ndarray,
                  critic: str = "separable") -> None:
         super().__init__()
         if critic not in CRITICS:
@@ -99,8 +98,6 @@ class ContrastiveModel(nn.Module):
             self.log_precision = nn.Parameter(torch.zeros(end_dim))
         self.end_dim, self.action_dim = end_dim, action_dim
         self.head = mlp([start_dim, *hidden, 1])
-        if encoder is not None:
-            self.encoder = encoder
         lo = torch.as_tensor(np.asarray(action_low, dtype=np.float32))
         hi = torch.as_tensor(np.asarray(action_high, dtype=np.float32))
         reps = action_dim // len(lo)
@@ -155,23 +152,32 @@ def train_step(model: ContrastiveModel, optimizer: torch.optim.Optimizer, batch:
     return float(bound.mean().detach()), float(head_loss.detach())
 
 
+def batch_step(model: ContrastiveModel, optimizer: torch.optim.Optimizer, data: SetTensors, *, batch_starts: int,
+               generator: torch.Generator, grad_clip: float) -> dict[str, float]:
+    """One training step on ``batch_starts`` sets drawn (with replacement) from ``generator``; a non-finite bound or
+    head loss is refused naming the step. Returns the step's mean ``bound`` and ``head_loss``."""
+    idx = torch.randint(0, len(data), (batch_starts,), generator=generator)
+    bound, head_loss = train_step(model, optimizer, data.take(idx.to(data.x.device)), grad_clip=grad_clip)
+    if not (math.isfinite(bound) and math.isfinite(head_loss)):
+        raise FloatingPointError(f"contrastive: the bound became non-finite at step {int(model.steps_done)} "
+                                 f"(bound {bound}, head loss {head_loss})")
+    return {"bound": bound, "head_loss": head_loss}
+
+
 def train(model: ContrastiveModel, optimizer: torch.optim.Optimizer, data: SetTensors, *, steps: int,
-          batch_starts: int, generator: torch.Generator, grad_clip: float,
-          on_step: Callable[[int, float, float], None] | None = None) -> list[float]:
-    """Train from ``model.steps_done`` up to ``steps``, each step on ``batch_starts`` sets drawn (with replacement)
-    from ``generator``; returns the mean training bound of each step taken. ``on_step(step, bound, head_loss)``
-    runs after each step (logging, checkpoints)."""
+          batch_starts: int, generator: torch.Generator, grad_clip: float) -> list[float]:
+    """Train from ``model.steps_done`` up to ``steps`` with :func:`batch_step` (through the training base's
+    :class:`~empbench.learning.training.StepLoop`); returns the mean training bound of each step taken."""
     history: list[float] = []
+
+    def step(i: int) -> dict[str, float]:
+        terms = batch_step(model, optimizer, data, batch_starts=batch_starts, generator=generator,
+                           grad_clip=grad_clip)
+        history.append(terms["bound"])
+        return terms
+
     model.train()
-    while int(model.steps_done) < steps:
-        idx = torch.randint(0, len(data), (batch_starts,), generator=generator)
-        b, h = train_step(model, optimizer, data.take(idx.to(data.x.device)), grad_clip=grad_clip)
-        if not (math.isfinite(b) and math.isfinite(h)):
-            raise FloatingPointError(f"contrastive: the bound became non-finite at step {int(model.steps_done)} "
-                                     f"(bound {b}, head loss {h})")
-        history.append(b)
-        if on_step is not None:
-            on_step(int(model.steps_done), b, h)
+    StepLoop(name="contrastive", steps=steps, prefix="contrastive", loss_key="bound").run(int(model.steps_done), step)
     model.eval()
     return history
 

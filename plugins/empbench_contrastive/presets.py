@@ -1,29 +1,20 @@
-"""Presets of the contrastive (InfoNCE) estimator: network sizes, the number of sequences per start K (which sets
-the bound's ceiling log K), the data budget and the training schedule.
+"""Presets of the contrastive (InfoNCE) estimator: the representation, network sizes, the number of sequences per
+start K (which sets the bound's ceiling log K), the data budget and the training schedule. Each preset's tier,
+purpose and measured fit cost are in :data:`INFO`; the measurements behind them are in ``research/``.
 
-* ``cpu`` (default): 4,096 training starts collected once before training, K = 64 sequences per start from the
-  state (ceiling log 64 = 4.16 nats) or K = 16 from pixels (ceiling 2.77 nats; rendering every end point is the
-  pixel estimator's cost); critic MLPs 128-128; 3,000 steps of 16 starts. The state critic is separable (two towers,
-  a 32-dimensional product); the pixel critic is the ``gaussian`` one (a forward model in the embedding with a
-  learned diagonal precision), because the two-tower critic memorised the pixel training sets more (held-out bound
-  lower in a development run on the tunnel, 0.57 against 0.61 nats). The pixel estimator reads the latent
-  estimator's fixed embedding (:class:`empbench.learning.nn.PCAEncoder`: 4x4-pooled frames, blur 1 px, principal
-  directions fitted to 4,096 reset-state frames) cut to its top d_z = 16 directions: the leading part of ``latent``'s
-  and ``variational``'s ``cpu-pca`` code (64). With all 64 the critic memorised the pendulum's training sets (held-out
-  bound -0.13 nats against +0.006 with 16, development runs on 2,048 sets; tunnel 0.61 and 0.62). One torch thread:
-  deterministic under a seed.
-* ``tiny``: for tests, a second or two.
-* ``paper``: GPU-scale (K = 256, ceiling 5.55 nats; 65,536 starts; 512-wide critics; 20,000 steps of 64 starts).
-  It runs on the CPU too (slowly); ``--device cuda`` only moves the networks.
-
-Any field can be overridden: ``ContrastiveEstimator(scene, preset="cpu", per_start=256)``.
+The pixel estimator reads the ``pca`` encoder fitted to ``pca_frames`` reset-state frames (4x4-pooled, blurred 1 px,
+top ``d_z`` directions; with all 64 directions the critic memorised the pendulum's training sets), the state
+estimator the ``identity`` encoder. One torch thread: deterministic under a seed. Any field can be overridden:
+``ContrastiveEstimator(scene, preset="cpu", per_start=256)``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 from empbench.contract.estimator import preset_named
+from empbench.contract.presets import PresetInfo
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,13 +33,14 @@ class Preset:
     d_critic: int = 32                              # dimension of the separable product phi(s, s') . psi(s, a)
     critic: str = "separable"                       # state critic: "separable" (two MLP towers) or "gaussian"
     critic_pixels: str = "gaussian"                 # pixel critic (see empbench_contrastive.model)
-    # pixels: the fixed PCA embedding (empbench.learning.nn.PCAEncoder reads these)
+    # --- representation (pixels): a registered encoder; for "pca" its settings are the fields below
+    pixel_encoder: str = "pca"
+    encoder_settings: dict[str, Any] | None = None  # None: "pca" from the fields below; else the encoder's defaults
+                                                    # updated with these
     pool: int = 4
     blur: float = 1.0
-    d_z: int = 16                                   # principal directions kept (pixels)
-    pca_frames: int = 4_096
-    conv: tuple[int, ...] = ()                      # (unused: the PCA embedding has no convs; EncoderSpec reads it)
-    seed_conv = False                               # (not a field) EncoderSpec reads it
+    d_z: int = 16                                   # principal directions kept
+    pca_frames: int = 4_096                         # reset-state frames the embedding is fitted to
     # --- training
     steps: int = 3_000
     batch_starts: int = 16                          # starts per step (each with its K sequences)
@@ -71,6 +63,18 @@ PRESETS: dict[str, Preset] = {
                     batch_starts=64, lr=3e-4, threads=None, checkpoint_every=2_000, render_chunk=4096),
 }
 DEFAULT_PRESET = "cpu"
+_PAPER = PresetInfo("paper", "experimental", "GPU-scale: K = 256 (ceiling 5.55 nats), 65,536 starts, 512-wide critics",
+                    "not measured")
+_TINY = PresetInfo("tiny", "smoke-test", "seconds: checks that the pipeline runs; its numbers mean nothing")
+INFO: dict[str, PresetInfo] = {p.name: p for p in (
+    PresetInfo("cpu", "experimental", "InfoNCE on the fixed PCA codes, K = 16 sequences per start (bound <= 2.77 "
+               "nats); ranks the tunnel, not the pendulum", "127 s pendulum, 71 s tunnel (1 thread, Intel Xeon)"),
+    _PAPER, _TINY)}
+STATE_INFO: dict[str, PresetInfo] = {p.name: p for p in (
+    PresetInfo("cpu", "recommended", "InfoNCE on the state, K = 64 sequences per start (bound <= 4.16 nats): the best "
+               "estimator without the simulator where the state is observed", "83 s pendulum, 141 s tunnel (1 thread, "
+               "Intel Xeon)"),
+    _PAPER, _TINY)}
 
 
 def get_preset(name: str, **overrides: object) -> Preset:

@@ -5,20 +5,15 @@ The seed's model z' = A(z) b + c(z) is linear in the action code at each state, 
 the outcome's mean slope. Where walls clip the outcome (the double tunnel) that slope is not what the reference
 counts: how many distinguishable end points the alphabet reaches. The head
 
-    z_{t+k} = base(z_t, a) + s * g([z_t / s, a]),   a = the k-step action sequence scaled to [-1, 1],
+    z_{t+k} = z_t + s * g([z_t / s, a]),   a = the k-step action sequence scaled to [-1, 1],
 
 an MLP g with smooth (SiLU) units and s the codes' standard deviation, is trained on the frozen encoder's codes
 after the seed's training (the encoder, and so the metric the capacity is read in, stays the one that training
-fixed). ``head_base="identity"`` has base = z_t: the head predicts the whole k-step change. ``head_base="linear"``
-has base = the seed's own prediction A(z_t) b + c(z_t), frozen, with g's last layer started at zero: the head
-starts as the seed's linear model and learns only what it misses.
-
-At a state the head predicts the code of every alphabet sequence. The empowerment is the capacity of the channel
-a -> pred(z, a) + sqrt(noise) * eps over those inputs, eps ~ N(0, I), where ``noise`` is the preset's latent noise
-VARIANCE. The figure is the certified lower bound of :func:`empbench.maths.channel.gaussian_mixture_capacity` (its
-pairwise-distance bound at the Blahut-Arimoto input distribution), because it is deterministic and certified: in 64
-latent dimensions I(q) itself has no quadrature, and Monte Carlo at a usable cost carries noise of the order of the
-tunnel's whole plateau. The upper bound is returned beside it.
+fixed). At a state the head predicts the code of every alphabet sequence. The empowerment is the capacity of the
+channel a -> pred(z, a) + sqrt(noise) * eps over those inputs, eps ~ N(0, I), where ``noise`` is the preset's latent
+noise VARIANCE. The figure is the certified lower bound of :func:`empbench.maths.channel.gaussian_mixture_capacity`
+(its pairwise-distance bound at the Blahut-Arimoto input distribution), because it is deterministic and certified:
+in 64 latent dimensions I(q) itself has no quadrature. The upper bound is returned beside it.
 """
 
 from __future__ import annotations
@@ -34,43 +29,36 @@ from empbench.learning.nn import mlp
 from empbench.maths.channel import gaussian_mixture_capacity
 
 READOUTS = ("water-filling", "alphabet")
-HEAD_BASES = ("identity", "linear")
 
 
 class AlphabetHead(nn.Module):
-    """z (B, d_z), scaled actions a (B, k*nu), base (B, d_z) (default z) -> the predicted code
-    base + s * g([z / s, a]) (B, d_z). ``zero_start``: g's last layer starts at zero (the head starts at its base)."""
+    """z (B, d_z), scaled actions a (B, k*nu) -> the predicted code z + s * g([z / s, a]) (B, d_z)."""
 
-    def __init__(self, d_z: int, action_dim: int, hidden: tuple[int, ...], *, zero_start: bool = False) -> None:
+    scale: torch.Tensor  # buffers (annotated: torch types them as Tensor | Module)
+    steps_done: torch.Tensor
+
+    def __init__(self, d_z: int, action_dim: int, hidden: tuple[int, ...]) -> None:
         super().__init__()
         self.net = mlp([d_z + action_dim, *hidden, d_z], act="silu")
-        if zero_start:
-            last = self.net[-1]
-            assert isinstance(last, nn.Linear)
-            nn.init.zeros_(last.weight)
-            nn.init.zeros_(last.bias)
         self.register_buffer("scale", torch.tensor(1.0))  # the codes' std, set when training starts
         self.register_buffer("steps_done", torch.tensor(0, dtype=torch.int64))
 
-    def forward(self, z: torch.Tensor, a: torch.Tensor, base: torch.Tensor | None = None) -> torch.Tensor:
-        return (z if base is None else base) + self.scale * self.net(torch.cat([z / self.scale, a], dim=-1))
+    def forward(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return z + self.scale * self.net(torch.cat([z / self.scale, a], dim=-1))
 
-    def relative_error(self, z_t: torch.Tensor, a: torch.Tensor, z_tk: torch.Tensor,
-                       base: torch.Tensor | None = None) -> float:
+    def relative_error(self, z_t: torch.Tensor, a: torch.Tensor, z_tk: torch.Tensor) -> float:
         """Mean squared error of the predicted k-step change over the variance of the true one (held-out data)."""
         with torch.no_grad():
             move = z_tk - z_t
-            err = (self(z_t, a, base) - z_tk).pow(2).mean()
+            err = (self(z_t, a) - z_tk).pow(2).mean()
             return float(err / move.var(0).mean().clamp_min(1e-12))
 
 
 def fit_head(head: AlphabetHead, z_t: torch.Tensor, a: torch.Tensor, z_tk: torch.Tensor, *, steps: int, batch: int,
-             lr: float, rng: np.random.Generator, base: torch.Tensor | None = None,
-             on_step: Callable[[int, float], None] | None = None) -> list[float]:
+             lr: float, rng: np.random.Generator, on_step: Callable[[int, float], None] | None = None) -> list[float]:
     """Train the head from its current weights for ``steps`` steps of ``batch`` windows drawn from ``rng`` (Adam,
-    cosine decay from ``lr``) on codes z_t -> z_tk under scaled actions a, around ``base`` (the base predictions of
-    the same windows; None: z_t); sets ``head.scale`` to the std of z_t first. Returns the losses (mean squared
-    error of the change, in units of the scale)."""
+    cosine decay from ``lr``) on codes z_t -> z_tk under scaled actions a; sets ``head.scale`` to the std of z_t
+    first. Returns the losses (mean squared error of the change, in units of the scale)."""
     if steps < 1 or batch < 1:
         raise ValueError(f"the alphabet head needs steps >= 1 and batch >= 1; got steps={steps}, batch={batch}")
     head.scale.fill_(float(z_t.std()))
@@ -82,7 +70,7 @@ def fit_head(head: AlphabetHead, z_t: torch.Tensor, a: torch.Tensor, z_tk: torch
         for group in opt.param_groups:
             group["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * step / steps))
         idx = torch.from_numpy(rng.integers(0, n, batch))
-        pred = head(z_t[idx], a[idx], None if base is None else base[idx])
+        pred = head(z_t[idx], a[idx])
         loss = ((pred - z_tk[idx]) / head.scale).pow(2).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()

@@ -1,54 +1,49 @@
 """The networks of the latent water-filling estimator (seed: Zhao, Tiomkin & Abbeel 2019, appendix).
 
-enc(S) -> z;  enc_b(a_t..a_{t+k-1}) -> b;  z -> (A(z) in R^{d_z x d_b}, optional offset c(z), optional residual
-covariance factor L(z));  dec(z) -> S;  dec_b(b) -> a.  The predicted future latent is A(z_t) b (+ c(z_t)) and the
-predicted future observation dec(A(z_t) b (+ c(z_t))).
+enc(S) -> z;  enc_b(a_t..a_{t+k-1}) -> b;  z -> (A(z) in R^{d_z x d_b}, optional offset c(z));  dec(z) -> S;
+dec_b(b) -> a.  The predicted future latent is A(z_t) b (+ c(z_t)) and the predicted future observation
+dec(A(z_t) b (+ c(z_t))).
+
+The encoder is one of (``Preset.trunk``):
+
+* ``"cnn"``: the seed's convolutional encoder and decoder of the frames, trained end to end with the model;
+* ``"mlp"``: an MLP encoder and decoder of the codes of a frozen encoder (the state's features, for ``latent-state``),
+  trained end to end with the model;
+* ``"pca-init"``: the ``learned`` encoder's, a linear projection started at the PCA of the frames plus a residual MLP
+  that starts at zero, and the matching decoder (:class:`PCAInitEncoder`);
+* ``"none"``: no encoder in the model; it trains on the codes of a frozen encoder
+  (:meth:`LatentModel.losses_from_codes`).
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 import torch
 from torch import nn
 
 from empbench.learning.nn import (
-    HeadsMLP,
-    PCAEncoder,
     PixelEncoder,
-    StateFeatures,
     blur_frames,
     gaussian_taps,
     mlp,
     pool_frames,
     principal_directions,
 )
-from empbench_latent.alphabet import HEAD_BASES, AlphabetHead
+from empbench_latent.alphabet import AlphabetHead
 from empbench_latent.presets import Preset
 
-__all__ = ["PCAEncoder", "PixelEncoder", "StateFeatures", "mlp", "pool_frames", "LatentModel", "PCAInitEncoder",
-           "PCAInitDecoder", "isometry_penalty", "gram_roughness"]
-
-
-class PCADecoder(nn.Module):
-    """The exact inverse of :class:`PCAEncoder` on its subspace: z -> mean + scale * z @ V^T, as an image."""
-
-    def __init__(self, encoder: PCAEncoder, channels: int, size: int) -> None:
-        super().__init__()
-        self.encoder = [encoder]  # a plain list: the buffers belong to the encoder, not twice to the model
-        self.shape = (channels, size // encoder.pool, size // encoder.pool)
-
-    def forward(self, z: torch.Tensor) -> torch.Tensor:
-        e = self.encoder[0]
-        return (e.mean + e.scale * z @ e.components.T).view(-1, *self.shape)
+TRUNKS = ("cnn", "mlp", "pca-init", "none")
+ISO_STEP = 0.05  # latent step of the finite-difference Jacobian-vector products of the isometry penalty
 
 
 class PCAInitEncoder(nn.Module):
     """A *learned* encoder started at the PCA solution: z = u + g(u), u = W x + w0, where W, w0 are initialised by
-    :meth:`fit` to the fixed embedding's projection (:class:`PCAEncoder`'s z) and the residual MLP g starts at zero.
-    Every weight is then trained from frames with the seed's loss (plus the decoder's isometry term, which keeps the
-    latent metric pinned while the encoder moves). ``scale`` (a buffer) is the PCA codes' scale at the start."""
+    :meth:`fit` to the fixed embedding's projection and the residual MLP g starts at zero. Every weight is then
+    trained from frames with the seed's loss (plus the decoder's isometry term, which keeps the latent metric pinned
+    while the encoder moves). ``scale`` (a buffer) is the PCA codes' scale at the start."""
+
+    scale: torch.Tensor
+    fitted: torch.Tensor
 
     def __init__(self, p: Preset, channels: int, size: int) -> None:
         super().__init__()
@@ -56,9 +51,7 @@ class PCAInitEncoder(nn.Module):
         self.kernel = gaussian_taps(p.blur)
         dim = channels * (size // p.pool) ** 2
         self.proj = nn.Linear(dim, p.d_z)
-        self.residual = mlp([p.d_z, *p.residual_hidden, p.d_z])
-        nn.init.zeros_(self.residual[-1].weight)
-        nn.init.zeros_(self.residual[-1].bias)
+        self.residual = _zero_last(mlp([p.d_z, *p.residual_hidden, p.d_z]))
         self.register_buffer("scale", torch.tensor(1.0))
         self.register_buffer("fitted", torch.tensor(False))
 
@@ -92,12 +85,18 @@ class PCAInitDecoder(nn.Module):
         self.shape = (channels, size // p.pool, size // p.pool)
         dim = int(np.prod(self.shape))
         self.linear = nn.Linear(p.d_z, dim)
-        self.residual = mlp([p.d_z, *p.residual_hidden, dim])
-        nn.init.zeros_(self.residual[-1].weight)
-        nn.init.zeros_(self.residual[-1].bias)
+        self.residual = _zero_last(mlp([p.d_z, *p.residual_hidden, dim]))
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         return (self.linear(z) + self.residual(z)).view(-1, *self.shape)
+
+
+def _zero_last(net: nn.Sequential) -> nn.Sequential:
+    last = net[-1]
+    assert isinstance(last, nn.Linear)
+    nn.init.zeros_(last.weight)
+    nn.init.zeros_(last.bias)
+    return net
 
 
 class PixelDecoder(nn.Module):
@@ -106,38 +105,30 @@ class PixelDecoder(nn.Module):
     def __init__(self, p: Preset, channels: int, size: int) -> None:
         super().__init__()
         s = size // p.pool
+        layers: list[nn.Module] = []
         if p.seed_conv:  # the seed's deconv stack: 1024 -> 1x1 -> 5 -> 13 -> 30 -> 64
-            self.base = (1024, 1, 1)
-            self.fc = nn.Sequential(nn.Linear(p.d_z, 1024), nn.ReLU())
-            ws, ks = [128, 64, 32], [5, 5, 6, 6]
-            layers: list[nn.Module] = []
-            c = 1024
-            for w, k in zip(ws, ks):
-                layers += [nn.ConvTranspose2d(c, w, k, 2), nn.ReLU()]
-                c = w
-            layers.append(nn.ConvTranspose2d(c, channels, ks[-1], 2))
-            self.deconvs = nn.Sequential(*layers)
             if s != 64:
                 raise ValueError("the seed's decoder produces 64x64 images; use pool=1")
+            self.base: tuple[int, ...] = (1024, 1, 1)
+            self.fc = nn.Sequential(nn.Linear(p.d_z, 1024), nn.ReLU())
+            c = 1024
+            for w, k in zip([128, 64, 32], [5, 5, 6]):
+                layers += [nn.ConvTranspose2d(c, w, k, 2), nn.ReLU()]
+                c = w
+            layers.append(nn.ConvTranspose2d(c, channels, 6, 2))
         else:
             n = len(p.conv)
-            s0 = s // 2 ** n
-            self.base = (p.conv[-1], s0, s0)
+            self.base = (p.conv[-1], s // 2 ** n, s // 2 ** n)
             self.fc = nn.Sequential(nn.Linear(p.d_z, int(np.prod(self.base))), nn.ReLU())
-            layers = []
             widths = list(reversed(p.conv))
             for i in range(n):
-                out = widths[i + 1] if i + 1 < n else channels
-                layers.append(nn.ConvTranspose2d(widths[i], out, 4, 2, 1))
+                layers.append(nn.ConvTranspose2d(widths[i], widths[i + 1] if i + 1 < n else channels, 4, 2, 1))
                 if i + 1 < n:
                     layers.append(nn.ReLU())
-            self.deconvs = nn.Sequential(*layers)
+        self.deconvs = nn.Sequential(*layers)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(self.deconvs(self.fc(z).view(-1, *self.base)))
-
-
-ISO_STEP = 0.05  # latent step of the finite-difference Jacobian-vector products of the isometry penalty
 
 
 def isometry_penalty(base: torch.Tensor, moved: torch.Tensor, c: float) -> torch.Tensor:
@@ -153,67 +144,55 @@ def isometry_penalty(base: torch.Tensor, moved: torch.Tensor, c: float) -> torch
 def gram_roughness(A: torch.Tensor, A_next: torch.Tensor) -> torch.Tensor:
     """E ||A^T A - A'^T A'||_F^2 between the channels A (B, m, n) at z_t and A' at the code one control step
     later: how fast the channel's invariants (its Gram matrix, so its singular values) change along the data.
-    Invariant to a rotation of the latent space, which A may legitimately undergo between neighbouring states (in
-    the PCA start's coordinates A's columns turn with the pendulum's angle), unlike a penalty on A itself."""
-    gram = lambda a: a.transpose(1, 2) @ a  # noqa: E731
+    Invariant to a rotation of the latent space, which A may legitimately undergo between neighbouring states, unlike
+    a penalty on A itself."""
+    def gram(a: torch.Tensor) -> torch.Tensor:
+        return a.transpose(1, 2) @ a
+
     return (gram(A) - gram(A_next)).pow(2).sum((1, 2)).mean()
 
 
 class LatentModel(nn.Module):
-    """All networks of the estimator. ``observation`` is "pixels" (frames (B, H, W, C) uint8) or "state"."""
+    """All networks of the estimator. ``trunk`` (see module docstring) fixes the encoder; ``input_shape`` is the
+    frames' (H, W, C) for the pixel trunks, ``(code_dim,)`` for ``"mlp"`` and ``"none"``."""
 
-    def __init__(self, p: Preset, *, observation: str, action_dim: int, action_low: np.ndarray,
-                 action_high: np.ndarray, obs_shape: tuple[int, ...] | None = None,
-                 state_features: StateFeatures | None = None) -> None:
+    act_mid: torch.Tensor  # buffers (annotated: torch types them as Tensor | Module)
+    act_half: torch.Tensor
+    b2_mean: torch.Tensor
+    steps_done: torch.Tensor
+
+    def __init__(self, p: Preset, *, trunk: str, action_dim: int, action_low: np.ndarray, action_high: np.ndarray,
+                 input_shape: tuple[int, ...]) -> None:
         super().__init__()
-        self.p = p
-        self.observation = observation
+        if trunk not in TRUNKS:
+            raise ValueError(f"trunk must be one of {TRUNKS}; got {trunk!r}")
+        self.p, self.trunk = p, trunk
         self.d_z, self.d_b = p.d_z, p.d_b
-        if observation == "pixels":
-            h, w, c = obs_shape  # type: ignore[misc]
+        self.encoder: nn.Module | None = None
+        self.decoder: nn.Module | None = None
+        if trunk in ("cnn", "pca-init"):
+            h, w, c = input_shape
             if h != w:
-                raise ValueError(f"square frames expected, got {obs_shape}")
-            if p.encoder == "cnn":
-                self.encoder: nn.Module = PixelEncoder(p, c, h)
-                self.decoder: nn.Module = PixelDecoder(p, c, h)
-            elif p.encoder == "pca":
-                self.encoder = PCAEncoder(p, c, h)
-                self.decoder = PCADecoder(self.encoder, c, h)
-            elif p.encoder == "pca-init":
-                self.encoder = PCAInitEncoder(p, c, h)
-                self.decoder = PCAInitDecoder(p, c, h)
+                raise ValueError(f"square frames expected, got {input_shape}")
+            if trunk == "cnn":
+                self.encoder, self.decoder = PixelEncoder(p, c, h), PixelDecoder(p, c, h)
             else:
-                raise ValueError(f"encoder must be 'cnn', 'pca' or 'pca-init'; got {p.encoder!r}")
-        else:
-            assert state_features is not None
-            self.features = state_features
-            self.encoder = mlp([state_features.dim, *p.state_hidden, p.d_z])
-            self.decoder = mlp([p.d_z, *reversed(p.state_hidden), state_features.dim])
+                self.encoder, self.decoder = PCAInitEncoder(p, c, h), PCAInitDecoder(p, c, h)
+        elif trunk == "mlp":
+            (dim,) = input_shape
+            self.encoder = mlp([dim, *p.state_hidden, p.d_z])
+            self.decoder = mlp([p.d_z, *reversed(p.state_hidden), dim])
         if p.action_code == "mlp":
             self.act_encoder: nn.Module = mlp([action_dim, *p.act_enc, p.d_b])
             self.act_decoder: nn.Module = mlp([p.d_b, *p.act_dec, action_dim])
-        elif p.action_code == "linear":
-            self.act_encoder = nn.Linear(action_dim, p.d_b)
-            self.act_decoder = mlp([p.d_b, *p.act_dec, action_dim])
         elif p.action_code == "identity":
             if p.d_b != action_dim:
                 raise ValueError(f"action_code='identity' needs d_b = k * nu = {action_dim}; got d_b = {p.d_b}")
             self.act_encoder = nn.Identity()
             self.act_decoder = nn.Identity()
         else:
-            raise ValueError(f"action_code must be 'mlp', 'linear' or 'identity'; got {p.action_code!r}")
-        n_out = p.d_z * p.d_b + (p.d_z if p.offset else 0)
-        if p.cov == "diag":
-            n_out += p.d_z
-        elif p.cov == "full":
-            n_out += p.d_z * (p.d_z + 1) // 2
-        elif p.cov != "none":
-            raise ValueError(f"cov must be 'none', 'diag' or 'full'; got {p.cov!r}")
-        if p.a_heads > 1 and p.cov != "none":
-            raise ValueError("an ensemble of A-networks (a_heads > 1) learns no residual covariance; use cov='none'")
-        sizes = [p.d_z, *p.a_net, n_out]
-        self.a_net = (HeadsMLP(p.a_heads, sizes, act=p.a_activation) if p.a_heads > 1
-                      else mlp(sizes, act=p.a_activation))
+            raise ValueError(f"action_code must be 'mlp' or 'identity'; got {p.action_code!r}")
+        self.a_net = mlp([p.d_z, *p.a_net, p.d_z * p.d_b + (p.d_z if p.offset else 0)])
         lo = torch.as_tensor(np.asarray(action_low, dtype=np.float32))
         hi = torch.as_tensor(np.asarray(action_high, dtype=np.float32))
         k = action_dim // len(lo)
@@ -222,25 +201,23 @@ class LatentModel(nn.Module):
         # running mean of ||b||^2 over the training data (the "mean_b2" power)
         self.register_buffer("b2_mean", torch.tensor(float(p.d_b)))
         self.register_buffer("steps_done", torch.tensor(0, dtype=torch.int64))
-        if p.cov == "full":
-            self.register_buffer("tril_idx", torch.tril_indices(p.d_z, p.d_z))
         # built last, so that every other part starts from the same draws as without it
-        if p.head_base not in HEAD_BASES:
-            raise ValueError(f"head_base must be one of {', '.join(map(repr, HEAD_BASES))}; got {p.head_base!r}")
-        self.alphabet_head = (AlphabetHead(p.d_z, action_dim, p.head_hidden, zero_start=p.head_base == "linear")
-                              if p.readout == "alphabet" else None)
+        self.alphabet_head = AlphabetHead(p.d_z, action_dim, p.head_hidden) if p.readout == "alphabet" else None
 
     # ------------------------------------------------------------------------------------------ parts
     def prep(self, obs: torch.Tensor) -> torch.Tensor:
-        """Raw observation batch -> the network input, which is also the reconstruction target."""
-        if self.observation == "pixels":
+        """Raw input batch -> the network input, which is also the reconstruction target (pooled, blurred frames for
+        the pixel trunks; the codes themselves otherwise)."""
+        if isinstance(self.encoder, PixelEncoder | PCAInitEncoder):
             return self.encoder.prep(obs)
-        return self.features(obs)
+        return obs.float()
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
-        return self.encoder(x)
+        return x if self.encoder is None else self.encoder(x)
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
+        if self.decoder is None:
+            raise ValueError("a model on a frozen encoder's codes has no decoder of its own")
         return self.decoder(z)
 
     def scale_actions(self, a: torch.Tensor) -> torch.Tensor:
@@ -255,52 +232,17 @@ class LatentModel(nn.Module):
             return b * self.act_half + self.act_mid
         return torch.tanh(self.act_decoder(b)) * self.act_half + self.act_mid
 
-    def head_base(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor | None:
-        """The alphabet head's base prediction for codes z and scaled action sequences a: the seed's own
-        A(z) b + c(z) (``head_base="linear"``), or None (the head's default, z itself)."""
-        if self.p.head_base != "linear":
-            return None
-        A, c, _ = self.transition(z)
-        return self.predict(A, self.act_encoder(a), c)
-
     def alphabet_prediction(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         """The alphabet readout's predicted codes for codes z (B, d_z) and scaled action sequences a (B, k*nu)."""
         if self.alphabet_head is None:
             raise ValueError(f"preset {self.p.name!r} has no alphabet head (readout={self.p.readout!r})")
-        return self.alphabet_head(z, a, self.head_base(z, a))
+        return self.alphabet_head(z, a)
 
-    def transition(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
-        """z (B, d_z) -> A (B, d_z, d_b), offset c (B, d_z) or None, covariance factor L (B, d_z, d_z) or None.
-        With an ensemble (``a_heads`` > 1), the heads' mean A and mean offset: the ensemble's channel."""
+    def transition(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """z (B, d_z) -> A (B, d_z, d_b) and the offset c (B, d_z) (None without one)."""
         out = self.a_net(z)
-        return self._transition_parts(out.mean(0) if self.p.a_heads > 1 else out)
-
-    def head_transitions(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
-        """:meth:`transition` of every head, stacked head-major along the batch: z (B, d_z) -> A (heads B, d_z, d_b)
-        and c (heads B, d_z); what training fits, each head on its own predictions (one head: ``transition``)."""
-        if self.p.a_heads == 1:
-            return self.transition(z)
-        out = self.a_net(z)
-        return self._transition_parts(out.reshape(-1, out.shape[-1]))
-
-    def _transition_parts(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
         dz, db = self.d_z, self.d_b
-        A = out[:, :dz * db].view(-1, dz, db)
-        i = dz * db
-        c = L = None
-        if self.p.offset:
-            c = out[:, i:i + dz]
-            i += dz
-        if self.p.cov == "diag":
-            L = torch.diag_embed(torch.exp(0.5 * out[:, i:i + dz].clamp(-12, 8)))
-        elif self.p.cov == "full":
-            m = dz * (dz + 1) // 2
-            v = out[:, i:i + m]
-            L = torch.zeros(len(out), dz, dz, dtype=out.dtype, device=out.device)
-            L[:, self.tril_idx[0], self.tril_idx[1]] = v
-            d = torch.diagonal(L, dim1=-2, dim2=-1)
-            L = L - torch.diag_embed(d) + torch.diag_embed(torch.exp(d.clamp(-6, 4)))
-        return A, c, L
+        return out[:, :dz * db].view(-1, dz, db), (out[:, dz * db:dz * db + dz] if self.p.offset else None)
 
     @staticmethod
     def predict(A: torch.Tensor, b: torch.Tensor, c: torch.Tensor | None) -> torch.Tensor:
@@ -322,72 +264,38 @@ class LatentModel(nn.Module):
             out["b2"] = b.pow(2).sum(1).mean()
         return out
 
-    def losses(self, obs_t: torch.Tensor, actions: torch.Tensor, obs_tk: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The seed's loss terms (squared L2 norms summed over pixels / components, averaged over the batch)."""
-        return self.losses_from_inputs(self.prep(obs_t), actions, self.prep(obs_tk))
-
-    def losses_from_inputs(self, x_t: torch.Tensor, actions: torch.Tensor, x_tk: torch.Tensor
-                           ) -> dict[str, torch.Tensor]:
-        """:meth:`losses` from the network inputs :meth:`prep` made of the observations (for pixels a fixed
-        pooling and blur, which training can compute once for every frame instead of once per batch)."""
+    def losses(self, x_t: torch.Tensor, actions: torch.Tensor, x_tk: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The seed's loss terms (squared L2 norms summed over pixels / components, averaged over the batch), from
+        the network inputs :meth:`prep` makes of the observations."""
         p = self.p
         B = x_t.shape[0]
         z_both = self.encode(torch.cat([x_t, x_tk]))
         z_t, z_tk = z_both[:B], z_both[B:]
-        z_s = self.sample_posterior(z_t)  # z_t itself unless the preset's encoder is stochastic
         b = self.encode_actions(actions)
-        A, c, L = self.head_transitions(z_s)
-        K = p.a_heads  # each head predicts every sample: the rows below are head-major, K B of them
-        pred = self.predict(A, self._per_head(b), c)
+        A, c = self.transition(z_t)
+        pred = self.predict(A, b, c)
         target = z_tk.detach() if p.stop_grad_target else z_tk
-        iso = p.iso_weight > 0  # one more decoded row per sample, at z_s + ISO_STEP v
-        dec = self.decode(torch.cat([z_s, pred, z_s + ISO_STEP * self._iso_directions(z_s)] if iso else [z_s, pred]))
-        rec_t, rec_tk = dec[:B], dec[B:(K + 1) * B]
-        sq = lambda u: u.pow(2).flatten(1).sum(1).mean()  # noqa: E731
+        iso = p.iso_weight > 0  # one more decoded row per sample, at z_t + ISO_STEP v
+        dec = self.decode(torch.cat([z_t, pred, z_t + ISO_STEP * self._iso_directions(z_t)] if iso else [z_t, pred]))
+        rec_t, rec_tk = dec[:B], dec[B:2 * B]
+
+        def sq(u: torch.Tensor) -> torch.Tensor:
+            return u.pow(2).flatten(1).sum(1).mean()
+
         out = {
             "obs": sq(x_t - rec_t),
             "act": sq(actions - self.decode_actions(b)),
-            "org": sq(self._per_head(x_tk) - rec_tk),
+            "org": sq(x_tk - rec_tk),
             "reg_z": (1 - z_t.pow(2).sum(1) / p.d_z).abs().mean(),
             "reg_b": (1 - b.pow(2).sum(1) / p.d_b).abs().mean(),
         }
         if iso:
-            out["iso"] = isometry_penalty(rec_t, dec[(K + 1) * B:], self.iso_target())
-        r = self._per_head(target) - pred
-        out["lat_sq"] = r.pow(2).sum(1).mean()
-        if L is None:
-            out["lat"] = out["lat_sq"]
-        else:  # Gaussian negative log-likelihood, Sigma = L L^T
-            w = torch.linalg.solve_triangular(L, r.unsqueeze(-1), upper=False).squeeze(-1)
-            logdet = 2 * torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum(1)
-            out["lat"] = (0.5 * (w.pow(2).sum(1) + logdet) + 0.5 * p.d_z * math.log(2 * math.pi)).mean()
+            out["iso"] = isometry_penalty(rec_t, dec[2 * B:], self.iso_target())
+        out["lat"] = (target - pred).pow(2).sum(1).mean()
         return self._total(out, b)
 
-    def _per_head(self, x: torch.Tensor) -> torch.Tensor:
-        """A batch repeated once per A-head, head-major (the rows of :meth:`head_transitions`); itself for one head."""
-        k = self.p.a_heads
-        return x if k == 1 else x.repeat(k, *([1] * (x.dim() - 1)))
-
-    def sample_posterior(self, z: torch.Tensor) -> torch.Tensor:
-        """A draw from the fixed-variance posterior N(z, posterior_std^2 I) in training; ``z`` itself in evaluation or
-        when ``posterior_std`` is 0 (then no random number is drawn, so deterministic presets keep their streams).
-
-        With the channel's unit latent noise and ``posterior_std = 1`` the encoder's own noise is the channel's: the
-        transition is trained on latents as uncertain as the capacity assumes. Measured on the `learned` preset it
-        fails (Spearman 0.22): isotropic noise in all d_z dimensions drowns the state (docs/latent.md)."""
-        std = self.p.posterior_std
-        if not self.training or std <= 0:
-            return z
-        return z + std * torch.randn_like(z)
-
-    def isometry_loss(self, z: torch.Tensor) -> torch.Tensor:
-        """Local-isometry penalty on the decoder at latents ``z`` (B, d_z), see :func:`isometry_penalty`."""
-        v = self._iso_directions(z)
-        out = self.decode(torch.cat([z, z + ISO_STEP * v]))
-        return isometry_penalty(out[:len(z)], out[len(z):], self.iso_target())
-
     def iso_target(self) -> float:
-        """c in J_dec^T J_dec = c I: ``iso_scale``, in units of the PCA start's scale^2 for ``encoder="pca-init"``
+        """c in J_dec^T J_dec = c I: ``iso_scale``, in units of the PCA start's scale^2 for the ``"pca-init"`` trunk
         (whose decoder starts as scale * V, an isometry with c = scale^2)."""
         anchor = float(self.encoder.scale) ** 2 if isinstance(self.encoder, PCAInitEncoder) else 1.0
         return float(self.p.iso_scale) * anchor
@@ -397,80 +305,37 @@ class LatentModel(nn.Module):
         v = torch.randn_like(z)
         return v / v.norm(dim=1, keepdim=True).clamp_min(1e-12)
 
-    def codes(self, frames: torch.Tensor) -> torch.Tensor:
-        """uint8 frames (B, H, W, C) -> (B, d_z + 1): z, and the squared reconstruction error ||x - dec(z)||^2 (for
-        the fixed PCA embedding the squared norm of the frame's part off its subspace, computed in closed form).
-        For training the A-network on a frozen encoder (``encoder="pca"``, or a learned pixel encoder after its
-        ``joint_steps``)."""
-        if self.observation != "pixels":
-            raise ValueError("codes() encodes frames; the state variant trains end to end on states")
-        x = self.prep(frames)
-        z = self.encoder(x)
-        if not isinstance(self.encoder, PCAEncoder):
-            err2 = (x - self.decoder(z)).pow(2).flatten(1).sum(1)
-            return torch.cat([z, err2.unsqueeze(1)], dim=1)
-        # V is orthonormal: ||x - mean||^2 = ||V^T (x - mean)||^2 + perp^2, and V^T (x - mean) = scale * z
-        perp2 = (x.flatten(1) - self.encoder.mean).pow(2).sum(1) - (self.encoder.scale * z).pow(2).sum(1)
-        return torch.cat([z, perp2.clamp_min(0).unsqueeze(1)], dim=1)
-
-    def losses_from_codes(self, codes_t: torch.Tensor, actions: torch.Tensor, codes_tk: torch.Tensor, *,
+    def losses_from_codes(self, z_t: torch.Tensor, actions: torch.Tensor, z_tk: torch.Tensor, *, metric: float,
                           next_codes: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """:meth:`losses` for the fixed PCA embedding, from precomputed :meth:`codes`; the same values as
-        :meth:`losses` on the frames (the exact decoder makes ||S - dec(z')||^2 = perp^2 + scale^2 ||z - z'||^2),
-        at a fraction of the cost (no frame is touched during training). For a frozen *learned* encoder trained with
-        the isometry term, ``scale^2`` is its target ``iso_scale`` and the predicted-image term is the first-order
-        approximation recon^2 + c ||z - z'||^2 (the held-out report decodes the real frames)."""
+        """:meth:`losses` on a frozen encoder's codes: its predicted-image term is ``metric`` ||z - z'||^2, the pixel
+        distance a code distance stands for (exact for the fixed PCA embedding, first-order for an encoder trained
+        to an isometry), and its reconstruction terms, constants of a frozen encoder, are left out (they move the loss,
+        never its gradient). ``next_codes`` (the codes one control step after the batch's first g starts) add the
+        Gram-smoothness term."""
         p = self.p
-        if p.cov != "none":
-            raise ValueError("training on frozen codes does not learn a residual covariance; use cov='none'")
-        z_t, perp_t = codes_t[:, :-1].float(), codes_t[:, -1].float()
-        z_tk, perp_tk = codes_tk[:, :-1].float(), codes_tk[:, -1].float()
+        z_t, z_tk = z_t.float(), z_tk.float()
         b = self.encode_actions(actions)
-        z_s = self.sample_posterior(z_t)
-        A, c, _ = self.head_transitions(z_s)
-        pred = self.predict(A, self._per_head(b), c)
-        s2 = self.encoder.scale.pow(2) if isinstance(self.encoder, PCAEncoder) else torch.tensor(self.iso_target())
-        z_tk = self._per_head(z_tk)
+        A, c = self.transition(z_t)
+        pred = self.predict(A, b, c)
+        zero = torch.zeros((), device=z_t.device)
         out = {
-            "obs": perp_t.mean(),
+            "obs": zero,
             "act": (actions - self.decode_actions(b)).pow(2).sum(1).mean(),
-            "org": (self._per_head(perp_tk) + s2 * (z_tk - pred).pow(2).sum(1)).mean(),
+            "org": (metric * (z_tk - pred).pow(2).sum(1)).mean(),
             "reg_z": (1 - z_t.pow(2).sum(1) / p.d_z).abs().mean(),
             "reg_b": (1 - b.pow(2).sum(1) / p.d_b).abs().mean(),
         }
         # (computed apart from the same square in "org": one shared node would sum the two gradients in another
         # order, and the committed runs' training would no longer repeat to the bit)
-        out["lat_sq"] = out["lat"] = (z_tk - pred).pow(2).sum(1).mean()
+        out["lat"] = (z_tk - pred).pow(2).sum(1).mean()
         if next_codes is not None and p.gram_smooth_weight > 0:
             g = len(next_codes)  # the next codes of the batch's first g samples (the preset's gram_batch)
-            A_g = A if g == len(codes_t) else A.view(p.a_heads, len(codes_t), *A.shape[1:])[:, :g].flatten(0, 1)
-            out["smooth"] = gram_roughness(A_g, self.head_transitions(next_codes[:, :-1].float())[0])
+            out["smooth"] = gram_roughness(A[:g], self.transition(next_codes.float())[0])
         return self._total(out, b)
 
     # --------------------------------------------------------------------------------------- channel
     @torch.no_grad()
-    def channel(self, x: torch.Tensor, *, space: str = "latent") -> torch.Tensor:
-        """Network input (B, ...) -> the channel matrix (B, m, d_b) to water-fill.
+    def channel(self, x: torch.Tensor) -> torch.Tensor:
+        """Network input (B, ...) -> the channel matrix A(z) (B, d_z, d_b) to water-fill (the seed's channel)."""
+        return self.transition(self.encode(x))[0]
 
-        ``space="latent"``: A(z) (whitened by Sigma(z) when the preset learns one), the seed's channel.
-        ``space="output"``: the channel seen in the decoder's output space, J_dec(z0) A(z), linearised at the
-        predicted latent of the zero-action sequence z0 = A(z) b(0) (+ c(z)); invariant to the encoder's local
-        scale (any local reparametrisation of z is undone by the decoder Jacobian)."""
-        z = self.encode(x)
-        A, c, L = self.transition(z)
-        if space == "output":
-            from torch.func import jvp
-
-            b0 = self.encode_actions(self.act_mid.expand(len(z), -1))
-            z0 = self.predict(A, b0, c)
-            cols = [jvp(self.decoder, (z0,), (A[:, :, j],))[1].flatten(1) for j in range(self.d_b)]
-            return torch.stack(cols, dim=-1)
-        if L is None:
-            return A
-        if self.p.whiten_rank is None or self.p.whiten_rank >= self.d_z:
-            return torch.linalg.solve_triangular(L, A, upper=False)
-        S = L @ L.transpose(-1, -2)
-        lam, U = torch.linalg.eigh(S)  # ascending
-        r = self.p.whiten_rank
-        lam, U = lam[:, -r:], U[:, :, -r:]
-        return (U.transpose(-1, -2) @ A) / lam.clamp_min(1e-12).sqrt().unsqueeze(-1)

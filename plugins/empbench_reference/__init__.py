@@ -19,9 +19,15 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import empbench
+from empbench.contract.presets import PresetInfo
 from empbench_reference.compute import ReferenceEstimator, default_levels, reference_landscape
 
-PRESETS = ("default", "coarse", "fine")
+PRESETS = (
+    PresetInfo("default", "recommended", "the truth every run is scored against: the scene's declared alphabet",
+               "seconds per scene from a cold cache, then read back"),
+    PresetInfo("coarse", "experimental", "2 levels per actuator: a quick, coarser reference"),
+    PresetInfo("fine", "experimental", "one level more than the scene declares: how far the alphabet limits it"),
+)
 
 
 def _factory(scene, *, preset: str, seed: int, device: str) -> ReferenceEstimator:
@@ -30,7 +36,8 @@ def _factory(scene, *, preset: str, seed: int, device: str) -> ReferenceEstimato
 
 @empbench.hookimpl
 def register_estimators(register: Callable[..., None]) -> None:
-    register("reference", _factory, observation="state", needs_simulator=True, presets=PRESETS,
+    register("reference", _factory, observation="state", needs_simulator=True, presets=PRESETS, channel="alphabet",
+             capabilities=("reference",),
              description="exact: Blahut-Arimoto on a discrete action alphabet rolled out in MuJoCo (certified bounds)")
 
 

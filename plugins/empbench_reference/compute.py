@@ -12,7 +12,7 @@ from tqdm.auto import tqdm
 import empbench
 from empbench.base.cache import ArrayCache, make_key
 from empbench.base.errors import EmpbenchError
-from empbench.contract.estimator import FitContext, StateBatch
+from empbench.contract.estimator import FitContext, GridLandscape, StateBatch
 from empbench.contract.scene import Grid, Scene
 from empbench.maths import alphabets
 from empbench.maths.alphabets import MAX_SEQUENCES
@@ -61,18 +61,6 @@ def action_alphabet(scene: Scene, levels: int) -> np.ndarray:
     return alphabets.action_alphabet(scene, levels)
 
 
-@dataclasses.dataclass
-class ReferenceLandscape:
-    """Values, certified lower and upper bounds (nats) for each state; with cost figures."""
-
-    value: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    levels: int
-    sequences: int
-    transitions: int
-    seconds: float
-    cached: bool = False
 
 
 def _distinct_means(finals: np.ndarray, sigma: float) -> tuple[np.ndarray, int]:
@@ -128,7 +116,7 @@ ROLLOUTS = {"tree": tree_finals, "enumerate": enumerated_finals}  # how end poin
 
 def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None = None,
                         chunk: int = 16, progress: bool = True, rollouts: str = "tree",
-                        max_distinct: int | None = None) -> ReferenceLandscape:
+                        max_distinct: int | None = None) -> GridLandscape:
     """Compute the reference at raw states (n, d) (no cache; see :func:`grid_reference` for the cached grid).
 
     ``rollouts`` = ``tree`` (the prefix tree, default) or ``enumerate`` (one full rollout per sequence, the
@@ -173,12 +161,12 @@ def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None 
                 value[idx], lower[idx], upper[idx] = info, res.lower, res.upper
             bar.update(len(finals))
     bar.close()
-    return ReferenceLandscape(value, lower, upper, levels, m, n * m * scene.horizon,
+    return GridLandscape(value, lower, upper, levels, m, n * m * scene.horizon,
                               time.perf_counter() - start)
 
 
 def refined_landscape(scene: Scene, states: np.ndarray, levels: int, *,
-                      progress: bool = True) -> ReferenceLandscape:
+                      progress: bool = True) -> GridLandscape:
     """The reference at raw states with an alphabet too large to enumerate as a mixture (over
     :data:`MAX_ALPHABET` sequences), such as the tunnel's 3 levels (3^10 = 59,049 sequences): the prefix tree rolls
     every sequence out, identical end points are merged, and Blahut-Arimoto runs one state at a time on the
@@ -192,7 +180,7 @@ def refined_landscape(scene: Scene, states: np.ndarray, levels: int, *,
 
 
 def grid_reference(scene: Scene, grid: Grid | None = None, *, levels: int | None = None,
-                   progress: bool = True, use_cache: bool = True) -> ReferenceLandscape:
+                   progress: bool = True, use_cache: bool = True) -> GridLandscape:
     """The reference over a grid (NaN outside the grid's mask), cached on disk by
     scene content, channel, grid, alphabet, algorithm and empbench version."""
     grid = grid or scene.grid()
@@ -203,7 +191,7 @@ def grid_reference(scene: Scene, grid: Grid | None = None, *, levels: int | None
     if use_cache:
         hit = cache.get(key)
         if hit is not None:
-            return ReferenceLandscape(hit["value"], hit["lower"], hit["upper"], levels,
+            return GridLandscape(hit["value"], hit["lower"], hit["upper"], levels,
                                       int(hit["sequences"]), 0, float(hit["seconds"]), cached=True)
     mask = grid.mask.ravel()
     part = reference_landscape(scene, grid.points[mask], levels=levels, progress=progress)
@@ -257,7 +245,7 @@ class ReferenceEstimator:
     def fit(self, context: FitContext) -> None:
         """Nothing to learn: the reference reads the simulator."""
 
-    def landscape(self, grid: Grid, *, progress: bool = True) -> ReferenceLandscape:
+    def landscape(self, grid: Grid, *, progress: bool = True) -> GridLandscape:
         land = grid_reference(self.scene, grid, levels=self.levels, progress=progress)
         # the cost of the landscape is its rollouts, whether computed now or read back from the cache
         states = int(grid.mask.sum())

@@ -7,8 +7,8 @@ holds by construction. omega and q are full-covariance Gaussians (mean and Chole
 full-covariance Gaussian is an autoregressive linear-Gaussian model over the k*nu components conditioned on
 the exact sampled values, never on an argmax: there is no autoregressive sampling step to get wrong.
 
-The pixel encoders are the latent estimator's, shared through the core (:class:`empbench.learning.nn.PixelEncoder`, or
-the fixed :class:`empbench.learning.nn.PCAEncoder` with ``encoder="pca"``).
+The pixel CNN is the core's (:class:`empbench.learning.nn.PixelEncoder`); a frozen encoder's codes (``encoder="pca"``
+and any registered one) come from :mod:`empbench.running.encoders`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from empbench.learning.nn import PCAEncoder, PixelEncoder, StateFeatures, mlp
+from empbench.learning.nn import PixelEncoder, mlp
 from empbench_variational.presets import Preset
 
 LOG_2PI = math.log(2 * math.pi)
@@ -55,6 +55,9 @@ class Gaussian:
 class GaussianHead(nn.Module):
     """MLP features -> Gaussian over R^D (mean, Cholesky factor with clamped log-diagonal)."""
 
+    tril_idx: torch.Tensor  # buffers (annotated: torch types them as Tensor | Module)
+    diag_pos: torch.Tensor
+
     def __init__(self, d_in: int, hidden: tuple[int, ...], dim: int, *, init_std: float, log_std_min: float,
                  log_std_max: float, init_scale: float = 0.01) -> None:
         super().__init__()
@@ -84,48 +87,53 @@ class GaussianHead(nn.Module):
 class VariationalModel(nn.Module):
     """enc(S) -> z; omega(u|z) (on a stop-gradient z), critic c(z) and q(u|z, e(S, S')) train the encoders.
 
-    ``observation="pixels"``: S and S' are uint8 frames; z from a CNN of S, e from a second CNN of S and S' - S
+    ``representation="cnn"``: S and S' are uint8 frames; z from a CNN of S, e from a second CNN of S and S' - S
     stacked along the channels (q is an inverse-dynamics model).
-    ``observation="state"``: S is the raw state (cos/sin of angles, scaled otherwise); S' is the observed end
-    point as a displacement in the declared scaled coordinates, standardised by ``end_scale``.
+    ``representation="codes"``: S and S' arrive as a frozen encoder's codes (``code_dim`` wide); z is the start's
+    code, and q sees the displacement of the code, standardised by ``end_scale``.
+    ``representation="state"``: S arrives as the state's features (``code_dim`` wide), z from an MLP of them; S' is
+    the observed end point as a displacement in the declared scaled coordinates, standardised by ``end_scale``.
     """
 
-    def __init__(self, p: Preset, *, observation: str, action_dim: int, action_low: np.ndarray,
-                 action_high: np.ndarray, obs_shape: tuple[int, ...] | None = None,
-                 state_features: StateFeatures | None = None, state_dim: int | None = None) -> None:
+    steps_done: torch.Tensor  # buffers (annotated: torch types them as Tensor | Module)
+    end_scale: torch.Tensor
+    act_mid: torch.Tensor
+    act_half: torch.Tensor
+
+    def __init__(self, p: Preset, *, representation: str, action_dim: int, action_low: np.ndarray,
+                 action_high: np.ndarray, obs_shape: tuple[int, ...] | None = None, code_dim: int | None = None,
+                 state_dim: int | None = None) -> None:
         super().__init__()
         self.p = p
-        self.observation = observation
+        self.representation = representation
         self.action_dim = action_dim
-        if observation == "pixels":
-            h, w, c = obs_shape  # type: ignore[misc]
+        d_z = p.d_z
+        if representation == "cnn":
+            assert obs_shape is not None
+            h, w, c = obs_shape
             if h != w:
                 raise ValueError(f"square frames expected, got {obs_shape}")
-            if p.encoder == "cnn":
-                self.encoder: nn.Module = PixelEncoder(p, c, h)
-                # q is an inverse model: one CNN sees S and the difference S' - S stacked along the channels
-                self.end_encoder: nn.Module = PixelEncoder(p, 2 * c, h)
-            elif p.encoder == "pca":
-                self.encoder = PCAEncoder(p, c, h)
-                # q sees the displacement of the fixed code, standardised, as the state variant sees the state's
-                self.end_encoder = mlp([p.d_z, *p.state_hidden, p.d_z])
-                self.register_buffer("end_scale", torch.ones(p.d_z))
-            else:
-                raise ValueError(f"encoder must be 'cnn' or 'pca'; got {p.encoder!r}")
-            d_end = p.d_z
-        elif observation == "state":
-            assert state_features is not None and state_dim is not None
-            self.features = state_features
-            self.encoder = mlp([state_features.dim, *p.state_hidden, p.d_z])
-            self.end_encoder = mlp([state_dim, *p.state_hidden, p.d_z])
+            self.encoder: nn.Module = PixelEncoder(p, c, h)
+            # q is an inverse model: one CNN sees S and the difference S' - S stacked along the channels
+            self.end_encoder: nn.Module = PixelEncoder(p, 2 * c, h)
+        elif representation == "codes":
+            assert code_dim is not None
+            d_z = code_dim
+            self.encoder = nn.Identity()
+            # q sees the displacement of the fixed code, standardised, as the state variant sees the state's
+            self.end_encoder = mlp([code_dim, *p.state_hidden, code_dim])
+            self.register_buffer("end_scale", torch.ones(code_dim))
+        elif representation == "state":
+            assert code_dim is not None and state_dim is not None
+            self.encoder = mlp([code_dim, *p.state_hidden, d_z])
+            self.end_encoder = mlp([state_dim, *p.state_hidden, d_z])
             self.register_buffer("end_scale", torch.ones(state_dim))
-            d_end = p.d_z
         else:
-            raise ValueError(f"observation must be 'pixels' or 'state', got {observation!r}")
+            raise ValueError(f"representation must be 'cnn', 'codes' or 'state', got {representation!r}")
         kw = dict(init_std=p.init_std, log_std_min=p.log_std_min, log_std_max=p.log_std_max)
-        self.omega_head = GaussianHead(p.d_z, p.hidden, action_dim, **kw)
-        self.q_head = GaussianHead(p.d_z + d_end, p.hidden, action_dim, init_scale=p.q_init_scale, **kw)
-        self.critic = mlp([p.d_z, *p.hidden, 1])
+        self.omega_head = GaussianHead(d_z, p.hidden, action_dim, **kw)
+        self.q_head = GaussianHead(2 * d_z, p.hidden, action_dim, init_scale=p.q_init_scale, **kw)
+        self.critic = mlp([d_z, *p.hidden, 1])
         lo = torch.as_tensor(np.asarray(action_low, dtype=np.float32))
         hi = torch.as_tensor(np.asarray(action_high, dtype=np.float32))
         k = action_dim // len(lo)
@@ -135,28 +143,22 @@ class VariationalModel(nn.Module):
 
     # ------------------------------------------------------------------------------------------ parts
     def prep(self, obs: torch.Tensor) -> torch.Tensor:
-        """A raw start observation batch -> the encoder's input."""
-        if self.observation == "pixels":
-            return self.encoder.prep(obs)
-        return self.features(obs)
-
-    def encode(self, obs: torch.Tensor) -> torch.Tensor:
-        """Start observations (uint8 frames or raw states) -> z (B, d_z)."""
-        return self.encoder(self.prep(obs))
+        """A start observation batch (uint8 frames for the CNN; codes or features otherwise) -> the encoder's input."""
+        return self.encoder.prep(obs) if isinstance(self.encoder, PixelEncoder) else obs
 
     def encode_end(self, x_start: torch.Tensor, end: torch.Tensor) -> torch.Tensor:
-        """The prepared start observation and the end observation (uint8 frames, or scaled displacements)
+        """The prepared start observation and the end observation (uint8 frames, codes, or scaled displacements)
         -> e (B, d_z), q's view of the end point."""
         return self.end_encoder(self.end_features(x_start, end))
 
     def end_features(self, x_start: torch.Tensor, end: torch.Tensor) -> torch.Tensor:
-        """The end encoder's input: S and S' - S stacked (CNN), or the standardised displacement of the fixed code
-        (PCA) or of the scaled state."""
-        if self.observation == "pixels":
+        """The end encoder's input: S and S' - S stacked (CNN), or the standardised displacement of the code or of
+        the scaled state."""
+        if isinstance(self.encoder, PixelEncoder):
             x_end = self.encoder.prep(end)
-            if self.p.encoder == "pca":
-                return (self.encoder(x_end) - self.encoder(x_start)) / self.end_scale
             return torch.cat([x_start, x_end - x_start], dim=1)
+        if self.representation == "codes":
+            return (end - x_start) / self.end_scale
         return end.float() / self.end_scale
 
     @property
@@ -190,8 +192,8 @@ class VariationalModel(nn.Module):
         return self.act_mid + self.act_half * torch.tanh(u)
 
     @torch.no_grad()
-    def bound_at(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(H(omega(.|s)), c(s)) for start observations: the two terms of the trained bound at s, nats."""
-        z = self.encode(obs)
+    def bound_at(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(H(omega(.|s)), c(s)) for prepared start observations: the two terms of the trained bound at s, nats."""
+        z = self.encoder(x)
         omega = self.omega(z)
         return omega.entropy(), self.value(z, omega)

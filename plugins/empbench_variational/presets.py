@@ -1,30 +1,21 @@
-"""Presets of the variational estimator: network sizes, the sampling budget and the training schedule.
+"""Presets of the variational estimator: the representation, network sizes, the sampling budget and the training
+schedule. Each preset's tier, purpose and measured fit cost are in :data:`INFO`; the measurements behind them are in
+``research/``.
 
-* ``cpu`` (default): pixel encoder 2x2-pooled 32x32 frames, convs 16-32-64 (the latent estimator's cpu design,
-  built by :class:`empbench.learning.nn.PixelEncoder`), d_z = 64; MLP heads 128-128; full-covariance Gaussian
-  source omega and planning distribution q over the k*nu-dimensional pre-squash action sequence. Each training
-  step draws ``envs`` fresh action sequences from omega in the env (``envs_state`` for the state variant) and
-  takes one on-policy gradient step on them (no replay). A fixed number of steps on one torch
-  thread (``threads=1``): deterministic under a seed. Measured (seed 0, 2 shared cores): ``variational-state``
-  pendulum fit 77 s, Spearman 0.86; ``variational`` (pixels) pendulum fit 359 s, and it learns no bound yet
-  (docs/variational.md).
-* ``cpu-pca``: the cpu sizes and budget with the latent estimator's *fixed* embedding instead of the learned CNN
-  (:class:`empbench.learning.nn.PCAEncoder`: frames 4x4-averaged to 16x16, blurred 1 px, projected on their top
-  d_z = 64 principal directions, fitted once to ``pca_frames`` reset-state frames before training). q sees the end
-  point as the displacement of its code, standardised from the first batch, as the state variant sees the state's.
-  The same embedding as ``latent``'s default ``cpu-pca``, so the two methods can be compared encoder for encoder.
-  Committed rows (seeds 0-2 at 27df121): double_tunnel Spearman 0.418 +- 0.075 with a real bound of ~1 nat (the
-  CNN: 0.012, no bound); pendulum 0.005 +- 0.060, no bound (docs/variational.md says why).
-* ``tiny``: for tests, a second or two.
-
+Each training step draws ``envs`` fresh action sequences from omega in the env (``envs_state`` for the state
+variant) and takes one on-policy gradient step on them (no replay); a fixed number of steps on one torch thread,
+deterministic under a seed. ``encoder="cnn"`` learns the seed's CNN of the frames with the bound; ``"pca"`` (and any
+registered encoder) reads a frozen encoder's codes, for ``pca`` fitted to ``pca_frames`` reset-state frames.
 Any field can be overridden: ``VariationalEstimator(scene, preset="cpu", steps=500)``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 from empbench.contract.estimator import preset_named
+from empbench.contract.presets import PresetInfo
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,8 +25,10 @@ class Preset:
     name: str
     # --- networks
     pool: int = 2                                   # average-pool factor of the 64x64 frames (pixel encoder)
-    encoder: str = "cnn"                            # pixels: "cnn" (learned) or "pca" (the latent estimator's fixed
-                                                    # PCA embedding of blurred frames, fitted before training)
+    encoder: str = "cnn"                            # pixels: "cnn" (the model's own CNN, learned with the bound), or
+                                                    # a registered encoder whose frozen codes it reads ("pca", ...)
+    encoder_settings: dict[str, Any] | None = None  # None: "pca" from the fields below; else the encoder's defaults
+                                                    # updated with these
     blur: float = 0.0                               # encoder="pca": Gaussian blur std in pooled pixels
     pca_frames: int = 4096                          # encoder="pca": reset-state frames the embedding is fitted to
     conv: tuple[int, ...] = (16, 32, 64)            # pixel encoder conv widths (4x4, stride 2)
@@ -74,6 +67,17 @@ PRESETS: dict[str, Preset] = {
         heldout=64, eval_chunk=512),
 }
 DEFAULT_PRESET = "cpu"
+_TINY = PresetInfo("tiny", "smoke-test", "seconds: checks that the pipeline runs; its numbers mean nothing")
+INFO: dict[str, PresetInfo] = {p.name: p for p in (
+    PresetInfo("cpu", "experimental", "the Barber-Agakov bound with a CNN learned from the frames; learns no bound "
+               "from pixels yet", "293 s pendulum, 175 s tunnel (1 thread, Intel Xeon)"),
+    PresetInfo("cpu-pca", "experimental", "the same bound on the fixed PCA codes: a real bound in the tunnel, none on "
+               "the pendulum", "148 s pendulum, 85 s tunnel (1 thread, Intel Xeon)"),
+    _TINY)}
+STATE_INFO: dict[str, PresetInfo] = {p.name: p for p in (
+    PresetInfo("cpu", "experimental", "the Barber-Agakov bound on the state's features",
+               "95 s pendulum, 107 s tunnel (1 thread, Intel Xeon)"),
+    _TINY)}
 
 
 def get_preset(name: str, **overrides: object) -> Preset:

@@ -28,13 +28,13 @@ from typing import Any
 import numpy as np
 
 from empbench.base import atomic
+from empbench.running.records import RunRecord
 
 DPI = 100
 STYLE: dict[str, Any] = {"font.family": "DejaVu Sans", "font.size": 9, "axes.titlesize": 10, "svg.hashsalt": "empbench",
          "image.interpolation": "nearest", "path.simplify": False}
 #: Seconds below this are drawn at it on the log axis (a cached or closed-form estimator costs ~0).
 MIN_SECONDS = 1e-2
-LANDSCAPE_DIGITS = 6
 
 
 def figure_names(env_slug: str) -> tuple[str, str]:
@@ -51,15 +51,6 @@ def figure_links(env_slug: str) -> list[str]:
 
 
 # ------------------------------------------------------------------------------------- what a run stores
-def landscape_block(values: np.ndarray, axes: tuple[np.ndarray, ...], labels: tuple[str, ...]) -> dict[str, Any]:
-    """The ``landscape`` entry of a result file: the estimate on the grid (C order over ``axes``, nats, 6
-    significant digits, ``None`` where not finite) and each axis as ``[first, last, n]``."""
-    vals = np.asarray(values, dtype=float).reshape([len(a) for a in axes])
-    as_list = [None if not math.isfinite(v) else float(f"{v:.{LANDSCAPE_DIGITS}g}") for v in vals.ravel().tolist()]
-    return {"axes": [[float(a[0]), float(a[-1]), int(len(a))] for a in axes], "labels": list(labels),
-            "estimate": as_list}
-
-
 def attach_landscape(row_path: Path, rerun_metrics: Path) -> dict[str, Any]:
     """Give the result file ``row_path`` the landscape of a re-run of the same row (its ``metrics.json``).
 
@@ -105,7 +96,7 @@ def _landscape_image(block: dict[str, Any]) -> tuple[np.ndarray, list[float], tu
 class Group:
     estimator: str
     preset: str
-    results: tuple[dict[str, Any], ...]
+    results: tuple[RunRecord, ...]
 
     @property
     def name(self) -> str:
@@ -116,22 +107,22 @@ class Group:
         return arr[np.isfinite(arr)]
 
 
-def _groups(results: list[dict[str, Any]]) -> list[Group]:
-    by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+def _groups(results: list[RunRecord]) -> list[Group]:
+    by: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     for r in results:
-        by[(r["estimator"], r["preset"])].append(r)
-    groups = [Group(e, p, tuple(sorted(rs, key=lambda r: r["seed"]))) for (e, p), rs in sorted(by.items())]
+        by[(r.estimator, r.preset)].append(r)
+    groups = [Group(e, p, tuple(sorted(rs, key=lambda r: r.seed))) for (e, p), rs in sorted(by.items())]
     return sorted(groups, key=lambda g: (-float(np.mean(g.values(_spearman))) if g.values(_spearman).size
                                          else math.inf, g.estimator, g.preset))
 
 
-def _spearman(r: dict[str, Any]) -> float:
-    return float(r["metrics"].get("spearman", float("nan")))
+def _spearman(r: RunRecord) -> float:
+    value = r.metrics.get("spearman")
+    return float("nan") if value is None else float(value)
 
 
-def _seconds(r: dict[str, Any]) -> float:
-    cost = r.get("cost", {})
-    return float(cost.get("fit_seconds", 0.0)) + float(cost.get("eval_seconds", 0.0))
+def _seconds(r: RunRecord) -> float:
+    return float(r.cost.get("fit_seconds", 0.0)) + float(r.cost.get("eval_seconds", 0.0))
 
 
 def _mean_std(x: np.ndarray) -> tuple[float, float]:
@@ -155,7 +146,7 @@ def _new_figure(width: float, height: float):  # noqa: ANN202
     return fig
 
 
-def accuracy_figure(env: str, results: list[dict[str, Any]]) -> bytes:
+def accuracy_figure(env: str, results: list[RunRecord]) -> bytes:
     """PNG: Spearman per estimator (seed error bars) and Spearman against fit + evaluation seconds (log)."""
     import matplotlib
 
@@ -192,19 +183,19 @@ def accuracy_figure(env: str, results: list[dict[str, Any]]) -> bytes:
         return _png(fig)
 
 
-def gallery_figure(env: str, results: list[dict[str, Any]]) -> bytes:
+def gallery_figure(env: str, results: list[RunRecord], reference: str | None = None) -> bytes:
     """PNG: the reference landscape, then each estimator/preset's best seed (its own colour scale, nats)."""
     import matplotlib
 
     groups = _groups(results)
-    reference = next((g for g in groups if g.estimator == "reference"), None)
+    truth = next((g for g in groups if g.estimator == reference), None)  # the reference provider's own row
     tiles: list[tuple[str, dict[str, Any] | None]] = []
-    ordered = ([reference] if reference else []) + [g for g in groups if g is not reference]
+    ordered = ([truth] if truth else []) + [g for g in groups if g is not truth]
     for g in ordered:
-        best = max(g.results, key=lambda r: (np.nan_to_num(_spearman(r), nan=-2.0), -r["seed"]))
-        title = (f"{g.name}\nreference (Blahut–Arimoto)" if g is reference
-                 else f"{g.name}\nbest seed {best['seed']}: Spearman {_spearman(best):.3f}")
-        tiles.append((title, best.get("landscape")))
+        best = max(g.results, key=lambda r: (np.nan_to_num(_spearman(r), nan=-2.0), -r.seed))
+        title = (f"{g.name}\nreference (Blahut–Arimoto)" if g is truth
+                 else f"{g.name}\nbest seed {best.seed}: Spearman {_spearman(best):.3f}")
+        tiles.append((title, best.landscape))
     cols = min(4, max(1, len(tiles)))
     rows = math.ceil(len(tiles) / cols)
     with matplotlib.rc_context(STYLE):  # type: ignore[arg-type]
@@ -233,9 +224,11 @@ def gallery_figure(env: str, results: list[dict[str, Any]]) -> bytes:
         return _png(fig)
 
 
-def write_env_figures(root: Path, env_slug: str, results: list[dict[str, Any]]) -> list[Path]:
-    """Write ``<env>.png`` and ``<env>-landscapes.png`` under ``root``; returns their paths."""
-    env = results[0]["env"]
+def write_env_figures(root: Path, env_slug: str, results: list[RunRecord], *, reference: str | None = None
+                      ) -> list[Path]:
+    """Write ``<env>.png`` and ``<env>-landscapes.png`` under ``root`` (``reference``: the name of the estimator
+    whose row is the truth's tile); returns their paths."""
+    env = results[0].env
     accuracy, gallery = figure_names(env_slug)
     return [atomic.write_bytes(Path(root) / accuracy, accuracy_figure(env, results)),
-            atomic.write_bytes(Path(root) / gallery, gallery_figure(env, results))]
+            atomic.write_bytes(Path(root) / gallery, gallery_figure(env, results, reference))]
