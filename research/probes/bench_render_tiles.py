@@ -1,7 +1,13 @@
-"""Many frames per GL read: frames drawn into tiles of one larger offscreen buffer and read with one
+"""Research probe, run at 09efba3 (2026-12-16; not merged): research/2026-12-16-rendering.md.
+
+Its imports were renamed to the package layout of c701896 (``empbench.metrics`` became ``empbench.maths.metrics``); to
+repeat a recorded row, run the copy at the commit the row names (``git show
+COMMIT:benchmarks/bench_render_tiles.py``), with that commit's module paths.
+
+Many frames per GL read: frames drawn into tiles of one larger offscreen buffer and read with one
 mjr_readPixels, against one frame per read, in one run (ratios; the experiment of issue 17, not merged).
 
-    .venv/bin/python benchmarks/bench_render_tiles.py [--frames 1024] [--bursts 20] [--tiles 1 2 4 16]
+    .venv/bin/python research/probes/bench_render_tiles.py [--frames 1024] [--bursts 20] [--tiles 1 2 4 16]
 
 Raw: one mujoco.Renderer, one frame per render call (the limit bench_render.py measures against). Tiles k: the
 same MuJoCo calls as FrameRenderer (mj_setState + mj_forward + mjv_updateScene + mjr_render per frame), each

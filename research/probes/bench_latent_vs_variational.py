@@ -1,6 +1,12 @@
-"""Latent water-filling against the variational bound: accuracy reached, env transitions and training seconds.
+"""Research probe, written at da79c44 (2026-12-14), no recorded row: research/2026-12-14-variational-bound.md.
 
-    python benchmarks/bench_latent_vs_variational.py [--preset cpu] [--env pendulum] [--seed 0] [--state]
+Its imports were renamed to the package layout of c701896 (``empbench.metrics`` became ``empbench.maths.metrics``); to
+repeat a recorded row, run the copy at the commit the row names (``git show
+COMMIT:benchmarks/bench_latent_vs_variational.py``), with that commit's module paths.
+
+Latent water-filling against the variational bound: accuracy reached, env transitions and training seconds.
+
+    python research/probes/bench_latent_vs_variational.py [--preset cpu] [--env pendulum] [--seed 0] [--state]
                                                     [--out DIR]
 
 Runs ``latent`` and ``variational`` (or, with ``--state``, ``latent-state`` and ``variational-state``) one after

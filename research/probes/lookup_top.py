@@ -1,6 +1,12 @@
-"""Where a fitted estimator's RL reward peaks: its landscape on the lookup grid that `empbench rl` interpolates.
+"""Research probe, run at b7676d9 (2026-12-17) and on 2026-12-18: research/2026-12-17-gram-smoothness.md.
 
-    python benchmarks/lookup_top.py RUN [RUN ...] [--refine 3] [--top 5]
+Its imports were renamed to the package layout of c701896 (``empbench.metrics`` became ``empbench.maths.metrics``); to
+repeat a recorded row, run the copy at the commit the row names (``git show COMMIT:benchmarks/lookup_top.py``), with
+that commit's module paths.
+
+Where a fitted estimator's RL reward peaks: its landscape on the lookup grid that `empbench rl` interpolates.
+
+    python research/probes/lookup_top.py RUN [RUN ...] [--refine 3] [--top 5]
 
 RUN is a finished `empbench run` folder of an estimator that checkpoints its fit (``work/*_checkpoint.safetensors``:
 the latent and variational estimators). The estimator is rebuilt from the run's estimator, env, preset and seed,
@@ -8,7 +14,7 @@ loads that checkpoint and is evaluated on ``empbench.rl.sources.lookup_grid(scen
 pendulum at the default refine 3), exactly as a lookup reward source builds its table. Printed per run: the table's
 range, its maximum and where it lies, the value and rank of the state nearest the reference's peak on the scored
 grid (upright rest on the pendulum), the roughness of the table (``empbench.maths.metrics.roughness``) and its top
-states. A diagnostic for docs/latent.md's swing-up rows; it times nothing.
+states. A diagnostic for the swing-up rows of research/2026-12-17-gram-smoothness.md; it times nothing.
 """
 
 from __future__ import annotations

@@ -1,7 +1,15 @@
-"""One development run of the latent estimator with preset overrides, scored against the reference (the ablation
-rows of docs/latent.md).
+"""Research probe, run at c687d88 to ca73a0b (2026-12-16/18): research/2026-12-16-learned-encoder.md.
 
-    python benchmarks/bench_latent_ablation.py [--env pendulum] [--preset learned] [--seed 0] \
+Its imports were renamed to the package layout of c701896 (``empbench.metrics`` became ``empbench.maths.metrics``); to
+repeat a recorded row, run the copy at the commit the row names (``git show
+COMMIT:benchmarks/bench_latent_ablation.py``), with that commit's module paths; several of its ``--set`` fields
+(``a_heads``, ``a_activation``, ``posterior_std``, ``a_weight_decay``, ``reset_low``) and presets
+(``learned-smooth``) exist only before the rebuild, up to 5ff9d6f.
+
+One development run of the latent estimator with preset overrides, scored against the reference (the ablation
+rows of research/2026-12-16-learned-encoder.md).
+
+    python research/probes/bench_latent_ablation.py [--env pendulum] [--preset learned] [--seed 0] \
         [--set iso_weight=0 joint_steps=5000 ...]
 
 Fits ``LatentEstimator(scene, preset=PRESET, seed=SEED, **overrides)`` exactly as ``empbench run`` would (same data,

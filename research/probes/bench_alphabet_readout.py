@@ -1,6 +1,13 @@
-"""Diagnostics of a finished ``readout="alphabet"`` run: other noise levels, a perfect head, a head refitted otherwise.
+"""Research probe, run at 70d07ee (2026-12-20, unchanged to 5ff9d6f): research/2026-12-20-alphabet-readout.md.
 
-    python benchmarks/bench_alphabet_readout.py RUN [RUN ...] [--noises 0.01,0.1,1,10] [--true-codes]
+Its imports were renamed to the package layout of c701896 (``empbench.metrics`` became ``empbench.maths.metrics``); to
+repeat a recorded row, run the copy at the commit the row names (``git show
+COMMIT:benchmarks/bench_alphabet_readout.py``), with that commit's module paths; its ``--set head_base=...`` rows
+need that commit's preset fields.
+
+Diagnostics of a finished ``readout="alphabet"`` run: other noise levels, a perfect head, a head refitted otherwise.
+
+    python research/probes/bench_alphabet_readout.py RUN [RUN ...] [--noises 0.01,0.1,1,10] [--true-codes]
                                                 [--set head_base='linear' ...]
 
 RUN is a finished ``empbench run latent ENV --preset learned-alphabet --seed S --out DIR`` folder. For each run it

@@ -1,7 +1,13 @@
-"""A development probe: a transition head nonlinear in the actions, on a fitted latent run's frozen codes, read
+"""Research probe, run at 5a6c83d (2026-12-20): research/2026-12-20-tunnel-resolution.md.
+
+Its imports were renamed to the package layout of c701896 (``empbench.metrics`` became ``empbench.maths.metrics``); to
+repeat a recorded row, run the copy at the commit the row names (``git show
+COMMIT:benchmarks/bench_latent_alphabet_head.py``), with that commit's module paths.
+
+A development probe: a transition head nonlinear in the actions, on a fitted latent run's frozen codes, read
 out by Blahut-Arimoto over the reference's action alphabet in latent space.
 
-    python benchmarks/bench_latent_alphabet_head.py RUN [RUN ...] [--steps 6000] [--sigmas 1,2]
+    python research/probes/bench_latent_alphabet_head.py RUN [RUN ...] [--steps 6000] [--sigmas 1,2]
 
 RUN is a finished ``empbench run latent ENV --preset P --seed S --out DIR`` folder of a pixel preset with a frozen
 encoder (``cpu-pca``, ``learned*``). For each run the probe

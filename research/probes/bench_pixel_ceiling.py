@@ -1,6 +1,12 @@
-"""The best linear channel of the rendered frames themselves, scored against the reference (no learning).
+"""Research probe, run at 0061371, ef003f2 and 7f5a424: research/2026-12-14-pixel-latent-fixed-embedding.md.
 
-    python benchmarks/bench_pixel_ceiling.py [--env pendulum] [--sequences 48] [--seed 0]
+Its imports were renamed to the package layout of c701896 (``empbench.metrics`` became ``empbench.maths.metrics``); to
+repeat a recorded row, run the copy at the commit the row names (``git show
+COMMIT:benchmarks/bench_pixel_ceiling.py``), with that commit's module paths.
+
+The best linear channel of the rendered frames themselves, scored against the reference (no learning).
+
+    python research/probes/bench_pixel_ceiling.py [--env pendulum] [--sequences 48] [--seed 0]
 
 For every grid state: roll out ``--sequences`` random action sequences (uniform in the action box) in MuJoCo,
 render the final frames, and fit them by least squares as linear in the actions (per state). That fitted

@@ -1,6 +1,12 @@
-"""How finely the reference resolves a scene's states, and what that does to every committed row's score.
+"""Research probe, run at 30030c8 and 93b858f (2026-12-20): research/2026-12-20-tunnel-resolution.md.
 
-    python benchmarks/bench_reference_resolution.py [--env double_tunnel] [--results leaderboards/results]
+Its imports were renamed to the package layout of c701896 (``empbench.metrics`` became ``empbench.maths.metrics``); to
+repeat a recorded row, run the copy at the commit the row names (``git show
+COMMIT:benchmarks/bench_reference_resolution.py``), with that commit's module paths.
+
+How finely the reference resolves a scene's states, and what that does to every committed row's score.
+
+    python research/probes/bench_reference_resolution.py [--env double_tunnel] [--results leaderboards/results]
 
 The reference is exact for its declared alphabet (``levels`` values per actuator and step). Refining the alphabet by
 one level moves every state's value a little; differences between states smaller than that move are not a property
