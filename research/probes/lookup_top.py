@@ -1,4 +1,4 @@
-"""Research probe, run at b7676d9 (2026-12-17) and on 2026-12-18: research/2026-12-17-gram-smoothness.md.
+"""Research probe, run at b7676d9 (2026-12-17) and on 2026-12-18: research/2026-12-16-gram-smoothness.md.
 
 Its imports were renamed to the package layout of c701896 (``empbench.metrics`` became ``empbench.maths.metrics``); to
 repeat a recorded row, run the copy at the commit the row names (``git show COMMIT:benchmarks/lookup_top.py``), with
@@ -14,7 +14,7 @@ loads that checkpoint and is evaluated on ``empbench.rl.sources.lookup_grid(scen
 pendulum at the default refine 3), exactly as a lookup reward source builds its table. Printed per run: the table's
 range, its maximum and where it lies, the value and rank of the state nearest the reference's peak on the scored
 grid (upright rest on the pendulum), the roughness of the table (``empbench.maths.metrics.roughness``) and its top
-states. A diagnostic for the swing-up rows of research/2026-12-17-gram-smoothness.md; it times nothing.
+states. A diagnostic for the swing-up rows of research/2026-12-16-gram-smoothness.md; it times nothing.
 """
 
 from __future__ import annotations
