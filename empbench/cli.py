@@ -40,8 +40,9 @@ def main() -> None:
       empbench leaderboard                    regenerate leaderboards/<env>.md
       empbench plugins                        what is installed
 
-    ENV is a registered env name (see `empbench envs`) or the path of an MJCF file with an empbench channel
-    block. All empowerment values are in nats.
+    ENV is a registered env name (see `empbench envs`), the path of an MJCF file with an empbench channel block,
+    or gymnasium:ID / dmc:DOMAIN-TASK, whose channel is drafted (`empbench scene draft`). All empowerment values
+    are in nats.
     """
 
 
@@ -138,17 +139,21 @@ def estimators(show_all: bool) -> None:
               "`empbench estimators --all` lists the encoders.")
 @click.option("--metric", "shown", multiple=True, help="Print only this metric (repeatable; metrics.json always "
               "holds every metric). See `empbench metrics`.")
+@click.option("--reference-budget", type=float, default=None, help="Refuse the run when the reference is estimated to "
+              "take longer than this many seconds (default: 900; the estimate is printed before any work).")
+@click.option("--no-reference", is_flag=True, help="Compute no reference and score nothing (for scenes whose "
+              "reference cannot be afforded; the estimate is still evaluated, drawn and recorded).")
 @click.option("--no-progress", is_flag=True, help="Hide progress bars.")
 def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, device: str,
         leaderboard: Path | None, horizon: int | None, noise_std: float | None, power: float | None,
         timeout: float | None, threads: int | None, encoder: str | None, shown: tuple[str, ...],
-        no_progress: bool) -> None:
+        reference_budget: float | None, no_reference: bool, no_progress: bool) -> None:
     """Fit ESTIMATOR on ENV, evaluate it on the env's grid and score it against the reference.
 
     Writes OUT/<run-id>/ with metrics.json, landscape.npz, landscape.png and run.rrd.
     """
     from empbench.contract.registry import get_plugins
-    from empbench.running.runner import RunConfig, flat_metrics
+    from empbench.running.runner import DEFAULT_REFERENCE_BUDGET, RunConfig, flat_metrics
     from empbench.running.runner import run as do_run
 
     for name in shown:  # unknown names fail before any work, with suggestions
@@ -156,7 +161,10 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
     result = do_run(RunConfig(estimator=estimator, env=env, seed=seed, preset=preset, out=out, device=device,
                               progress=not no_progress, leaderboard=leaderboard, command=_command_line(),
                               horizon=horizon, noise_std=noise_std, power=power, timeout=timeout,
-                              threads=threads, encoder=encoder))
+                              threads=threads, encoder=encoder, reference=not no_reference,
+                              reference_budget=(DEFAULT_REFERENCE_BUDGET if reference_budget is None
+                                                else reference_budget),
+                              echo=lambda message: click.echo(message, err=True)))
     flat = flat_metrics(result.metrics)
     click.echo(f"run folder: {result.run_dir}")
     keys = [k for k in flat if k in shown or k.startswith(tuple(f"{m}_" for m in shown))] if shown else [
@@ -165,6 +173,8 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
     for key in keys:
         if key in flat:
             click.echo(f"  {key:<18} {flat[key]:.4g}")
+    if no_reference:
+        click.echo("  no scores (--no-reference); the estimate is in landscape.npz and landscape.png")
     click.echo("  (empowerment in nats)")
     if result.metrics.get("tier") == "smoke-test":
         click.echo(f"  note: preset {result.metrics['preset']!r} is a smoke test: it checks that the pipeline runs, "
@@ -206,6 +216,43 @@ def reference(env: str, levels: int | None, refine: bool, no_progress: bool) -> 
     click.echo(f"  argmax at {dict(zip(grid.labels, np.round(grid.points[i], 3).tolist()))}")
     if refine:
         click.echo(ref.refinement_report(progress=not no_progress))
+
+
+@main.group()
+def scene() -> None:
+    """Scenes: draft the channel block of a model that has none."""
+
+
+@scene.command("draft")
+@click.argument("source")
+@click.option("-o", "--out", type=click.Path(path_type=Path), default=None,
+              help="Write the drafted MJCF to this file (default: print it).")
+@click.option("--reference-budget", "budget", type=float, default=None,
+              help="Seconds of reference computation the drafted grid and alphabet may cost (default: 60).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the random-action rollouts.")
+@click.option("--force", is_flag=True, help="Overwrite OUT if it exists.")
+def draft(source: str, out: Path | None, budget: float | None, seed: int, force: bool) -> None:
+    """Draft an empbench channel for SOURCE: gymnasium:ID, dmc:DOMAIN-TASK or an MJCF path.
+
+    Prints every guess and its reason, then writes the model's MJCF with the commented channel block to OUT (or
+    stdout). Read it, change what does not fit the task, and run it: `empbench run analytic OUT`.
+    """
+    from empbench.base import atomic
+    from empbench.sim.draft import DEFAULT_BUDGET
+    from empbench.sim.draft import draft as do_draft
+
+    if out is not None and out.exists() and not force:
+        raise EmpbenchError(f"{out} exists; pass --force to overwrite it, or another -o path")
+    if budget is not None and not budget > 0:
+        raise EmpbenchError(f"--reference-budget must be a number of seconds > 0, got {budget!r}")
+    drafted = do_draft(source, budget=budget or DEFAULT_BUDGET, seed=seed)
+    click.echo(f"drafted a channel for {source} (each field and why):", err=True)
+    click.echo(drafted.summary(), err=True)
+    if out is None:
+        click.echo(drafted.mjcf(), nl=False)
+        return
+    atomic.write_text(out, drafted.mjcf())
+    click.echo(f"wrote {out}; next: read it, then `empbench run analytic {out}`", err=True)
 
 
 @main.command()

@@ -185,7 +185,8 @@ def test_scripts_import_empbench_before_mujoco():
     """empbench picks the GL backend (MUJOCO_GL) when imported, and mujoco reads it once, at its own import: a
     script importing mujoco first cannot render headless. Import sorting once moved mujoco up in two benchmarks."""
     late = []
-    for path in sorted((ROOT / "benchmarks").glob("*.py")) + sorted((ROOT / "scripts").glob("*.py")):
+    for path in [*sorted((ROOT / "benchmarks").glob("*.py")), *sorted((ROOT / "research" / "probes").glob("*.py")),
+                 *sorted((ROOT / "scripts").glob("*.py"))]:
         first: dict[str, int] = {}
         for module, _names, line in _imports(path.stem, path):
             top = module.split(".")[0]

@@ -188,12 +188,29 @@ class ScoresItself(Protocol):
 CAPABILITIES = ("reference",)
 
 
+@dataclasses.dataclass(frozen=True)
+class CostEstimate:
+    """What a reference landscape will cost before it is computed: ``states`` x the measured ``per_state`` seconds
+    (``cached``: it is on disk, and costs nothing)."""
+
+    states: int
+    sequences: int  # action sequences per state
+    per_state: float
+    cached: bool
+
+    @property
+    def seconds(self) -> float:
+        return 0.0 if self.cached else self.states * self.per_state
+
+
 @runtime_checkable
 class ReferenceProvider(ScoresItself, Protocol):
     """The ``"reference"`` capability: a certified landscape of the scene's alphabet channel (``levels`` per
-    actuator), and a report of how much it moves with one more level."""
+    actuator), what it will cost, and a report of how much it moves with one more level."""
 
     levels: int
+
+    def cost_estimate(self, grid: Grid) -> CostEstimate: ...
 
     def refinement_report(self, *, progress: bool = False) -> str: ...
 

@@ -113,6 +113,7 @@ class Scene:
         self._data = mujoco.MjData(model)
         self.faults = SimulationFaults()
         self.channel_fields: dict[str, Any] = {}  # the raw channel block (set by the constructors)
+        self.drafted_mjcf: str | None = None  # the file a drafted scene was built from (empbench.sim.draft)
         self._probe_layout()
 
     # ----------------------------------------------------------------------------------------- construction
@@ -165,6 +166,7 @@ class Scene:
         spec = spec_from_mapping(self.model, raw, source=f"{self.source} (overridden: {told})")
         scene = type(self)(self.model, spec, name=self.name, xml=self.xml, source=self.source)
         scene.channel_fields = raw
+        scene.drafted_mjcf = self.drafted_mjcf
         return scene
 
     # --------------------------------------------------------------------------------------------- identity
@@ -192,6 +194,17 @@ class Scene:
     def action_dim(self) -> int:
         """Length of a flattened k-step action sequence, k * nu."""
         return self.spec.horizon * self.nu
+
+    @property
+    def state_units(self) -> tuple[str, ...]:
+        """Each state component's unit in the simulator: rad, rad/s for hinges; m, m/s for slides."""
+        hinge = int(mujoco.mjtJoint.mjJNT_HINGE)
+        units = []
+        for c in self.spec.state:
+            joint = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, c.joint)
+            angular = int(self.model.jnt_type[joint]) == hinge
+            units.append(("rad" if angular else "m") + ("/s" if c.kind == "vel" else ""))
+        return tuple(units)
 
     # ------------------------------------------------------------------------------------------ state maps
     def _probe_layout(self) -> None:

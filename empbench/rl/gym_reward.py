@@ -23,6 +23,7 @@ import numpy as np
 
 from empbench.base.errors import EmpbenchError
 from empbench.contract.scene import Scene
+from empbench.contract.spec import ChannelSpecError
 from empbench.rl.wrapper import check_weights, intrinsic_rewards, step_info
 
 BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
@@ -38,7 +39,15 @@ def scene_of(env: gymnasium.Env) -> Scene:
     if path is None:
         raise EmpbenchError(f"{type(base).__name__} is not a MuJoCo env with an MJCF file (no .fullpath); pass "
                             "scene= (an empbench Scene of the same model)")
-    return Scene.from_xml_path(path)
+    try:
+        return Scene.from_xml_path(path)
+    except ChannelSpecError as exc:
+        env_id = env.spec.id if env.spec is not None else None
+        if env_id is None:
+            raise
+        raise ChannelSpecError(f"{exc}\n{env_id}'s model has no empowerment channel of its own; draft one and pass "
+                               f"it as scene=: scene = empbench.load_scene('gymnasium:{env_id}') (or write it to a "
+                               f"file to read and edit: empbench scene draft gymnasium:{env_id} -o FILE.xml)") from exc
 
 
 class EmpowermentReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):

@@ -139,7 +139,7 @@ class SwingUp(Task):
         # The policy observes (cos theta, sin theta, theta_dot / 8), as gym's Pendulum does: the wrapped theta / pi
         # jumps from 1 to -1 at the hanging start, and with it the reference reward balanced in 1 of 5 PPO runs on
         # one CPU (6 of 6 with cos, sin). The learning rate falls linearly to 0: at a constant 1e-3, pixel-learned
-        # rewards found the balance and then lost it to spinning in 6 of 7 runs (docs/latent.md)
+        # rewards found the balance and then lost it to spinning in 6 of 7 runs (research/2026-12-18-swing-up-ppo.md)
         return PPOSettings(n_envs=4, n_steps=1024, batch_size=64, n_epochs=10, gamma=0.95, gae_lambda=0.95,
                            learning_rate=1e-3, lr_schedule="linear", clip_range=0.2, ent_coef=0.0, use_sde=True,
                            sde_sample_freq=4, train_reset="start", policy_obs="circular")

@@ -163,7 +163,8 @@ class RunRecord(Record):
         mask = arrays.get("scored", np.isfinite(arrays["estimate"]))
         grid = Grid(axes, labels, np.asarray(mask, dtype=bool))
         panels: dict[str, np.ndarray] = {k: arrays[k] for k in ("estimate", "reference", "error_affine") if k in arrays}
-        png = landscape_figure(grid, panels, title=f"{self.estimator} ({self.preset}) on {self.env}, seed {self.seed}")
+        png = landscape_figure(grid, panels,
+                               title=f"{self.estimator} ({self.preset}) on {self.env}, seed {self.seed}")["png"]
         if path is not None:
             atomic.write_bytes(path, png)
         return png

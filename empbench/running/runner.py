@@ -11,6 +11,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +36,11 @@ from empbench.running import names, provenance, runs
 from empbench.running.encoders import EncoderService, parse_encoder
 from empbench.running.records import RunRecord, thumbnail
 from empbench.sim.scenes import load_scene
+from empbench.viewing import style
 
 EVAL_BATCH = 4096
+PROFILE_COLOURS = {"estimate": style.ESTIMATE, "reference": style.BRACKET, "error": style.HIGHLIGHT}  # on dark
+DEFAULT_REFERENCE_BUDGET = 900.0  # seconds a run's reference may take before it is refused (--reference-budget)
 
 
 class EstimatorOutputError(EmpbenchError):
@@ -63,6 +67,9 @@ class RunConfig:
     timeout: float | None = None  # seconds for fit + evaluation; past it the run fails with error.json
     threads: int | None = None  # CPU threads the fit may use (FitContext.threads; None: the estimator's own choice)
     encoder: str | None = None  # NAME[:key=value,...]: an encoder in place of the preset's (estimators that take one)
+    reference: bool = True  # False: no reference, no scores (--no-reference)
+    reference_budget: float = DEFAULT_REFERENCE_BUDGET  # the reference's estimated seconds past which it is refused
+    echo: Callable[[str], None] | None = None  # where the run says what it is about to do (the CLI: stderr)
 
     def validate(self) -> None:
         """Reject out-of-range values before anything is written, naming the flag and the fix."""
@@ -78,6 +85,10 @@ class RunConfig:
         if self.threads is not None:
             runs.check_whole("--threads", self.threads, unit="CPU threads",
                              hint="leave it out to use the estimator's own setting")
+        if not (isinstance(self.reference_budget, (int, float)) and self.reference_budget > 0):
+            raise EmpbenchError(f"--reference-budget must be a number of seconds > 0, got {self.reference_budget!r}")
+        if not self.reference and self.leaderboard is not None:
+            raise EmpbenchError("a leaderboard row is a score, and --no-reference scores nothing; drop one of them")
         if self.timeout is not None and not (math.isfinite(self.timeout) and self.timeout > 0):
             raise EmpbenchError(f"--timeout must be a number of seconds > 0, got {self.timeout!r}")
         if self.leaderboard is not None and self.channel_overrides:
@@ -98,7 +109,7 @@ class RunResult:
     run_dir: Path
     record: RunRecord
     estimate: np.ndarray
-    reference: np.ndarray
+    reference: np.ndarray | None  # None with --no-reference
     grid: Grid
 
     @property
@@ -201,11 +212,24 @@ def run(config: RunConfig) -> RunResult:
         if encoder_info.observation != info.observation:
             raise EmpbenchError(f"encoder {name!r} reads {encoder_info.observation}; estimator {info.name!r} observes "
                                 f"{info.observation}")
+    say = config.echo or (lambda _message: None)
     scene = load_scene(config.env).with_channel(**config.channel_overrides)
+    if scene.drafted_mjcf is not None:
+        say(f"{config.env} declares no empowerment channel: using a drafted one (`empbench scene draft "
+            f"{config.env}` prints every field and why); the run folder keeps it as scene.xml")
     grid = scene.grid()  # resource checks (grid states, the reference's alphabet and memory) before any work
-    reference = reference_estimator(scene, preset=config.reference_preset)
+    reference: ReferenceProvider | None = None
+    if config.reference:
+        reference = reference_estimator(scene, preset=config.reference_preset)
+    elif info.capabilities and "reference" in info.capabilities:
+        raise EmpbenchError(f"estimator {info.name!r} is the reference; --no-reference would leave it nothing to do")
+    else:
+        say("--no-reference: the reference is not computed and the run scores nothing")
     if config.leaderboard is not None:  # checked now, not after minutes of training
         runs.check_writable(Path(config.leaderboard) / "results", "--leaderboard")
+    if reference is not None:  # after the checks that cost nothing: this one computes a state
+        runs.check_writable(Path(config.out), "--out")
+        check_reference_cost(reference, grid, config.reference_budget, say)
     command = config.command or sys.argv
     with runs.staged(config.out, f"{info.name}-{names.env_slug(config.env)}-{preset}-seed{config.seed}",
                      description=f"{info.name} on {config.env}, preset {preset}, seed {config.seed}",
@@ -218,8 +242,25 @@ def run(config: RunConfig) -> RunResult:
     return result
 
 
+def check_reference_cost(reference: ReferenceProvider, grid: Grid, budget: float, say: Callable[[str], None]) -> None:
+    """Say what the reference will cost (states x sequences x the measured seconds of one state), and refuse it,
+    with the ways to make it smaller, when that is over ``budget`` seconds."""
+    cost = reference.cost_estimate(grid)
+    if cost.cached:
+        say(f"reference: {cost.states} states x {cost.sequences} sequences, read from the cache")
+        return
+    say(f"reference: {cost.states} states x {cost.sequences} action sequences; one state took {cost.per_state:.2g} s, "
+        f"so about {cost.seconds:.0f} s")
+    if cost.seconds > budget:
+        raise EmpbenchError(
+            f"the reference would take about {cost.seconds:.0f} s ({cost.states} states x {cost.per_state:.2g} s), "
+            f"over --reference-budget {budget:g} s; make it smaller: fewer levels (empbench:alphabet_levels 2), a held "
+            "alphabet (empbench:alphabet_hold 2 or more), or fewer grid states (empbench:grid_shape); or pass a "
+            "larger --reference-budget, or --no-reference to score nothing")
+
+
 def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scene, grid: Grid,
-                reference_estimator: ReferenceProvider,
+                reference_estimator: ReferenceProvider | None,
                 staged: runs.StagedRun, started: float) -> RunResult:
     staging, recording = staged.dir, staged.recording
     runs.seed_everything(config.seed)
@@ -257,20 +298,24 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
     else:
         with deadline(left, what):
             estimate, timing = evaluate_grid(estimator, info, scene, grid, progress=config.progress)
-        staged.stage = "reference"
-        land = reference_estimator.landscape(grid, progress=config.progress)
-    reference = land.value
+        land = None
+        if reference_estimator is not None:
+            staged.stage = "reference"
+            land = reference_estimator.landscape(grid, progress=config.progress)
+    reference = land.value if land is not None else None
     stage_eval = time.perf_counter() - t0
     staged.stage = "score"
 
     # states the simulator could not roll out faithfully (NaN in the estimate or the reference) are dropped
-    valid = grid.mask & np.isfinite(estimate).reshape(grid.shape) & np.isfinite(reference).reshape(grid.shape)
+    valid = grid.mask & np.isfinite(estimate).reshape(grid.shape)
+    if reference is not None:
+        valid &= np.isfinite(reference).reshape(grid.shape)
     dropped = int(grid.mask.sum() - valid.sum())
     if not valid.any():
         raise EmpbenchError(f"every grid state of {config.env!r} was dropped as numerically unstable "
                             f"({scene.faults.unstable} unstable rollouts); check the scene's timestep and contacts")
     scored_grid = dataclasses.replace(grid, mask=valid)
-    scores = score(estimate, reference, scored_grid, scene)
+    scores = score(estimate, reference, scored_grid, scene) if reference is not None else {}
     report = report_of(estimator)
     transitions = context.transitions + int(report.pop("eval_transitions", 0))
     metrics: dict[str, Any] = {
@@ -281,14 +326,11 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
         "encoder": next((u["encoder"] for u in encoders.used), None), "device": config.device, "units": "nats",
         "metrics": scores,
         "region_means": {"estimate": region_means(estimate, scored_grid, scene),
-                         "reference": region_means(reference, scored_grid, scene)},
+                         **({"reference": region_means(reference, scored_grid, scene)} if reference is not None
+                            else {})},
         "simulation": {**scene.faults.as_dict(), "states_dropped": dropped,
                        "states_scored": int(valid.sum())},
-        "reference": {"preset": config.reference_preset, "levels": int(land.levels),
-                      "sequences_per_state": int(land.sequences), "cached": bool(land.cached),
-                      "seconds": float(land.seconds),
-                      "mean_bound_gap": float(np.nanmean(land.upper - land.lower)),
-                      "value_range": [float(np.nanmin(reference)), float(np.nanmax(reference))]},
+        "reference": _reference_block(config.reference_preset, land),
         "estimate_range": [float(np.nanmin(estimate)), float(np.nanmax(estimate))],
         "cost": {"fit_seconds": fit_seconds, "env_transitions": transitions, "peak_rss_mb": provenance.peak_rss_mb(),
                  "encoders": encoders.used,
@@ -300,27 +342,46 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
         "channel_overrides": config.channel_overrides,
         "provenance": provenance.provenance(config.command or sys.argv, threads=config.threads),
     }
+    if scene.drafted_mjcf is not None:  # the channel this run used, to read, edit and run again
+        atomic.write_text(staging / "scene.xml", scene.drafted_mjcf)
+        metrics["scene"] = {"drafted_from": config.env, "file": "scene.xml"}
     metrics["cost"]["wall_seconds"] = time.perf_counter() - started
 
-    fitted = np.full_like(estimate, np.nan)
-    m = valid.ravel()
-    fitted[m] = affine_fit(estimate[m], reference[m])
-    error = fitted - reference
+    arrays = {"estimate": estimate.reshape(grid.shape)}
+    panels = {"estimate": estimate}
+    if land is not None and reference is not None:
+        fitted = np.full_like(estimate, np.nan)
+        m = valid.ravel()
+        fitted[m] = affine_fit(estimate[m], reference[m])
+        error = fitted - reference
+        arrays.update(reference=reference.reshape(grid.shape), reference_lower=land.lower.reshape(grid.shape),
+                      reference_upper=land.upper.reshape(grid.shape), error_affine=error.reshape(grid.shape))
+        panels.update(reference=reference, error=error)
     atomic.write_npz(staging / "landscape.npz", axes_names=np.array(grid.labels),
-                     **{f"axis_{i}": a for i, a in enumerate(grid.axes)}, mask=grid.mask,
-                     estimate=estimate.reshape(grid.shape), reference=reference.reshape(grid.shape),
-                     reference_lower=land.lower.reshape(grid.shape), reference_upper=land.upper.reshape(grid.shape),
-                     error_affine=error.reshape(grid.shape), scored=valid)
+                     **{f"axis_{i}": a for i, a in enumerate(grid.axes)}, mask=grid.mask, scored=valid, **arrays)
     from empbench.viewing.figures import landscape_figure
 
-    panels = {"estimate": estimate, "reference": reference, "error": error}
-    atomic.write_bytes(staging / "landscape.png",
-                       landscape_figure(scored_grid, panels,
-                                        title=f"{info.name} on {config.env} (seed {config.seed})"))
-    _record(recording, scored_grid, panels, metrics)
+    rho = scores.get("spearman")
+    told = ("not scored (--no-reference)" if reference is None else
+            f"Spearman {rho:.3f}" if rho is not None and np.isfinite(rho) else "Spearman undefined")
+    figure = landscape_figure(scored_grid, panels, units=scene.state_units,
+                              bracket=(land.lower, land.upper) if land is not None else None,
+                              title=f"{info.name} (preset {preset}, seed {config.seed}) on {config.env}: {told}")
+    for fmt, data in figure.items():
+        atomic.write_bytes(staging / f"landscape.{fmt}", data)
+    _record(recording, scored_grid, panels, metrics, scene.state_units)
     record = RunRecord.from_json(metrics, source=staging)
     atomic.write_json(staging / "metrics.json", record.to_json())
     return RunResult(staging, record, estimate, reference, grid)
+
+
+def _reference_block(preset: str, land: GridLandscape | None) -> dict[str, Any]:
+    if land is None:
+        return {"computed": False, "why": "--no-reference"}
+    return {"preset": preset, "levels": int(land.levels), "sequences_per_state": int(land.sequences),
+            "cached": bool(land.cached), "seconds": float(land.seconds),
+            "mean_bound_gap": float(np.nanmean(land.upper - land.lower)),
+            "value_range": [float(np.nanmin(land.value)), float(np.nanmax(land.value))]}
 
 
 def flat_metrics(metrics: dict[str, Any]) -> dict[str, float]:
@@ -332,8 +393,14 @@ def flat_metrics(metrics: dict[str, Any]) -> dict[str, float]:
     return flat
 
 
-def _record(recording: Any, grid: Grid, panels: dict[str, np.ndarray], metrics: dict[str, Any]) -> None:
+def _record(recording: Any, grid: Grid, panels: dict[str, np.ndarray], metrics: dict[str, Any],
+            units: tuple[str, ...]) -> None:
     varying = grid.varying
+    if len(varying) == 1:
+        i = varying[0]
+        for name, values in panels.items():
+            recording.log_profile(name, grid.axes[i], values.ravel(), label=grid.labels[i], unit=units[i],
+                                  mask=grid.mask.ravel(), colour=PROFILE_COLOURS.get(name, style.ESTIMATE))
     if len(varying) == 2:
         axes = (grid.axes[varying[0]], grid.axes[varying[1]])
         labels = (grid.labels[varying[0]], grid.labels[varying[1]])

@@ -1,7 +1,9 @@
 """The built-in scenes, registered through the ``register_envs`` hook like any plugin's, and scene lookup.
 
-``load_scene(x)`` takes a registered env name (``pendulum``, ``double_tunnel``, ``dmc:pendulum-swingup`` ...)
-or the path of any MJCF file with an actuator and an ``empbench:*`` channel block.
+``load_scene(x)`` takes a registered env name (``pendulum``, ``double_tunnel``, ``dmc:pendulum-swingup`` ...),
+the path of any MJCF file with an actuator and an ``empbench:*`` channel block, or a Gymnasium id or dm_control task
+with no channel of its own (``gymnasium:Reacher-v5``, ``dmc:reacher-easy``), whose channel is drafted
+(:mod:`empbench.sim.draft`).
 """
 
 from __future__ import annotations
@@ -99,4 +101,8 @@ def load_scene(name_or_path: str | os.PathLike[str]) -> Scene:
     text = os.fspath(name_or_path)
     if is_path(text):
         return Scene.from_xml_path(text)
+    if text.startswith("gymnasium:") or (text.startswith("dmc:") and text not in get_plugins().envs):
+        from empbench.sim.draft import drafted_scene
+
+        return drafted_scene(text)
     return get_plugins().env(text).loader()

@@ -1,63 +1,104 @@
-"""Static figures (matplotlib, Agg): the estimate | reference | difference landscape panel of a run."""
+"""Static figures (matplotlib, Agg, styled by :mod:`empbench.viewing.style`): a run's landscape panels, and the
+seed's Fig. 3 prediction layout."""
 
 from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from empbench.contract.scene import Grid
+from empbench.viewing import style
+from empbench.viewing.style import png_bytes
+
+__all__ = ["axis_label", "landscape_figure", "png_bytes", "prediction_panels"]
+
+PANEL_TITLES = {"estimate": "estimate", "reference": "reference (Blahut-Arimoto)",
+                "error": "affine-fitted estimate - reference"}
 
 
-def landscape_figure(grid: Grid, panels: dict[str, np.ndarray], *, title: str = "") -> bytes:
-    """PNG bytes with one image per panel over the grid's two varying axes, each with axes and a colour bar.
+def axis_label(label: str, unit: str | None) -> str:
+    return f"{label} ({unit})" if unit else label
 
-    Panels whose name is ``error`` use a diverging map centred at 0. Masked (NaN) states are grey. Grids that
-    do not vary in exactly two components get a text-only figure saying so.
+
+def landscape_figure(grid: Grid, panels: dict[str, np.ndarray], *, title: str = "",
+                     units: tuple[str, ...] | None = None,
+                     bracket: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, bytes]:
+    """A run's landscapes over its grid, as ``{"png": ..., "pdf": ...}``.
+
+    A grid that varies in two components gets one image per panel (``estimate``, ``reference``, ``error``; the error
+    on a diverging map centred at 0; unscored states grey). One that varies in one component gets line plots
+    against that coordinate: the estimate and the reference (with its certified ``bracket`` shaded) on one axis, the
+    error on another. ``units`` are the grid components' units, shown on the axes. Any other grid gets a figure
+    that says what it varies in.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    varying = grid.varying
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.0), squeeze=False)
-    if len(varying) != 2:
-        axes[0, 0].text(0.5, 0.5, f"grid varies in {len(varying)} components; no 2-D picture", ha="center")
-    else:
-        i, j = varying
-        xs, ys = grid.axes[i], grid.axes[j]
-        shape2 = (len(xs), len(ys))
-        extent = [xs[0], xs[-1], ys[0], ys[-1]]
-        for ax, (name, values) in zip(axes[0], panels.items()):
-            img = np.asarray(values, dtype=float).reshape(shape2).T  # rows = y
-            cmap = plt.get_cmap("RdBu_r" if name == "error" else "viridis").with_extremes(bad="0.6")
-            kwargs = {}
-            if name == "error":
-                lim = float(np.nanmax(np.abs(img))) if np.isfinite(img).any() else 1.0
-                kwargs = {"vmin": -lim, "vmax": lim}
-            im = ax.imshow(np.ma.masked_invalid(img), origin="lower", extent=extent, aspect="auto", cmap=cmap,
-                           interpolation="nearest", **kwargs)
-            label = {"error": "affine-fitted estimate - reference (nats)"}.get(name, f"{name} (nats)")
-            fig.colorbar(im, ax=ax, label=label)
-            ax.set_xlabel(grid.labels[i])
-            ax.set_ylabel(grid.labels[j])
-            ax.set_title(name)
-    if title:
-        fig.suptitle(title)
-    return png_bytes(fig)
+    with style.figure_style() as plt:
+        varying = grid.varying
+        if len(varying) == 2:
+            fig = _images(plt, grid, panels, varying, units)
+        elif len(varying) == 1:
+            fig = _profiles(plt, grid, panels, varying[0], units, bracket)
+        else:
+            fig, ax = plt.subplots(figsize=(5, 1.6))
+            ax.axis("off")
+            ax.text(0.5, 0.5, f"the grid varies in {len(varying)} components: no landscape picture "
+                    "(landscape.npz holds the values)", ha="center", va="center", transform=ax.transAxes)
+        if title:
+            fig.suptitle(title)
+        return style.encode(fig)
 
 
-def png_bytes(fig) -> bytes:  # noqa: ANN001 - a matplotlib Figure
-    """Lay out, encode as PNG (100 dpi) and close a matplotlib figure."""
-    import matplotlib.pyplot as plt
+def _images(plt: Any, grid: Grid, panels: dict[str, np.ndarray], varying: tuple[int, ...],
+            units: tuple[str, ...] | None) -> Any:
+    i, j = varying
+    xs, ys = grid.axes[i], grid.axes[j]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.2), squeeze=False)
+    extent = [xs[0], xs[-1], ys[0], ys[-1]]
+    for ax, (name, values) in zip(axes[0], panels.items()):
+        img = np.asarray(values, dtype=float).reshape(len(xs), len(ys)).T  # rows = y
+        kwargs: dict[str, float] = {}
+        if name == "error":
+            lim = float(np.nanmax(np.abs(img))) if np.isfinite(img).any() else 1.0
+            kwargs = {"vmin": -lim, "vmax": lim}
+        im = ax.imshow(np.ma.masked_invalid(img), origin="lower", extent=extent, aspect="auto",
+                       cmap=style.cmap(style.SIGNED_CMAP if name == "error" else style.LANDSCAPE_CMAP),
+                       interpolation="nearest", **kwargs)
+        fig.colorbar(im, ax=ax, label="nats")
+        ax.set_xlabel(axis_label(grid.labels[i], units[i] if units else None))
+        ax.set_ylabel(axis_label(grid.labels[j], units[j] if units else None))
+        ax.set_title(PANEL_TITLES.get(name, name))
+    return fig
 
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    return buf.getvalue()
+
+def _profiles(plt: Any, grid: Grid, panels: dict[str, np.ndarray], i: int, units: tuple[str, ...] | None,
+              bracket: tuple[np.ndarray, np.ndarray] | None) -> Any:
+    xs = grid.axes[i]
+    lines = {k: np.asarray(v, dtype=float).ravel() for k, v in panels.items() if k != "error"}
+    error = panels.get("error")
+    fig, axes = plt.subplots(1, 2 if error is not None else 1, figsize=(8.4 if error is not None else 4.6, 3.6),
+                             squeeze=False)
+    ax = axes[0, 0]
+    if bracket is not None:
+        ax.fill_between(xs, np.ravel(bracket[0]), np.ravel(bracket[1]), color=style.BRACKET, lw=0,
+                        label="reference bracket (certified)")
+    for k, (name, values) in enumerate(lines.items()):
+        colour = {"estimate": style.ESTIMATE, "reference": style.REFERENCE}.get(name, style.series_colour(k + 1))
+        ax.plot(xs, values, color=colour, marker="o", ms=2.5, lw=1.2, label=PANEL_TITLES.get(name, name))
+    ax.set_ylabel("empowerment (nats)")
+    ax.set_title("estimate and reference")
+    ax.legend(frameon=False, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3)
+    if error is not None:
+        err_ax = axes[0, 1]
+        err_ax.axhline(0.0, color=style.GRID_LINES, lw=1.0)
+        err_ax.plot(xs, np.ravel(error), color=style.HIGHLIGHT, marker="o", ms=2.5, lw=1.2)
+        err_ax.set_ylabel("nats")
+        err_ax.set_title(PANEL_TITLES["error"])
+    for a in axes[0]:
+        a.set_xlabel(axis_label(grid.labels[i], units[i] if units else None))
+        a.set_xlim(xs[0], xs[-1])
+    return fig
 
 
 def prediction_panels(start: np.ndarray, true: np.ndarray, predicted: np.ndarray, labels: list[str], *,
@@ -65,11 +106,12 @@ def prediction_panels(start: np.ndarray, true: np.ndarray, predicted: np.ndarray
     """The seed's Fig. 3 layout: the start frame, then for each action sequence the true frame at t+k above the
     model's decoded prediction. Frames are RGB floats in [0, 1] (``start`` uint8 or float); returns the figure as
     an RGB uint8 image, and writes it as PNG to ``path`` when given."""
-    import matplotlib
+    with style.figure_style() as plt:
+        return _prediction_panels(plt, start, true, predicted, labels, title=title, path=path)
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
 
+def _prediction_panels(plt: Any, start: np.ndarray, true: np.ndarray, predicted: np.ndarray, labels: list[str], *,
+                       title: str, path: str | Path | None) -> np.ndarray:
     count = len(true)
     fig, axes = plt.subplots(2, count + 1, figsize=(2.2 * (count + 1), 4.6), dpi=80)
     axes[0, 0].imshow(start)
@@ -87,7 +129,7 @@ def prediction_panels(start: np.ndarray, true: np.ndarray, predicted: np.ndarray
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.canvas.draw()
-    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()  # type: ignore[attr-defined]  # Agg's canvas
+    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()  # Agg's canvas
     if path is not None:
         from empbench.base.atomic import write_bytes
 

@@ -382,6 +382,33 @@ class Recording:
         ])
         rec.log(f"{base}/axes", rr.TextDocument(doc, media_type=rr.MediaType.MARKDOWN), static=True)
 
+    def log_profile(self, name: str, xs: np.ndarray, values: np.ndarray, *, label: str, unit: str = "",
+                    mask: np.ndarray | None = None, units: str = "nats", colour: str = "#0072B2") -> None:
+        """Log a 1-D landscape under ``landscape/{name}/`` (all static): ``profile``, a bar chart of ``values``
+        against the coordinate ``xs`` (masked or non-finite states as NaN, drawn as gaps), ``values`` (the raw floats,
+        ``rr.Tensor`` over the coordinate) and ``axes`` (markdown: the coordinate, its range and unit). ``colour``
+        is the bars' colour (hex)."""
+        xs = np.asarray(xs, dtype=np.float64).ravel()
+        vals = np.asarray(values, dtype=np.float64).ravel()
+        if vals.shape != xs.shape:
+            raise ValueError(f"profile {name!r}: {vals.size} values for {xs.size} coordinates")
+        valid = np.isfinite(vals) & (np.ones_like(vals, dtype=bool) if mask is None else np.asarray(mask, bool))
+        base = _entity("landscape", name)
+        rec = self._stream()
+        rgb = tuple(int(colour.lstrip("#")[k: k + 2], 16) for k in (0, 2, 4))
+        rec.log(f"{base}/profile", rr.BarChart(np.where(valid, vals, np.nan), abscissa=xs, color=rgb),
+                static=True)
+        rec.log(f"{base}/values", rr.Tensor(vals, dim_names=[label]), static=True)
+        shown = vals[valid]
+        doc = "\n".join([
+            f"# Landscape `{name}` (1-D)", "",
+            f"x: **{label}**{f' ({unit})' if unit else ''}, {_fmt(xs[0])} to {_fmt(xs[-1])}, {xs.size} states; "
+            f"y: the value in **{units}**.",
+            (f"Shown values: min {_fmt(shown.min())}, max {_fmt(shown.max())}, mean {_fmt(shown.mean())} {units}; "
+             f"{int((~valid).sum())} state(s) masked out or non-finite." if shown.size else "No finite shown values."),
+        ])
+        rec.log(f"{base}/axes", rr.TextDocument(doc, media_type=rr.MediaType.MARKDOWN), static=True)
+
     def log_trajectory(
         self,
         name: str,

@@ -12,7 +12,7 @@ from tqdm.auto import tqdm
 import empbench
 from empbench.base.cache import ArrayCache, make_key
 from empbench.base.errors import EmpbenchError
-from empbench.contract.estimator import FitContext, GridLandscape, StateBatch
+from empbench.contract.estimator import CostEstimate, FitContext, GridLandscape, StateBatch
 from empbench.contract.scene import Grid, Scene
 from empbench.maths import alphabets
 from empbench.maths.alphabets import MAX_SEQUENCES
@@ -53,6 +53,19 @@ def check_alphabet(scene: Scene, levels: int, chunk: int = 16) -> None:
         raise EmpbenchError(f"reference levels {levels}: {m} action sequences per state need about "
                             f"{need / 2**30:.1f} GiB, more than the {avail / 2**30:.1f} GiB of memory available; "
                             + (f"pass --levels {levels - 1} (or fewer)" if levels > 2 else fix))
+
+
+def check_quadrature(scene: Scene) -> None:
+    """Refuse a state with more dimensions than the quadrature of I(q) can cover with two nodes on each (2^d nodes
+    per input, over :data:`QUADRATURE_NODES` past d = 8), before anything is allocated."""
+    d = scene.state_dim
+    if 2**d > QUADRATURE_NODES:
+        raise EmpbenchError(
+            f"{scene.name}: the reference computes each state's information by Gauss-Hermite quadrature with at "
+            f"least 2 nodes per state dimension; this state has {d} dimensions, so 2^{d} = {2**d:,} nodes per "
+            f"action sequence, over the {QUADRATURE_NODES} it allows (d <= {QUADRATURE_NODES.bit_length() - 1}); "
+            "declare fewer state components (empbench:state), or run estimators without a reference "
+            "(empbench run --no-reference)")
 
 
 def action_alphabet(scene: Scene, levels: int) -> np.ndarray:
@@ -129,6 +142,7 @@ def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None 
     if rollouts not in ROLLOUTS:
         raise ValueError(f"rollouts must be one of {sorted(ROLLOUTS)}, got {rollouts!r}")
     levels = levels or default_levels(scene)
+    check_quadrature(scene)
     if max_distinct is None:
         check_alphabet(scene, levels)  # before any rollout is allocated
     m = alphabets.sequence_count(scene, levels)
@@ -179,14 +193,18 @@ def refined_landscape(scene: Scene, states: np.ndarray, levels: int, *,
                                max_distinct=MAX_ALPHABET)
 
 
+def _grid_key(scene: Scene, grid: Grid, levels: int) -> str:
+    return make_key("reference", ALGORITHM, empbench.__version__, scene.content_hash,
+                    [a.tolist() for a in grid.axes], levels, TOL, QUADRATURE_NODES, MERGE_FRACTION)
+
+
 def grid_reference(scene: Scene, grid: Grid | None = None, *, levels: int | None = None,
                    progress: bool = True, use_cache: bool = True) -> GridLandscape:
     """The reference over a grid (NaN outside the grid's mask), cached on disk by
     scene content, channel, grid, alphabet, algorithm and empbench version."""
     grid = grid or scene.grid()
     levels = levels or default_levels(scene)
-    key = make_key("reference", ALGORITHM, empbench.__version__, scene.content_hash,
-                   [a.tolist() for a in grid.axes], levels, TOL, QUADRATURE_NODES, MERGE_FRACTION)
+    key = _grid_key(scene, grid, levels)
     cache = ArrayCache("reference")
     if use_cache:
         hit = cache.get(key)
@@ -239,7 +257,8 @@ class ReferenceEstimator:
         self.scene = scene
         base = default_levels(scene)
         self.levels = {"default": base, "coarse": 2, "fine": base + 1}[preset]
-        check_alphabet(scene, self.levels)  # at build time, before an estimator under test is fitted
+        check_quadrature(scene)  # at build time, before an estimator under test is fitted
+        check_alphabet(scene, self.levels)
         self.report: dict[str, float] = {"levels": self.levels}
 
     def fit(self, context: FitContext) -> None:
@@ -252,6 +271,19 @@ class ReferenceEstimator:
         self.report.update(sequences=land.sequences, reference_seconds=land.seconds, cached=float(land.cached),
                            eval_transitions=states * land.sequences * self.scene.horizon)
         return land
+
+    def cost_estimate(self, grid: Grid) -> CostEstimate:
+        """What :meth:`landscape` of ``grid`` will cost: nothing when it is cached, else the grid's states x the
+        seconds of one state, measured now on the state nearest the grid's centre."""
+        states = int(grid.mask.sum())
+        sequences = alphabets.sequence_count(self.scene, self.levels)
+        if ArrayCache("reference").get(_grid_key(self.scene, grid, self.levels)) is not None:
+            return CostEstimate(states, sequences, 0.0, cached=True)
+        points = grid.points[grid.mask.ravel()]
+        centre = points[np.argmin(np.linalg.norm(self.scene.normalise(points - points.mean(0)), axis=1))]
+        start = time.perf_counter()
+        reference_landscape(self.scene, centre[None], levels=self.levels, progress=False)
+        return CostEstimate(states, sequences, time.perf_counter() - start, cached=False)
 
     def refinement_report(self, *, progress: bool = True) -> str:
         """:func:`refinement_report` at this estimator's levels."""
