@@ -258,12 +258,16 @@ def draft(source: str, out: Path | None, budget: float | None, seed: int, force:
 @main.command()
 @click.option("--dir", "root", type=click.Path(path_type=Path), default=Path("leaderboards"), show_default=True)
 def leaderboard(root: Path) -> None:
-    """Regenerate <dir>/<env>.md, downstream.md and suite.md (with their figures) from the result files."""
+    """Regenerate <dir>/<env>.md, downstream.md and suite.md (with their figures) from the result files, and the
+    score block of the README beside <dir> (between its markers, where it has them)."""
+    from empbench.boards.front_page import write_blocks
     from empbench.boards.leaderboard import regenerate
     from empbench.rl.leaderboard import regenerate_downstream
     from empbench.suite.board import regenerate_suite
 
     written = [*regenerate(root), *filter(None, [regenerate_downstream(root)]), *regenerate_suite(root)]
+    readme = write_blocks(Path(root).resolve().parent / "README.md", root)  # its marked blocks, if any
+    written += [readme] if readme is not None else []
     if not written:
         click.echo(f"no results under {root / 'results'}; run `empbench run ... --leaderboard {root}` first")
     for path in written:

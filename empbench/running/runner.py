@@ -249,8 +249,8 @@ def check_reference_cost(reference: ReferenceProvider, grid: Grid, budget: float
     if cost.cached:
         say(f"reference: {cost.states} states x {cost.sequences} sequences, read from the cache")
         return
-    say(f"reference: {cost.states} states x {cost.sequences} action sequences; one state took {cost.per_state:.2g} s, "
-        f"so about {cost.seconds:.0f} s")
+    say(f"reference: {cost.states} states x {cost.sequences} action sequences x {cost.per_state:.2g} s a state "
+        f"(measured now): about {cost.seconds:.0f} s")
     if cost.seconds > budget:
         raise EmpbenchError(
             f"the reference would take about {cost.seconds:.0f} s ({cost.states} states x {cost.per_state:.2g} s), "

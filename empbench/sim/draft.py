@@ -388,25 +388,28 @@ def _fit_budget(ch: dict[str, Any], notes: dict[str, str], varying: list[int], w
     held = f", each action held {hold} steps" if hold > 1 else ""
     notes["alphabet_levels"] = (f"{levels} levels per actuator{held}: {sequences} sequences per state, the largest "
                                 f"alphabet that leaves {PREFERRED_SIDE} grid points a side within the budget "
-                                f"({per_state:.2g} s a state, measured at the grid's centre)")
+                                f"({per_state:.2g} s a state, measured now)")
     notes["grid_shape"] = (f"{side} x {side} over {why_grid}: about {side * side * per_state:.0f} s of reference, "
                            f"within the budget of {budget:g} s")
 
 
 def _measured_reference_cost(scene: Scene) -> float:
-    """Seconds of the installed reference for one state (the grid's centre), computed now (never from a cache)."""
+    """Seconds of the installed reference for one state of the scene's grid, measured now (the reference's
+    ``cost_estimate``; a grid already in the cache is measured on one state instead)."""
     from empbench.contract.estimator import StateBatch
     from empbench.contract.registry import get_plugins
 
-    shape = tuple(scene.spec.grid_shape)
-    centre = scene.grid(shape).points[int(np.prod(shape)) // 2]
-    ref = get_plugins().reference().build(scene)
+    ref: Any = get_plugins().reference().build(scene)  # a ReferenceProvider (the capability says so)
+    grid = scene.grid()
+    cost = ref.cost_estimate(grid)
+    if not cost.cached:
+        return float(cost.per_state)
     start = time.perf_counter()
-    ref.evaluate(StateBatch.from_states(scene, centre[None]))
+    ref.evaluate(StateBatch.from_states(scene, grid.points[len(grid.points) // 2][None]))
     return time.perf_counter() - start
 
 
-DRAFT_VERSION = 1  # bump when drafting changes: it is part of the cache key
+DRAFT_VERSION = 2  # bump when drafting changes: it is part of the cache key
 
 
 def drafted_scene(source: str, *, budget: float = DEFAULT_BUDGET, seed: int = 0) -> Scene:

@@ -28,6 +28,8 @@ SUPPORT_MASS = 1e-9  # inputs with less optimised probability than this are left
 # delta changes each output law by KL <= delta^2 / (2 sigma^2) (here <= 1.25e-3 nats), so bounds and values move
 # by about that much; in exchange Blahut-Arimoto sees tens instead of hundreds of near-identical inputs.
 MERGE_FRACTION = 0.05
+ESTIMATE_QUICK = 0.5  # s: a state cheaper than this is measured again in a batch (cost_estimate)
+ESTIMATE_BATCH = 16  # states of that batch (one Blahut-Arimoto chunk)
 
 
 def default_levels(scene: Scene, cap: int = MAX_SEQUENCES) -> int:
@@ -274,7 +276,9 @@ class ReferenceEstimator:
 
     def cost_estimate(self, grid: Grid) -> CostEstimate:
         """What :meth:`landscape` of ``grid`` will cost: nothing when it is cached, else the grid's states x the
-        seconds of one state, measured now on the state nearest the grid's centre."""
+        seconds of one state, measured now: on the state nearest the grid's centre, and where that took under
+        :data:`ESTIMATE_QUICK` s, again on :data:`ESTIMATE_BATCH` states spread over the grid, computed together as
+        the landscape computes them (one state alone pays the batch's fixed costs)."""
         states = int(grid.mask.sum())
         sequences = alphabets.sequence_count(self.scene, self.levels)
         if ArrayCache("reference").get(_grid_key(self.scene, grid, self.levels)) is not None:
@@ -283,7 +287,13 @@ class ReferenceEstimator:
         centre = points[np.argmin(np.linalg.norm(self.scene.normalise(points - points.mean(0)), axis=1))]
         start = time.perf_counter()
         reference_landscape(self.scene, centre[None], levels=self.levels, progress=False)
-        return CostEstimate(states, sequences, time.perf_counter() - start, cached=False)
+        per_state = time.perf_counter() - start
+        if per_state < ESTIMATE_QUICK and states > ESTIMATE_BATCH:
+            spread = points[np.linspace(0, len(points) - 1, ESTIMATE_BATCH).astype(int)]
+            start = time.perf_counter()
+            reference_landscape(self.scene, spread, levels=self.levels, progress=False)
+            per_state = (time.perf_counter() - start) / ESTIMATE_BATCH
+        return CostEstimate(states, sequences, per_state, cached=False)
 
     def refinement_report(self, *, progress: bool = True) -> str:
         """:func:`refinement_report` at this estimator's levels."""
