@@ -153,7 +153,7 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
     Writes OUT/<run-id>/ with metrics.json, landscape.npz, landscape.png and run.rrd.
     """
     from empbench.contract.registry import get_plugins
-    from empbench.running.runner import DEFAULT_REFERENCE_BUDGET, RunConfig, flat_metrics
+    from empbench.running.runner import DEFAULT_REFERENCE_BUDGET, RunConfig, flat_metrics, score_lines
     from empbench.running.runner import run as do_run
 
     for name in shown:  # unknown names fail before any work, with suggestions
@@ -167,11 +167,13 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
                               echo=lambda message: click.echo(message, err=True)))
     flat = flat_metrics(result.metrics)
     click.echo(f"run folder: {result.run_dir}")
-    keys = [k for k in flat if k in shown or k.startswith(tuple(f"{m}_" for m in shown))] if shown else [
-        *(m.name for m in get_plugins().headline()), "fit_seconds", "eval_states_per_s", "env_transitions",
-        "wall_seconds"]
+    if not shown:
+        for line in score_lines(result.metrics):  # the lines the README's first run shows
+            click.echo(line)
+    keys = ([k for k in flat if k in shown or k.startswith(tuple(f"{m}_" for m in shown))] if shown else
+            ["fit_seconds", "eval_states_per_s", "env_transitions", "wall_seconds"])
     for key in keys:
-        if key in flat:
+        if isinstance(flat.get(key), (int, float)):
             click.echo(f"  {key:<18} {flat[key]:.4g}")
     if no_reference:
         click.echo("  no scores (--no-reference); the estimate is in landscape.npz and landscape.png")

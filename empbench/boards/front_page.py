@@ -4,11 +4,14 @@ carries a score typed by hand:
 * ``picks``: which estimator to run, one row per *recommended* preset (what it observes, its one-line purpose, its
   mean Spearman on each front-page scene and its fit cost, from the committed rows);
 * ``scores``: the top rows of each front-page scene's leaderboard by mean Spearman (the reference, the truth every
-  row is scored against, left out).
+  row is scored against, left out);
+* ``first-run``: what the main job prints, from its committed seed-0 row; the block's marker names the command
+  (``<!-- first-run:begin empbench run ESTIMATOR ENV -->``), and a test runs it and compares.
 """
 
 from __future__ import annotations
 
+import re
 from collections import defaultdict
 from pathlib import Path
 
@@ -98,6 +101,20 @@ def picks_block(records: list[RunRecord], *, reference: str) -> str:
     return "\n".join(lines)
 
 
+FIRST_RUN = re.compile(r"<!-- first-run:begin empbench run (\S+) (\S+) -->\n(.*?)<!-- first-run:end -->", re.S)
+
+
+def first_run_block(records: list[RunRecord], estimator: str, env: str) -> str | None:
+    """What ``empbench run ESTIMATOR ENV`` prints of its scores, from the committed default seed-0 row (None
+    without one)."""
+    from empbench.running.runner import score_lines
+
+    row = next((r for r in records if r.estimator == estimator and r.env == env and r.seed == 0), None)
+    if row is None:
+        return None
+    return "\n".join(["```", "run folder: empbench-runs/<run-id>", *score_lines(row.to_json()), "```"])
+
+
 def write_blocks(readme: Path, root: Path) -> Path | None:
     """Replace the marked blocks of ``readme`` with the current ones from ``root``'s results; None (nothing written)
     when the README has no markers or would not change."""
@@ -114,4 +131,8 @@ def write_blocks(readme: Path, root: Path) -> Path | None:
         start, stop = text.find(begin), text.find(end)
         if start >= 0 and stop > start:
             text = text[:start] + begin + "\n\n" + render(records, reference=reference) + "\n\n" + text[stop:]
+    for match in list(FIRST_RUN.finditer(text)):
+        block = first_run_block(records, match.group(1), match.group(2))
+        if block is not None:
+            text = text.replace(match.group(0), match.group(0).replace(match.group(3), block + "\n"))
     return atomic.write_text(readme, text) if text != original else None

@@ -384,6 +384,13 @@ def _reference_block(preset: str, land: GridLandscape | None) -> dict[str, Any]:
             "value_range": [float(np.nanmin(land.value)), float(np.nanmax(land.value))]}
 
 
+def score_lines(metrics: dict[str, Any]) -> list[str]:
+    """The headline scores of a metrics.json as ``empbench run`` prints them (name, value to 4 digits)."""
+    flat = flat_metrics(metrics)
+    return [f"  {m.name:<18} {flat[m.name]:.4g}" for m in get_plugins().headline()
+            if isinstance(flat.get(m.name), (int, float))]
+
+
 def flat_metrics(metrics: dict[str, Any]) -> dict[str, float]:
     """The numeric headline and cost figures of a metrics.json, flattened for tables and recordings."""
     flat = {k: v for k, v in metrics["metrics"].items()}
