@@ -79,7 +79,8 @@ def test_plugin_is_registered_with_tiers_and_the_learned_encoder():
     assert info.observation == "pixels" and not info.needs_simulator and info.takes_encoder
     assert set(info.presets) == set(PRESETS) == set(INFO)
     # the fixed embedding from pixels, the seed's form from the state
-    assert info.default_preset == "cpu-pca" and PRESETS[info.default_preset].encoder == "pca"
+    assert info.default_preset == "rollout" and PRESETS[info.default_preset].encoder == "pca"
+    assert info.channel("rollout") == "alphabet"  # read out over a held alphabet: scored against that truth
     assert info.preset("tiny").tier == "smoke-test" and info.channel("learned-alphabet-18000") == "alphabet"
     assert sum(p.tier == "recommended" for p in info.preset_info) <= 4
     state = plugins.estimator("latent-state")
@@ -91,7 +92,7 @@ def test_factory_builds_through_plugin_system(pendulum):
     est = get_plugins().estimator("latent").build(pendulum, preset="tiny", seed=1)
     assert isinstance(est, LatentEstimator) and est.observation == "pixels"
     # without a preset the class picks its observation's default, as the registry does
-    assert LatentEstimator(pendulum).preset.name == "cpu-pca"
+    assert LatentEstimator(pendulum).preset.name == "rollout"
     assert LatentEstimator(pendulum, observation="state").preset.name == "cpu"
     # the runner treats an estimator with a ``landscape`` attribute as self-scoring (the reference's path)
     assert not hasattr(est, "landscape")
@@ -167,7 +168,8 @@ def test_presets_are_step_budgeted():
     # a wall-clock cap would make results depend on machine load; every preset stops on a fixed step count
     for name, p in {**PRESETS, **STATE_PRESETS}.items():
         assert p.seconds is None, name
-        assert p.steps > 0 and p.threads in (None, 1, 2), name
+        trains = p.steps > 0 or (p.readout == "alphabet" and p.head_steps > 0)  # a model, or a head on fixed codes
+        assert trains and p.threads in (None, 1, 2), name
 
 
 def test_threads_only_when_the_preset_asks(pendulum):

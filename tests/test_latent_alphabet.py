@@ -15,7 +15,7 @@ from empbench.learning.checkpoints import CheckpointError
 from empbench.maths.alphabets import AlphabetTooLarge
 from empbench.maths.channel import gaussian_mixture_capacity
 from empbench.sim.envs import PixelRenderer
-from empbench_latent.alphabet import AlphabetHead, alphabet_capacity, fit_head
+from empbench_latent.alphabet import AlphabetHead, OneStepHead, alphabet_capacity, fit_head, readout_alphabet
 from empbench_latent.estimator import CHECKPOINT, LatentEstimator
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -172,3 +172,56 @@ def test_a_fit_cut_short_by_its_seconds_cap_still_trains_the_head(pendulum, grid
     assert int(est.model.steps_done) < est.preset.steps
     assert int(est.model.alphabet_head.steps_done) == HEAD["head_steps"]
     assert np.all(np.isfinite(est.evaluate(StateBatch.from_pixels(pendulum, grid_pixels))))
+
+
+def test_the_one_step_head_composes_one_step_and_reads_every_prefix_once():
+    """forward steps one control step k times; predict_alphabet gives the same end codes for every (code, sequence)
+    pair while stepping each distinct prefix of a held alphabet once."""
+    torch.manual_seed(0)
+    head = OneStepHead(3, 6, (16,), nu=2)  # k = 3 steps of 2 actuators
+    z = torch.randn(5, 3)
+    a = torch.rand(4, 6) * 2 - 1
+    manual = z[:4]
+    for t in range(3):
+        manual = head.step(manual, a[:, 2 * t:2 * t + 2])
+    assert torch.allclose(head(z[:4], a), manual)
+    levels = (-1.0, 1.0)
+    held = torch.tensor([[x, y, x, y, u, v] for x in levels for y in levels for u in levels
+                         for v in levels])  # the first two steps share their action: 16 sequences, 4 + 4 + 16 prefixes
+    every = head.predict_alphabet(z, held)
+    pairs = head(z.repeat_interleave(len(held), 0), held.repeat(len(z), 1)).reshape(len(z), len(held), 3)
+    assert every.shape == (5, 16, 3) and torch.allclose(every, pairs, atol=1e-6)
+    # the readout takes the same bounds through either path
+    lo_fast, hi_fast = alphabet_capacity(head, z, held, 0.01, tol=1e-6)
+    lo_slow, hi_slow = alphabet_capacity(lambda zz, aa: head(zz, aa), z, held, 0.01, tol=1e-6)
+    assert np.allclose(lo_fast, lo_slow, atol=1e-6) and np.allclose(hi_fast, hi_slow, atol=1e-6)
+    with pytest.raises(ValueError, match="whole steps"):
+        OneStepHead(3, 5, (16,), nu=2)
+
+
+def test_the_readout_alphabet_holds_actions_to_fit_its_sequence_cap(pendulum, tunnel):
+    from empbench.maths.alphabets import action_alphabet, default_levels
+
+    # the pendulum: 3 levels over 5 steps is 243 sequences; held 2 steps it is 27
+    full = readout_alphabet(pendulum, default_levels(pendulum), None)
+    assert full.shape == action_alphabet(pendulum, default_levels(pendulum)).reshape(-1, pendulum.action_dim).shape
+    held = readout_alphabet(pendulum, 3, 64)
+    assert len(full) == 243 and held.shape == (27, pendulum.action_dim)
+    assert np.array_equal(held[:, 0], held[:, 1])  # each action held two steps
+    # the tunnel: 2 levels x 2 actuators over 5 steps is 1024; held 2 steps, 64
+    assert len(readout_alphabet(tunnel, 2, 64)) == 64
+    assert len(readout_alphabet(pendulum, 3, 1000)) == 243  # the scene's alphabet where it fits
+
+
+def test_the_rollout_preset_fits_only_its_one_step_head_on_the_pca_codes(pendulum, grid_pixels):
+    """The default from pixels at toy sizes: no A-network steps, the head on the fixed PCA codes, read out."""
+    est = LatentEstimator(pendulum, preset="rollout", n_trajectories=24, head_steps=40, head_hidden=(32,),
+                          head_batch=64, d_z=8, readout_sequences=8, alphabet_levels=2)
+    assert len(est.alphabet) == 8  # 2 levels over 5 steps (32 sequences), each held 2 steps: 2^3
+    est.fit(FitContext(scene=pendulum, seed=0, progress=False))
+    assert isinstance(est.model.alphabet_head, OneStepHead)
+    assert int(est.model.steps_done) == 0 and int(est.model.alphabet_head.steps_done) == 40
+    values = est.evaluate(StateBatch.from_pixels(pendulum, grid_pixels))
+    assert values.shape == (25,) and np.all(np.isfinite(values)) and np.all(values >= 0)
+    with pytest.raises(ValueError, match="head must be one of"):
+        LatentEstimator(pendulum, preset="tiny", head="two-step")

@@ -1,4 +1,4 @@
-"""The built-in scenes: declared channels, physics as the GUIDE specifies, exact state access, masks."""
+"""The built-in scenes: declared channels, physics as specified, exact state access, masks."""
 
 from __future__ import annotations
 

@@ -66,7 +66,7 @@ def test_grid_cells_resolve_default_presets_and_overrides(data_dir):
     assert GridSpec.from_dict(json.loads(json.dumps(grid.as_dict()))).cells() == cells  # the manifest's form
     # --preset applies to estimators without their own; their default otherwise
     assert [c.preset for c in build_grid(estimators="latent,latent-state", envs="pendulum").cells()] == \
-        ["cpu-pca", "cpu"]
+        ["rollout", "cpu"]
     assert {c.preset for c in build_grid(estimators="latent,latent-state:cpu", envs="pendulum",
                                          preset="tiny").cells()} == {"tiny", "cpu"}
 

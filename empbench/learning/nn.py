@@ -180,7 +180,7 @@ class PCAEncoder(nn.Module):
 
     def prep(self, frames: torch.Tensor) -> torch.Tensor:
         """The same pooling as the CNN encoder, then the fixed Gaussian blur (``blur`` > 0, a std in pooled pixels):
-        a smoother pixel metric, which the leading principal directions capture far better (GUIDE section 4)."""
+        a smoother pixel metric, which the leading principal directions capture far better."""
         return blur_frames(pool_frames(frames, self.pool), self.kernel)
 
     @torch.no_grad()

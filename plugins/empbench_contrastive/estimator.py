@@ -46,7 +46,7 @@ FORMAT_VERSION = "2"
 ARCH_FIELDS = ("hidden", "d_critic", "critic", "critic_pixels", "pixel_encoder", "pool", "blur", "d_z")
 DATA_SEED, HELDOUT_SEED = 1_000_003, 7_919  # offsets: each random stream its own
 
-torch.set_flush_denormal(True)  # denormals slow CPU training (GUIDE section 4)
+torch.set_flush_denormal(True)  # denormals slow CPU training (project guide, section 4)
 
 
 class ContrastiveEstimator(CheckpointMixin):

@@ -20,15 +20,31 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
 from empbench.learning.nn import mlp
+from empbench.maths import alphabets
 from empbench.maths.channel import gaussian_mixture_capacity
 
 READOUTS = ("water-filling", "alphabet")
+HEADS = ("k-step", "one-step")  # the alphabet head: one map of the whole sequence, or one control step composed
+
+
+def readout_alphabet(scene: Any, levels: int, max_sequences: int | None) -> np.ndarray:
+    """The alphabet the readout enumerates, flattened (M, k*nu): the scene's with ``levels`` per actuator, and with
+    ``max_sequences`` each action held for the fewest steps that keep it within that many sequences (the same rule on
+    every scene; the scene's own hold where it already fits)."""
+    if max_sequences is not None:
+        hold = scene.spec.alphabet_hold
+        while hold < scene.horizon and alphabets.sequence_count(scene.with_channel(alphabet_hold=hold),
+                                                                levels) > max_sequences:
+            hold += 1
+        scene = scene.with_channel(alphabet_hold=hold) if hold != scene.spec.alphabet_hold else scene
+    return alphabets.action_alphabet(scene, levels).reshape(-1, scene.action_dim)
 
 
 class AlphabetHead(nn.Module):
@@ -52,6 +68,47 @@ class AlphabetHead(nn.Module):
             move = z_tk - z_t
             err = (self(z_t, a) - z_tk).pow(2).mean()
             return float(err / move.var(0).mean().clamp_min(1e-12))
+
+
+class OneStepHead(AlphabetHead):
+    """One control step, z_{t+1} = z_t + s * g([z_t / s, a_t]) with a_t one step's scaled action (nu,), composed over
+    the k steps of a sequence: the same interface as :class:`AlphabetHead` (codes and a scaled sequence (B, k*nu) to
+    the predicted end code), so that it trains with :func:`fit_head` (its loss is the composed prediction's error at
+    the sequence's end) and reads out with :func:`alphabet_capacity`. One step's map is simpler than the whole
+    sequence's, and the composition carries it through the horizon."""
+
+    def __init__(self, d_z: int, action_dim: int, hidden: tuple[int, ...], *, nu: int) -> None:
+        if action_dim % nu:
+            raise ValueError(f"a sequence of {action_dim} action values is not whole steps of {nu} actuator(s)")
+        super().__init__(d_z, nu, hidden)
+        self.nu = nu
+
+    def step(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """One control step: codes (B, d_z), one step's scaled actions (B, nu) -> the next codes."""
+        return z + self.scale * self.net(torch.cat([z / self.scale, a], dim=-1))
+
+    def forward(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        for step in a.reshape(len(a), -1, self.nu).unbind(dim=1):
+            z = self.step(z, step)
+        return z
+
+    def predict_alphabet(self, z: torch.Tensor, alphabet: torch.Tensor) -> torch.Tensor:
+        """The end codes (n, M, d_z) of every sequence of ``alphabet`` (M, k*nu) from every code of ``z`` (n, d_z),
+        each distinct prefix stepped once (a held alphabet shares most of them): the same values as :meth:`forward`
+        on every (code, sequence) pair."""
+        steps = alphabet.reshape(len(alphabet), -1, self.nu)
+        n, (m, k, _) = len(z), steps.shape
+        codes = z[:, None]  # (n, P, d): the codes after the distinct prefixes so far (P = 1: the empty one)
+        parent = torch.zeros(m, dtype=torch.long, device=z.device)  # each sequence's prefix among those
+        for t in range(k):
+            keys = torch.cat([parent[:, None].to(steps.dtype), steps[:, t]], dim=1)
+            uniq, inverse = torch.unique(keys, dim=0, return_inverse=True)
+            first = torch.zeros(len(uniq), dtype=torch.long, device=z.device).scatter_(
+                0, inverse, torch.arange(m, device=z.device))
+            prev = codes[:, parent[first]].reshape(-1, codes.shape[-1])  # (n * P', d)
+            codes = self.step(prev, steps[first, t].repeat(n, 1)).reshape(n, len(uniq), -1)
+            parent = inverse
+        return codes[:, parent]
 
 
 def fit_head(head: AlphabetHead, z_t: torch.Tensor, a: torch.Tensor, z_tk: torch.Tensor, *, steps: int, batch: int,
@@ -91,17 +148,23 @@ def alphabet_capacity(predict: Callable[[torch.Tensor, torch.Tensor], torch.Tens
                       states_per_solve: int = 16) -> tuple[np.ndarray, np.ndarray]:
     """Certified (lower, upper) capacity bounds in nats of a -> predict(z, a) + N(0, noise I) over the scaled action
     ``alphabet`` (M, k*nu), for each code of ``z`` (n, d_z); ``noise`` is a variance; ``predict`` maps batches of
-    codes and scaled action sequences to predicted codes (a head, or the model's prediction through one). Solved
+    codes and scaled action sequences to predicted codes (a head, or the model's prediction through one; a head with
+    ``predict_alphabet`` gives all the alphabet's end codes at once). Solved
     ``states_per_solve`` states at a time (each state's bounds depend on its own means only)."""
     if not noise > 0:
         raise ValueError(f"the latent noise variance must be positive; got {noise!r}")
     sigma = math.sqrt(noise)  # the mixture's noise is a standard deviation
     m = len(alphabet)
     lower, upper = np.zeros(len(z)), np.zeros(len(z))
+    by_prefix = getattr(predict, "predict_alphabet", None)  # a one-step head steps each distinct prefix once
     with torch.inference_mode():
+        every = by_prefix(z, alphabet) if by_prefix is not None else None  # all states' end codes in one pass
         for s in range(0, len(z), states_per_solve):
             zc = z[s:s + states_per_solve]
-            means = predict(zc.repeat_interleave(m, 0), alphabet.repeat(len(zc), 1)).reshape(len(zc), m, -1)
+            if every is not None:
+                means = every[s:s + states_per_solve]
+            else:
+                means = predict(zc.repeat_interleave(m, 0), alphabet.repeat(len(zc), 1)).reshape(len(zc), m, -1)
             res = gaussian_mixture_capacity(means.double().cpu().numpy(), sigma, tol=tol, mc_samples=None)
             lower[s:s + len(zc)], upper[s:s + len(zc)] = res.lower, res.upper
     return lower, upper

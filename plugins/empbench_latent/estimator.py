@@ -20,10 +20,10 @@ from empbench.contract.estimator import FitContext, NullRecorder, StateBatch
 from empbench.contract.scene import Scene
 from empbench.learning.checkpoints import CheckpointMixin
 from empbench.learning.training import StepLoop, check_schedule, device_for, seeded_build, use_threads
-from empbench.maths.alphabets import action_alphabet, default_levels
+from empbench.maths.alphabets import default_levels
 from empbench.sim.collect import Dataset, collect_shared
 from empbench_latent import learned
-from empbench_latent.alphabet import READOUTS, alphabet_capacity, fit_head
+from empbench_latent.alphabet import HEADS, READOUTS, alphabet_capacity, fit_head, readout_alphabet
 from empbench_latent.evaluation import FusedPCAMap, channel_capacity
 from empbench_latent.model import LatentModel
 from empbench_latent.presets import DEFAULT_PRESETS, LEARNED_FIELDS, Preset, get_preset
@@ -34,10 +34,11 @@ FORMAT_VERSION = "2"
 CODE_CHUNK = 2048  # frames encoded at once into training codes
 # preset fields that fix the networks' shapes: a checkpoint loads only into a preset that agrees on them
 ARCH_FIELDS = ("encoder", "trunk", "pool", "blur", "conv", "seed_conv", "d_z", "d_b", "state_hidden",
-               "residual_hidden", "action_code", "act_enc", "act_dec", "a_net", "offset", "readout", "head_hidden")
+               "residual_hidden", "action_code", "act_enc", "act_dec", "a_net", "offset", "readout", "head",
+               "head_hidden")
 PCA_FRAMES = learned.PCA_FRAMES
 
-torch.set_flush_denormal(True)  # denormals slowed CPU training 3x (GUIDE section 4)
+torch.set_flush_denormal(True)  # denormals slowed CPU training 3x (project guide, section 4)
 
 
 class LatentEstimator(CheckpointMixin):
@@ -72,8 +73,7 @@ class LatentEstimator(CheckpointMixin):
         # the readout's alphabet, refused now (before any fitting) if it cannot be enumerated
         self.alphabet: np.ndarray | None = None
         if p.readout == "alphabet":
-            self.alphabet = action_alphabet(scene, p.alphabet_levels or default_levels(scene)).reshape(
-                -1, scene.action_dim)
+            self.alphabet = readout_alphabet(scene, p.alphabet_levels or default_levels(scene), p.readout_sequences)
         self.report: dict[str, float] = {}
         self.loss_history: list[float] = []
         self.encoder: Any = None  # the frozen encoder's codes (None for the seed's CNN)
@@ -389,7 +389,7 @@ class LatentEstimator(CheckpointMixin):
         with torch.inference_mode():
             for s in range(0, len(obs), step):
                 z = model.encode(self.inputs(obs[s:s + step])).float()
-                lo, hi = alphabet_capacity(model.alphabet_prediction, z, alphabet, self.preset.noise,
+                lo, hi = alphabet_capacity(head, z, alphabet, self.preset.noise,
                                            tol=self.preset.alphabet_tol)
                 lower[s:s + len(lo)], upper[s:s + len(hi)] = lo, hi
         return lower, upper
@@ -475,6 +475,11 @@ def _check(p: Preset, observation: str) -> None:
     check_schedule(p.lr_schedule)
     if p.readout not in READOUTS:
         raise ValueError(f"readout must be one of {', '.join(map(repr, READOUTS))}; got {p.readout!r}")
+    if p.head not in HEADS:
+        raise ValueError(f"head must be one of {', '.join(map(repr, HEADS))}; got {p.head!r}")
+    if p.readout_sequences is not None and p.readout_sequences < 2:
+        raise ValueError(f"readout_sequences must be >= 2 (or None for the scene's alphabet); got "
+                         f"{p.readout_sequences}")
     if p.trunk == "cnn" and (p.encoder is not None or observation != "pixels"):
         raise ValueError(f"preset {p.name!r}: the seed's CNN (trunk 'cnn') reads frames, not an encoder's codes; "
                          "pass trunk='none' or 'mlp' with an encoder")

@@ -29,7 +29,7 @@ from empbench.learning.nn import (
     pool_frames,
     principal_directions,
 )
-from empbench_latent.alphabet import AlphabetHead
+from empbench_latent.alphabet import AlphabetHead, OneStepHead
 from empbench_latent.presets import Preset
 
 TRUNKS = ("cnn", "mlp", "pca-init", "none")
@@ -136,7 +136,7 @@ def isometry_penalty(base: torch.Tensor, moved: torch.Tensor, c: float) -> torch
     h = :data:`ISO_STEP`, so J v ~ (moved - base) / h). Zero exactly when J^T J = c I along every direction: unit
     latent noise is then the output noise c pulled back, so the decoder fixes the latent metric that the capacity
     is computed in, which nothing else in the seed's loss does (its norm regulariser fixes only the mean norm;
-    GUIDE section 4). A random direction per row estimates the deviation of J^T J from c I without forming J."""
+    see the project guide, section 4). A random direction per row estimates how far J^T J is from c I without J."""
     jv2 = ((moved - base) / ISO_STEP).flatten(1).pow(2).sum(1)
     return ((jv2 - c) / c).pow(2).mean()
 
@@ -202,7 +202,10 @@ class LatentModel(nn.Module):
         self.register_buffer("b2_mean", torch.tensor(float(p.d_b)))
         self.register_buffer("steps_done", torch.tensor(0, dtype=torch.int64))
         # built last, so that every other part starts from the same draws as without it
-        self.alphabet_head = AlphabetHead(p.d_z, action_dim, p.head_hidden) if p.readout == "alphabet" else None
+        self.alphabet_head: AlphabetHead | None = None
+        if p.readout == "alphabet":
+            self.alphabet_head = (OneStepHead(p.d_z, action_dim, p.head_hidden, nu=len(lo)) if p.head == "one-step"
+                                  else AlphabetHead(p.d_z, action_dim, p.head_hidden))
 
     # ------------------------------------------------------------------------------------------ parts
     def prep(self, obs: torch.Tensor) -> torch.Tensor:

@@ -67,11 +67,15 @@ class Preset:
     readout: str = "water-filling"                  # water-filling on A(z) (the seed), or "alphabet": a head
                                                     # nonlinear in the actions read out by Blahut-Arimoto over the
                                                     # scene's action alphabet (empbench_latent.alphabet)
+    head: str = "k-step"                            # readout="alphabet": "k-step" (the whole sequence in one map) or
+                                                    # "one-step" (one control step, composed over the k steps)
     head_hidden: tuple[int, ...] = (512, 512)       # readout="alphabet": the head's hidden widths (SiLU)
     head_steps: int = 6_000                         # its training steps (Adam, cosine decay from head_lr)
     head_batch: int = 512
     head_lr: float = 1e-3
     alphabet_levels: int | None = None              # levels per actuator (None: the scene's, as the reference's)
+    readout_sequences: int | None = None            # hold each action for the fewest steps that keep the readout's
+                                                    # alphabet within this many sequences (None: the scene's alphabet)
     alphabet_tol: float = 1e-3                      # Blahut-Arimoto stopping gap (nats) of the readout
     # --- data
     n_trajectories: int = 400
@@ -102,6 +106,12 @@ _TINY = Preset(name="tiny", pool=4, conv=(4, 8), d_z=4, d_b=3, act_enc=(16,), ac
                log_every=5, checkpoint_every=10, eval_chunk=512)
 
 PRESETS: dict[str, Preset] = {
+    # no A-network (steps=0): the fixed PCA codes, a one-step model of them composed over the horizon, and its end
+    # codes over the held alphabet read out by Blahut-Arimoto
+    "rollout": Preset(name="rollout", encoder="pca", trunk="none", pool=4, blur=1.0, d_z=64, action_code="identity",
+                      d_b=5, a_net=(16,), readout="alphabet", head="one-step", head_hidden=(512, 512),
+                      head_steps=6_000, head_batch=512, head_lr=1e-3, readout_sequences=64, n_trajectories=3200,
+                      steps=0, threads=1),
     "cpu-pca": Preset(name="cpu-pca", encoder="pca", trunk="none", pool=4, blur=1.0, d_z=64, action_code="identity",
                       d_b=5, a_net=(512, 512), n_trajectories=3200, batch_size=512, lr_schedule="cosine",
                       steps=20_000, threads=1),
@@ -126,6 +136,9 @@ STATE_PRESETS: dict[str, Preset] = {
 
 _WATER = "gaussian"  # water-filling estimates a Gaussian channel (in the latent's own coordinates)
 INFO: dict[str, PresetInfo] = {p.name: p for p in (
+    PresetInfo("rollout", "recommended", "the default from pixels: a one-step model of fixed PCA codes, composed over "
+               "the horizon and read out by Blahut-Arimoto over a held action alphabet (at most 64 sequences)",
+               "not measured yet", "alphabet"),
     PresetInfo("cpu-pca", "recommended", "the default from pixels: a fixed PCA embedding of blurred frames (no learned "
                "metric to warp) with the seed's A-network and loss; fast and steady on both scenes",
                "450 s pendulum, 478 s tunnel (1 thread, Intel Xeon)", _WATER),
@@ -150,7 +163,7 @@ STATE_INFO: dict[str, PresetInfo] = {p.name: p for p in (
                "34 s pendulum (1 thread, Intel Xeon)", _WATER),
     PresetInfo("tiny", "smoke-test", "seconds: checks that the pipeline runs; its numbers mean nothing", "", _WATER),
 )}
-DEFAULT_PRESETS: dict[str, str] = {"pixels": "cpu-pca", "state": "cpu"}
+DEFAULT_PRESETS: dict[str, str] = {"pixels": "rollout", "state": "cpu"}
 # the preset fields that define the ``learned`` encoder's fit (everything its joint training reads): its settings,
 # defaulting to the learned preset's (empbench_latent.learned)
 LEARNED_FIELDS = ("pool", "blur", "d_z", "residual_hidden", "action_code", "a_net", "offset", "stop_grad_target",

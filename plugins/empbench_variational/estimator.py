@@ -8,7 +8,7 @@ with every u drawn from omega and executed in the env (:class:`~empbench_variati
 Gradients: q (and the encoders) by maximum likelihood of the sampled u; the entropy term of omega
 analytically; the E log q term of omega by the score function E[(log q - c(s)) grad log omega(u|s)] with the
 critic c(s) as baseline, because s' depends on u only through the simulator, whose derivatives are not read.
-There is no beta and no annealing: every logged value of B is the bound itself (GUIDE section 2).
+There is no beta and no annealing: every logged value of B is the bound itself (project guide, section 2).
 
 Evaluation (a choice, recorded here and in docs/variational.md): the estimate at a grid state is
 H(omega(.|s)) + c(s), where c(s) is a critic network regressed during training onto the sampled log q(u|s,s')
@@ -46,7 +46,7 @@ CHECKPOINT = "variational_checkpoint.safetensors"
 FORMAT_VERSION = "2"
 ARCH_FIELDS = ("pool", "conv", "d_z", "state_hidden", "hidden", "encoder", "blur")
 
-torch.set_flush_denormal(True)  # denormals slow CPU training (GUIDE section 4)
+torch.set_flush_denormal(True)  # denormals slow CPU training (project guide, section 4)
 
 
 class VariationalEstimator(CheckpointMixin):
