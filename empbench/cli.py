@@ -9,18 +9,24 @@ from typing import Any
 
 import click
 
-from empbench.base.errors import EmpbenchError
+from empbench.base.errors import EmpbenchError, WriteError, is_write_fault
 
 
 class Main(click.Group):
     """The one error policy of every subcommand: an :class:`EmpbenchError` (a message meant for the user, naming
-    the thing at fault and the fix) prints as one line with exit status 2, never as a traceback."""
+    the thing at fault and the fix) prints as one line with exit status 2, never as a traceback; so does a write
+    the file system refused (a full disk, an I/O error, no permission) wherever it was raised."""
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
         except EmpbenchError as exc:
             click.echo(f"error: {exc}", err=True)
+            ctx.exit(2)
+        except OSError as exc:
+            if not is_write_fault(exc):
+                raise
+            click.echo(f"error: {WriteError.of(exc).at(ctx.invoked_subcommand or 'empbench')}", err=True)
             ctx.exit(2)
 
 

@@ -1,6 +1,8 @@
 """Atomic file writes: a temporary file in the target's folder, fsync, then rename over the target.
 
-A reader (or a process killed mid-write) therefore sees the old file or the new one, never half of one.
+A reader (or a process killed mid-write) therefore sees the old file or the new one, never half of one. A write the
+file system refuses (a full disk, an I/O error, no permission) raises :class:`empbench.base.errors.WriteError`
+naming the target, and leaves neither a temporary file nor a half-written target behind.
 """
 
 from __future__ import annotations
@@ -14,9 +16,20 @@ from typing import Any
 
 import numpy as np
 
+from empbench.base.errors import WriteError, is_write_fault
+
 
 def write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     path = Path(path)
+    try:
+        return _write_bytes(path, data)
+    except OSError as exc:
+        if is_write_fault(exc) and not isinstance(exc, WriteError):
+            raise WriteError(path, exc) from exc
+        raise
+
+
+def _write_bytes(path: Path, data: bytes) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -28,7 +41,7 @@ def write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     except BaseException:
         try:
             os.unlink(tmp)
-        except FileNotFoundError:
+        except OSError:
             pass
         raise
     try:  # make the rename itself durable

@@ -2,7 +2,9 @@
 
 Each entry is ``<key>.npz`` plus ``<key>.json`` holding the npz's SHA-256 and the entry's metadata. An entry
 whose digest does not match (truncated, corrupted, or written by someone else) is reported and ignored, and
-the caller recomputes. Location: ``$EMPBENCH_CACHE`` or ``~/.cache/empbench``.
+the caller recomputes. An entry that cannot be written (a full disk, no permission) is a warning, not an error:
+the caller has its arrays and goes on, and the next run computes them again. Location: ``$EMPBENCH_CACHE`` or
+``~/.cache/empbench``.
 """
 
 from __future__ import annotations
@@ -17,6 +19,11 @@ from typing import Any
 import numpy as np
 
 from empbench.base import atomic
+from empbench.base.errors import WriteError, is_write_fault
+
+
+class CacheWriteWarning(UserWarning):
+    """A cache entry that could not be written; the result it holds was computed and is used all the same."""
 
 
 def cache_dir() -> Path:
@@ -64,9 +71,24 @@ class ArrayCache:
         except (OSError, ValueError):
             return {}
 
-    def put(self, key: str, arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) -> Path:
+    def put(self, key: str, arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) -> Path | None:
+        """Write an entry; the npz path, or None (with a :class:`CacheWriteWarning` naming the path, the cause and the
+        fix) when the file system refused it. An entry is never left half-written: without its sidecar it is
+        not one."""
         data_path, meta_path = self._paths(key)
         blob = atomic.npz_bytes(**arrays)
-        atomic.write_bytes(data_path, blob)
-        atomic.write_json(meta_path, {"sha256": hashlib.sha256(blob).hexdigest(), **(meta or {})})
+        try:
+            atomic.write_bytes(data_path, blob)
+            atomic.write_json(meta_path, {"sha256": hashlib.sha256(blob).hexdigest(), **(meta or {})})
+        except OSError as exc:
+            if not is_write_fault(exc):
+                raise
+            fault = WriteError.of(exc).at("cache", hint="set EMPBENCH_CACHE to a folder on another file system")
+            for path in (meta_path, data_path):
+                try:
+                    path.unlink(missing_ok=True)
+                except OSError:
+                    pass
+            warnings.warn(f"the result was computed but not cached: {fault}", CacheWriteWarning, stacklevel=2)
+            return None
         return data_path

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from empbench.base import atomic
-from empbench.base.errors import EmpbenchError
+from empbench.base.errors import EmpbenchError, WriteError, is_write_fault, writing
 from empbench.base.seeding import seed_torch
 
 DEFAULT_OUT = Path("empbench-runs")
@@ -60,6 +60,8 @@ def check_writable(folder: Path, flag: str) -> None:
         probe.write_text("")
         probe.unlink()
     except OSError as exc:
+        if is_write_fault(exc):
+            raise WriteError(folder, exc, stage="setup", hint=f"pass {flag} a folder you can write to") from exc
         raise EmpbenchError(f"{flag} folder {str(folder)!r} is not writable ({exc.strerror}); pass {flag} with a "
                             "folder you can write to") from exc
 
@@ -91,30 +93,78 @@ def claim_run_id(out: Path, name: str) -> tuple[str, Path]:
     raise AssertionError("unreachable")
 
 
+#: what a finished run folder holds and a failed one must not (it would look like a result): removed on failure
+RESULT_FILES = ("metrics.json", "landscape.npz", "landscape.png", "trajectories.npz", "rl.png")
+OUT_HINT = "pass --out a folder on another file system"
+
+
 @contextmanager
 def staged(out: Path, name: str, *, description: str, error_fields: dict[str, Any], layout: str = "run",
            command: list[str]) -> Iterator[StagedRun]:
     """Stage a run folder ``OUT/<stamp>-<name>`` with a recording; rename it on success, else write error.json.
 
-    The body writes its files into ``run.dir``; after a clean exit ``run.dir`` is the final folder."""
+    The body writes its files into ``run.dir``; after a clean exit ``run.dir`` is the final folder. A write the file
+    system refuses, anywhere in the body (the run's own files, a plugin's files in its work folder, the recording),
+    leaves as a :class:`~empbench.base.errors.WriteError` naming the path, the stage and the fix, and saying where the
+    error.json is, or that it could not be written either (then the ``.partial`` folder stays, holding no result)."""
     from empbench.viewing.recording import Recording  # the only module that imports rerun
 
     out = Path(out)
     check_writable(out, "--out")
-    run_id, staging = claim_run_id(out, name)
-    recording = Recording(staging / "run.rrd", run_id=run_id, description=description, layout=layout)
+    with writing("setup", hint=OUT_HINT):
+        run_id, staging = claim_run_id(out, name)
+        try:
+            recording = Recording(staging / "run.rrd", run_id=run_id, description=description, layout=layout)
+        except BaseException:
+            _remove_empty(staging)
+            raise
     run = StagedRun(run_id, staging, recording)
     try:
         yield run
         run.recording.close()
-    except BaseException as exc:
-        run.recording.log_text(f"run failed: {type(exc).__name__}: {exc}", level="ERROR")
-        run.recording.close()
-        atomic.write_json(staging / "error.json", {
-            "run_id": run_id, **error_fields, "stage": run.stage, "error": f"{type(exc).__name__}: {exc}",
-            "traceback": traceback.format_exc(), "command": command})
         os.replace(staging, out / run_id)
-        run.dir = out / run_id
-        raise
-    os.replace(staging, out / run_id)
+    except BaseException as exc:
+        fault = WriteError.of(exc).at(run.stage, hint=OUT_HINT) if isinstance(exc, OSError) and is_write_fault(exc) \
+            else None
+        reported = fault if fault is not None else exc
+        kept = _fail(run, out, {"run_id": run_id, **error_fields, "stage": run.stage,
+                                "error": f"{type(reported).__name__}: {reported}", "traceback": traceback.format_exc(),
+                                "command": command})
+        if fault is None:
+            raise
+        fault.note = fault.note or kept
+        if fault is exc:
+            raise
+        raise fault from exc
     run.dir = out / run_id
+
+
+def _fail(run: StagedRun, out: Path, error: dict[str, Any]) -> str:
+    """Close the failed run's recording, remove what would look like a result, write error.json and rename the
+    folder, as far as the file system lets; returns what was kept, for the error's message."""
+    staging, final = run.dir, out / run.run_id
+    try:  # a recording on a full disk takes no more
+        run.recording.log_text(f"run failed: {error['error']}", level="ERROR")
+        run.recording.close()
+    except Exception:  # noqa: BLE001 - the run's own error is the one to report
+        pass
+    for name in RESULT_FILES:
+        try:
+            (staging / name).unlink(missing_ok=True)
+        except OSError:
+            pass
+    try:
+        atomic.write_json(staging / "error.json", error)
+        os.replace(staging, final)
+    except OSError as exc:
+        return (f"its error.json could not be written either ({exc.strerror}); what the run wrote is in {staging}, "
+                "which holds no result")
+    run.dir = final
+    return f"the failed run's error.json is in {final}"
+
+
+def _remove_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()
+    except OSError:
+        pass

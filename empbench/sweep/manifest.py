@@ -12,14 +12,16 @@ before appending, and :func:`read_events` skips it.
 from __future__ import annotations
 
 import datetime as _dt
+import errno
 import json
 import os
 from pathlib import Path
 from typing import Any
 
-from empbench.base.errors import EmpbenchError
+from empbench.base.errors import EmpbenchError, WriteError, is_write_fault, writing
 
 CELL_STATES = ("scheduled", "running", "done", "failed", "cancelled")
+OUT_HINT = "pass --out a folder on another file system"
 
 
 class ManifestError(EmpbenchError):
@@ -75,34 +77,51 @@ class Manifest:
     def __init__(self, path: Path, fd: int) -> None:
         self.path = path
         self._fd = fd
+        self.fault: WriteError | None = None  # the write the file system refused; nothing is appended after it
 
     @classmethod
     def open(cls, path: str | Path) -> Manifest:
         """Open (creating) a manifest for appending, cutting off a torn last line first."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
+        with writing("sweep manifest", hint=OUT_HINT):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
         manifest = cls(path, fd)
         size = os.fstat(fd).st_size
         if size:
             data = path.read_bytes()
             keep = _complete_length(data)
             if keep < len(data):
-                os.ftruncate(fd, keep)
-                os.fsync(fd)
+                with writing("sweep manifest", hint=OUT_HINT):
+                    os.ftruncate(fd, keep)
+                    os.fsync(fd)
                 manifest.append("repaired", dropped_bytes=len(data) - keep,
                                 note="a torn last line (the driver was killed mid-write) was cut off")
         return manifest
 
     def append(self, event: str, **fields: Any) -> dict[str, Any]:
-        """Append one event (``time`` added) and fsync it; returns the event written."""
+        """Append one event (``time`` added) and fsync it; returns the event written. A write the file system refuses
+        raises :class:`~empbench.base.errors.WriteError`; the line is cut off again (a torn line would make the next
+        one unreadable), and every later append raises the same error."""
+        if self.fault is not None:
+            raise self.fault
         record = {"event": event, "time": now_utc(), **fields}
         line = (json.dumps(record, sort_keys=True, default=str) + "\n").encode()
-        written = os.write(self._fd, line)
-        if written != len(line):  # pragma: no cover - a full disk
-            raise ManifestError(f"manifest {str(self.path)!r}: short write ({written} of {len(line)} bytes); is the "
-                                "disk full?")
-        os.fsync(self._fd)
+        before = os.fstat(self._fd).st_size
+        try:
+            written = os.write(self._fd, line)
+            if written != len(line):  # a full disk takes part of a line
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            os.fsync(self._fd)
+        except OSError as exc:
+            if not is_write_fault(exc):
+                raise
+            try:
+                os.ftruncate(self._fd, before)
+            except OSError:
+                pass
+            self.fault = WriteError(self.path, exc, stage="sweep manifest", hint=OUT_HINT)
+            raise self.fault from exc
         return record
 
     def close(self) -> None:

@@ -23,6 +23,8 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from empbench.base.errors import WriteError, is_write_fault
+
 #: environment variables the driver forwards to every cell (when set), so cells see what the driver sees
 #: (read at run time; MUJOCO_GL is not among them: empbench picks it at import, before a cell starts)
 FORWARDED_ENV = ("EMPBENCH_CACHE", "EMPBENCH_DISABLE_PLUGIN_AUTOLOAD")
@@ -59,6 +61,10 @@ def execute(spec: dict[str, Any]) -> dict[str, Any]:
         outcome.update(status="done", run_dir=str(result.run_dir), metrics=result.metrics)
     except BaseException as exc:  # noqa: BLE001 - a cell's failure is data, not a crash of the sweep
         outcome.update(error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc()[-4000:])
+        if isinstance(exc, OSError) and is_write_fault(exc):  # a full disk or a failing one: the sweep stops on it
+            fault = WriteError.of(exc).at("setup")  # before the run: the cell's --out folder
+            outcome["write_fault"] = {"path": fault.path, "errno": fault.errno, "stage": fault.stage,
+                                      "message": str(fault)}
         try:
             folder = _run_folder_of(out, spec, before) if out.is_dir() else None
         except OSError:
@@ -138,7 +144,11 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _interrupt)  # the run records error.json instead of vanishing
     spec = json.loads(Path(args[0]).read_text())
     outcome = execute(spec)
-    atomic.write_json(args[1], outcome)
+    try:
+        atomic.write_json(args[1], outcome)
+    except WriteError as exc:  # the driver reports the cell as crashed, its log holds this line
+        print(f"error: {exc.at('report the cell outcome')}", file=sys.stderr)
+        return 2
     if outcome["status"] != "done":
         print(outcome.get("traceback") or outcome.get("error"), file=sys.stderr)
     return 0 if outcome["status"] == "done" else 1

@@ -33,9 +33,11 @@ reserves (spaces, ``:``, ``#`` ...) are escaped, and :func:`read_recording` repo
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import pathlib
+import re
 import shutil
 import subprocess
 import sys
@@ -53,6 +55,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from empbench.base.errors import WriteError, is_write_fault
+
 __all__ = [
     "LANDSCAPE_VIEWS",
     "LAYOUTS",
@@ -69,6 +73,10 @@ __all__ = [
 APPLICATION_ID = "empbench"
 TIMELINE = "step"
 FLUSH_SECONDS = 2.0  # log_scalars flushes (and fsyncs) at most this long after the last flush
+#: a recording is not started or flushed on a file system with less free space than this: rerun-sdk 0.41's file sink
+#: can hang (in save, flush or at exit) when the disk fills while it writes, so empbench stops first, with ENOSPC
+MIN_FREE_BYTES = 16 * 2**20
+FLUSH_TIMEOUT = 120.0  # seconds a flush may take before the recording counts as failed (never an endless wait)
 #: The landscapes the default blueprint lays out side by side (``landscape/<name>/image``).
 LANDSCAPE_VIEWS: tuple[str, ...] = ("estimate", "reference", "error")
 #: RGB of masked (or non-finite) landscape cells.
@@ -249,10 +257,16 @@ class Recording:
         self._closed = False
         self._last_flush = time.monotonic()
         self._lock = threading.Lock()
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.layout = layout if isinstance(layout, Layout) else Layout(layout)
         self._rec = rr.RecordingStream(application_id=self.layout.application_id, recording_id=self.recording_id)
-        self._rec.save(self.path, default_blueprint=self.layout.blueprint())
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._check_space()
+            self._rec.save(self.path, default_blueprint=self.layout.blueprint())
+        except OSError as exc:
+            raise (WriteError.of(exc, self.path) if is_write_fault(exc) else exc) from exc
+        except RuntimeError as exc:  # rerun's file sink: "Failed to write: No space left on device (os error 28)"
+            raise self._sink_error(exc) from exc
         self._rec.send_recording_name(self.run_id)
         if description:
             self._rec.log("description", rr.TextDocument(description, media_type=rr.MediaType.MARKDOWN),
@@ -477,9 +491,29 @@ class Recording:
         A no-op after :meth:`close`."""
         if self._closed:
             return
-        self._rec.flush()
+        try:
+            self._check_space()
+            self._rec.flush(timeout_sec=FLUSH_TIMEOUT)
+        except WriteError:
+            self.close()  # with the space left: nothing stays buffered for rerun to write at exit
+            raise
+        except RuntimeError as exc:  # the file sink stopped (a full disk, an I/O error): nothing more reaches the file
+            self._closed = True
+            raise self._sink_error(exc) from exc
         self._fsync()
         self._last_flush = time.monotonic()
+
+    def _check_space(self) -> None:
+        """Raise ENOSPC as a WriteError when the recording's file system has less than MIN_FREE_BYTES free."""
+        try:
+            stat = os.statvfs(self.path.parent)
+        except OSError:
+            return
+        free = stat.f_bavail * stat.f_frsize
+        if free < MIN_FREE_BYTES:
+            why = (f"{os.strerror(errno.ENOSPC)} ({free / 2**20:.1f} MiB free; a recording needs "
+                   f"{MIN_FREE_BYTES // 2**20} MiB)")
+            raise WriteError(self.path, OSError(errno.ENOSPC, why))
 
     def _fsync(self) -> None:
         try:
@@ -488,10 +522,25 @@ class Recording:
             return
         try:
             os.fsync(fd)
-        except OSError:
-            pass
+        except OSError as exc:
+            if is_write_fault(exc):  # fsync is where a failed write-back (EIO, ENOSPC) shows
+                raise WriteError(self.path, exc) from exc
         finally:
             os.close(fd)
+
+    def _sink_error(self, exc: RuntimeError) -> WriteError:
+        """The write fault behind an error of rerun's file sink: the OS error it names, else (the sink thread died
+        without saying) no space when the file system has none left, else an I/O error."""
+        found = re.search(r"os error (\d+)", str(exc))
+        if found:
+            code = int(found.group(1))
+        else:
+            try:
+                stat = os.statvfs(self.path.parent)
+                code = errno.ENOSPC if stat.f_bavail == 0 else errno.EIO
+            except OSError:
+                code = errno.EIO
+        return WriteError(self.path, OSError(code, os.strerror(code)))
 
     def close(self) -> None:
         """Flush, write the file's footer and disconnect. Idempotent."""
@@ -499,8 +548,11 @@ class Recording:
             if self._closed:
                 return
             self._closed = True
-        self._rec.flush()
-        self._rec.disconnect()
+        try:
+            self._rec.flush(timeout_sec=FLUSH_TIMEOUT)
+            self._rec.disconnect()
+        except RuntimeError as exc:
+            raise self._sink_error(exc) from exc
         self._fsync()
 
     @property
