@@ -35,7 +35,12 @@ def run(estimator: str, env: str, **settings: Any) -> RunRecord:
     if settings.get("leaderboard") is not None:
         settings["leaderboard"] = Path(settings["leaderboard"])
     settings.setdefault("command", cli_command(estimator, env, settings))
-    return run_config(RunConfig(estimator=estimator, env=env, **settings)).record
+    result = run_config(RunConfig(estimator=estimator, env=env, **settings))
+    if result.recorded is not None:  # recorded into a leaderboard: its env's table lists the new row
+        from empbench.boards.leaderboard import regenerate_env
+
+        regenerate_env(settings["leaderboard"], result.record.env_slug)
+    return result.record
 
 
 def cli_command(estimator: str, env: str, settings: dict[str, Any]) -> list[str]:

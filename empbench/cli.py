@@ -165,6 +165,13 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
                               threads=threads, encoder=encoder))
     flat = flat_metrics(result.metrics)
     click.echo(f"run folder: {result.run_dir}")
+    if leaderboard is not None and result.recorded is not None:
+        from empbench.boards.leaderboard import regenerate_env
+
+        tables = [p for p in regenerate_env(leaderboard, result.record.env_slug) if p.suffix == ".md"]
+        click.echo(f"recorded: {result.recorded.path}; table: {', '.join(str(t) for t in tables)}")
+        if result.recorded.replaced is not None:
+            click.echo(f"  {result.recorded.describe()}", err=True)
     keys = [k for k in flat if k in shown or k.startswith(tuple(f"{m}_" for m in shown))] if shown else [
         *(m.name for m in get_plugins().headline()), "fit_seconds", "eval_states_per_s", "env_transitions",
         "wall_seconds"]
@@ -218,11 +225,14 @@ def reference(env: str, levels: int | None, refine: bool, no_progress: bool) -> 
 @click.option("--dir", "root", type=click.Path(path_type=Path), default=Path("leaderboards"), show_default=True)
 def leaderboard(root: Path) -> None:
     """Regenerate <dir>/<env>.md, downstream.md and suite.md (with their figures) from the result files."""
+    from empbench.base.errors import writing
+    from empbench.base.locks import folder_lock
     from empbench.boards.leaderboard import regenerate
     from empbench.rl.leaderboard import regenerate_downstream
     from empbench.suite.board import regenerate_suite
 
-    written = [*regenerate(root), *filter(None, [regenerate_downstream(root)]), *regenerate_suite(root)]
+    with writing("leaderboard"), folder_lock(root, purpose="regenerate the tables", what="leaderboard folder"):
+        written = [*regenerate(root), *filter(None, [regenerate_downstream(root)]), *regenerate_suite(root)]
     if not written:
         click.echo(f"no results under {root / 'results'}; run `empbench run ... --leaderboard {root}` first")
     for path in written:

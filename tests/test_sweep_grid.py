@@ -188,5 +188,6 @@ def test_sweep_command_reproduces_the_committed_grid():
 
 def test_sweep_command_uses_the_common_seeds():
     rs = [("a", "p", s) for s in (0, 1, 2)] + [("b", "q", s) for s in (0, 1, 2)] + [("c", "r", 4)]
-    assert sweep_command("pendulum", rs) == "empbench sweep --envs pendulum --estimators a:p,b:q,c:r@4 --seeds 0-2"
+    assert sweep_command("pendulum", rs) == "empbench sweep --envs pendulum --estimators a:p,b:q,c:r@4 --seeds 0-2 " \
+                                           "--leaderboard leaderboards"
     assert Cell("a", "pendulum", "p", 0).file_key == "pendulum--a--p-seed0"

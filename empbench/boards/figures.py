@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from empbench.base import atomic
+from empbench.base.locks import folder_lock
 from empbench.running.records import RunRecord
 
 DPI = 100
@@ -58,6 +59,12 @@ def attach_landscape(row_path: Path, rerun_metrics: Path) -> dict[str, Any]:
     grid, and exactly the same metrics and region means. Writes the row with ``landscape`` and ``landscape_from``
     (the re-run's id, command, commit and time) and returns it.
     """
+    root = Path(row_path).parents[3]  # ROOT/results/<env>/<estimator>/<row>.json
+    with folder_lock(root, purpose=f"attach a landscape to {row_path}", what="leaderboard folder"):
+        return _attach_landscape(Path(row_path), Path(rerun_metrics))
+
+
+def _attach_landscape(row_path: Path, rerun_metrics: Path) -> dict[str, Any]:
     import json
 
     row = json.loads(Path(row_path).read_text())

@@ -9,15 +9,18 @@ contain nothing that is not in the result files (no dates of generation, no mach
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from empbench.base import atomic
+from empbench.base.errors import writing
+from empbench.base.locks import folder_lock
 from empbench.boards.figures import figure_links, write_env_figures
 from empbench.running.cells import sweep_command
-from empbench.running.records import RunRecord, run_records
+from empbench.running.records import RunRecord, read_all, run_records
 
 DEFAULT_DIR = Path("leaderboards")
 COST = ("fit_seconds", "env_transitions", "eval_states_per_s", "peak_rss_mb", "wall_seconds")
@@ -119,18 +122,35 @@ def render_env_table(env_slug: str, results: list[RunRecord]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def regenerate(root: Path = DEFAULT_DIR) -> list[Path]:
-    """Rewrite every ``<env>.md`` and its figures from the accuracy result files; returns the paths written
-    (``downstream.md`` is
-    :func:`empbench.rl.leaderboard.regenerate_downstream`'s)."""
+def regenerate(root: Path = DEFAULT_DIR, *, envs: Iterable[str] | None = None) -> list[Path]:
+    """Rewrite every ``<env>.md`` and its figures (or those of the env slugs ``envs``) from the accuracy result files;
+    returns the paths written (``downstream.md`` is :func:`empbench.rl.leaderboard.regenerate_downstream`'s).
+
+    Under the folder's lock (:mod:`empbench.base.locks`), the result files read inside it: a table is never written
+    from fewer results than were recorded before it."""
     from empbench.contract.registry import get_plugins
 
-    by_env: dict[str, list[RunRecord]] = defaultdict(list)
-    for r in run_records(root):
-        by_env[r.env_slug].append(r)
-    reference = get_plugins().reference().name
-    written = []
-    for slug, results in sorted(by_env.items()):
-        written.append(atomic.write_text(Path(root) / f"{slug}.md", render_env_table(slug, results)))
-        written += write_env_figures(Path(root), slug, results, reference=reference)  # <env>.png, -landscapes.png
+    root = Path(root)
+    with folder_lock(root, purpose="regenerate the tables", what="leaderboard folder"):
+        if envs is None:
+            records = run_records(root)
+        else:
+            files = sorted(p for slug in set(envs) for p in (root / "results" / slug).glob("*/*.json"))
+            records = read_all(files, RunRecord)
+        by_env: dict[str, list[RunRecord]] = defaultdict(list)
+        for r in records:
+            by_env[r.env_slug].append(r)
+        reference = get_plugins().reference().name
+        written = []
+        for slug, results in sorted(by_env.items()):
+            written.append(atomic.write_text(root / f"{slug}.md", render_env_table(slug, results)))
+            written += write_env_figures(root, slug, results, reference=reference)  # <env>.png, -landscapes.png
     return written
+
+
+def regenerate_env(root: Path, env_slug: str) -> list[Path]:
+    """After a run recorded into ``root``: regenerate its env's table and figures (under the folder's lock, as
+    :func:`regenerate`); a write fault says that the run and its result file are complete."""
+    with writing("leaderboard", note=f"the run and its result file are complete; regenerate the tables with "
+                                     f"`empbench leaderboard --dir {root}`"):
+        return regenerate(root, envs=[env_slug])

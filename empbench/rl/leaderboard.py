@@ -10,6 +10,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from empbench.base import atomic
+from empbench.base.locks import folder_lock
 from empbench.boards.leaderboard import mean_std
 from empbench.rl.tasks import PPO_FLAGS
 from empbench.running.names import distinct_ppo_seed
@@ -148,11 +149,13 @@ def _missing_flags(result: RLRecord) -> list[str]:
 
 
 def regenerate_downstream(root: Path) -> Path | None:
-    """Rewrite ``root/downstream.md`` from ``root/results/rl/``; None (nothing written) when there are no results."""
-    results = rl_records(root)
-    if not results:
-        return None
-    return atomic.write_text(Path(root) / "downstream.md", render(results))
+    """Rewrite ``root/downstream.md`` from ``root/results/rl/`` (read under the folder's lock); None (nothing
+    written) when there are no results."""
+    with folder_lock(root, purpose="regenerate downstream.md", what="leaderboard folder"):
+        results = rl_records(root)
+        if not results:
+            return None
+        return atomic.write_text(Path(root) / "downstream.md", render(results))
 
 
 __all__ = ["regenerate_downstream", "render"]

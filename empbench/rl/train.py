@@ -32,14 +32,15 @@ from typing import Any
 import numpy as np
 
 from empbench.base import atomic
-from empbench.base.errors import EmpbenchError
+from empbench.base.errors import EmpbenchError, writing
+from empbench.base.locks import folder_lock
 from empbench.contract.estimator import FitContext
 from empbench.contract.registry import get_plugins
 from empbench.rl.tasks import LR_SCHEDULES, POLICY_OBSERVATIONS, PPO_FLAGS, TRAIN_RESETS
 from empbench.running import names, runs
 from empbench.running.names import beta_label, env_slug
 from empbench.running.provenance import peak_rss_mb, provenance
-from empbench.running.records import RLRecord
+from empbench.running.records import Recorded, RLRecord, RowConflict, record_into
 from empbench.running.runs import DEFAULT_OUT, seed_everything
 from empbench.sim.scenes import load_scene
 
@@ -144,6 +145,7 @@ class RLResult:
 
     run_dir: Path
     metrics: dict[str, Any]
+    recorded: Recorded | None = None  # the leaderboard result file written, and the row it replaced, if any
 
 
 def ppo_changes(config: RLConfig, task: Any) -> dict[str, Any]:
@@ -189,9 +191,28 @@ def train(config: RLConfig) -> RLResult:
                                    "seed": config.seed, "ppo_seed": config.agent_seed, "preset": preset, "beta": beta,
                                    "reward_source": config.reward_source, "intrinsic": config.intrinsic}) as staged:
         metrics = _stages(config, info, preset, scene, task, beta, changes, staged, time.perf_counter())
+    recorded = None
     if config.leaderboard is not None:
-        RLRecord.from_json(metrics, source=staged.dir).save(config.leaderboard)
-    return RLResult(staged.dir, metrics)
+        recorded = record_rl(Path(config.leaderboard), RLRecord.from_json(metrics, source=staged.dir))
+    return RLResult(staged.dir, metrics, recorded)
+
+
+def record_rl(board: Path, record: RLRecord) -> Recorded:
+    """Record a finished RL run into ``board`` and regenerate ``downstream.md``, both under the folder's lock; a write
+    fault or a conflicting row says that the run folder itself is complete."""
+    from empbench.rl.leaderboard import regenerate_downstream
+
+    complete = f"the run itself is complete in {record.source}"
+    try:
+        with writing("record", hint="pass --leaderboard a folder on another file system", note=complete), \
+                folder_lock(board, purpose="record an RL run", what="leaderboard folder"):
+            recorded = record_into(board, record)
+            with writing("leaderboard", note=f"the run and its result file {recorded.path} are complete; regenerate "
+                                             f"the table with `empbench leaderboard --dir {board}`"):
+                regenerate_downstream(board)
+    except RowConflict as exc:
+        raise RowConflict(f"{exc}; {complete}") from None
+    return recorded
 
 
 def make_venv(scene: Any, settings: Any, seed: int):

@@ -111,4 +111,4 @@ def sweep_command(env: str, results: Iterable[tuple[str, str, int]], *, leaderbo
         spec = EstimatorSpec(est, preset, None if tuple(sorted(seeds)) == common else tuple(sorted(seeds)))
         parts.append(str(spec))
     cmd = f"empbench sweep --envs {env} --estimators {','.join(parts)} --seeds {format_seeds(common)}"
-    return cmd + ("" if leaderboard == "leaderboards" else f" --leaderboard {leaderboard}")
+    return cmd + f" --leaderboard {leaderboard}"  # a sweep records into a leaderboard only when asked

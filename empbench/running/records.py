@@ -5,15 +5,20 @@
 * :class:`RLRecord`: empowerment as a PPO reward (``results/rl/<env>/<estimator>/<name>.json``);
 * :class:`SuiteRecord`: one suite task's score (``suite/results/<task>/<estimator>/<preset>-seed<N>.json``).
 
-Each has one :meth:`to_json`, one :meth:`from_json` and one :meth:`path`. Top-level fields are typed; the nested blocks
-(metrics, cost, provenance, ...) are dicts, because their keys come from plugins (every registered metric) or grow
-with the cost accounting. A key a record does not know is kept in ``extra`` and written back, so older and newer
-files both load and nothing is dropped. :func:`load` reads any of them, or a run folder, by its content.
+Each has one :meth:`to_json`, one :meth:`from_json` and one :meth:`path`. :func:`record_into` writes a record into a
+leaderboard folder under the folder's lock, and replaces a row already there only when it is the same measurement
+(:data:`SETTINGS`), keeping the replaced row's provenance in the new row's ``history``.
+
+Top-level fields are typed; the nested blocks (metrics, cost, provenance, ...) are dicts, because their keys come from
+plugins (every registered metric) or grow with the cost accounting. A key a record does not know is kept in ``extra``
+and written back, so older and newer files both load and nothing is dropped. :func:`load` reads any of them, or a
+run folder, by its content.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import datetime as dt
 import json
 import math
 from pathlib import Path
@@ -23,6 +28,7 @@ import numpy as np
 
 from empbench.base import atomic
 from empbench.base.errors import EmpbenchError
+from empbench.base.locks import folder_lock
 from empbench.running.names import cell_key, env_slug, rl_name
 
 R = TypeVar("R", bound="Record")
@@ -41,6 +47,9 @@ class Record:
     RUN_ONLY: ClassVar[tuple[str, ...]] = ()  # what a run folder's file holds and a leaderboard's leaves out
     extra: dict[str, Any] = dataclasses.field(default_factory=dict, repr=False)
     source: Path | None = dataclasses.field(default=None, repr=False, compare=False)  # the file or folder read
+    # the rows this one replaced in its result file, newest first: each one's run id, command, commit, hardware
+    # and time (see record_into)
+    history: list[dict[str, Any]] | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The record as its JSON file holds it (None fields left out, unknown keys kept)."""
@@ -82,8 +91,10 @@ class Record:
         return {k: v for k, v in self.to_json().items() if k not in self.RUN_ONLY}
 
     def save(self, root: Path) -> Path:
-        """Write the record to its :meth:`path` under a leaderboards folder, atomically."""
-        return atomic.write_json(self.path(root), self.leaderboard_json())
+        """Write the record to its :meth:`path` under a leaderboards folder, atomically and under the folder's lock,
+        over whatever is there (:func:`record_into` is the writer that checks and keeps a replaced row)."""
+        with folder_lock(root, purpose=f"record {self.path(root)}", what="leaderboard folder"):
+            return atomic.write_json(self.path(root), self.leaderboard_json())
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -265,6 +276,138 @@ class SuiteRecord(Record):
     def path(self, root: Path) -> Path:
         """``ROOT/suite/results/<task-slug>/<estimator>/<preset>-seed<N>.json``."""
         return suite_results(root) / env_slug(self.task) / self.estimator / f"{self.preset}-seed{self.seed}.json"
+
+
+# ------------------------------------------------------------------------------- recording into a leaderboard
+#: the fields that make two rows of one result file the same measurement (``a.b``: key b of block a). A row replaces
+#: the one in its file only if every one of these that the recorded row has is equal; a field a recorded row lacks
+#: (an older file) is not compared
+SETTINGS: dict[str, tuple[str, ...]] = {
+    "run": ("estimator", "env", "preset", "seed", "scene_hash", "estimates", "encoder", "device", "units",
+            "grid.shape", "reference.preset", "reference.levels"),
+    "rl": ("estimator", "env", "preset", "seed", "scene_hash", "reward_source", "intrinsic", "beta", "ppo_seed",
+           "ppo_changes", "units"),
+    "suite": ("task", "estimator", "preset", "seed", "scene_hash", "dims", "same_channel", "truth.kind",
+              "reference.levels", "units"),
+}
+#: a field of a replaced row that describes another field: dropped (into the history) when the new row has that one
+DESCRIBES = {"landscape_from": "landscape"}
+HISTORY_FIELDS = ("run_id", "created_utc", "git_commit", "hardware", "command", "versions")
+
+
+class RowConflict(EmpbenchError):
+    """A result file holding a row of other settings than the one to record: it is not replaced."""
+
+
+@dataclasses.dataclass
+class Recorded:
+    """What :func:`record_into` did: the result file, and the history entry and kept fields of a row it replaced."""
+
+    path: Path
+    replaced: dict[str, Any] | None = None
+    kept: list[str] = dataclasses.field(default_factory=list)
+
+    def describe(self) -> str:
+        """One line for a row that replaced another ('' when none did)."""
+        if self.replaced is None:
+            return ""
+        r = self.replaced
+        hw = r.get("hardware") or {}
+        made = ", ".join(str(x) for x in (f"run {r.get('run_id')}", f"commit {str(r.get('git_commit'))[:12]}",
+                                         hw.get("cpu"), r.get("created_utc")) if x)
+        kept = f"; kept its {', '.join(self.kept)}, which the new row lacks" if self.kept else ""
+        return f"replaced {self.path} ({made}); its provenance is in the new row's history{kept}"
+
+
+def _lookup(row: dict[str, Any], dotted: str) -> tuple[bool, Any]:
+    value: Any = row
+    for part in dotted.split("."):
+        if not isinstance(value, dict) or part not in value:
+            return False, None
+        value = value[part]
+    return True, value
+
+
+def settings_difference(recorded: dict[str, Any], new: dict[str, Any], kind: str, *,
+                        partial: bool = False) -> list[str]:
+    """Each setting (:data:`SETTINGS`) in which ``new`` differs from the ``recorded`` row, as ``name: recorded !=
+    new``. A setting the recorded row lacks is not compared; one ``new`` lacks is None, unless ``partial`` (a row
+    planned before its run, which does not know every setting yet: those are not compared)."""
+    out = []
+    for name in SETTINGS[kind]:
+        has_old, old = _lookup(recorded, name)
+        has_new, value = _lookup(new, name)
+        if not has_old or (partial and not has_new):
+            continue
+        if old != value:
+            out.append(f"{name} {old!r} there, {value!r} here")
+    return out
+
+
+def conflict_message(path: Path, difference: list[str]) -> str:
+    return (f"{path} holds a row made with other settings ({'; '.join(difference)}), so it is not replaced; delete "
+            "that file to record this row there, or pass --leaderboard another folder")
+
+
+def check_replaceable(root: Path, path: Path, planned: dict[str, Any], kind: str) -> None:
+    """Refuse now, before any work, a row whose result file holds one of other settings (``planned``: the settings
+    known before the run)."""
+    recorded = _existing(path)
+    if recorded is None:
+        return
+    difference = settings_difference(recorded, planned, kind, partial=True)
+    if difference:
+        raise RowConflict(conflict_message(path, difference))
+
+
+def _existing(path: Path) -> dict[str, Any] | None:
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise RecordError(f"result {path} is unreadable ({exc}); it is not replaced: delete it to record this row "
+                          "there") from exc
+    if not isinstance(data, dict):
+        raise RecordError(f"result {path} is not a record; it is not replaced: delete it to record this row there")
+    return data
+
+
+def record_into(root: Path, record: Record) -> Recorded:
+    """Write ``record`` to its result file under the leaderboard folder ``root`` (atomically, under the folder's lock).
+
+    A row already there is replaced only if it is the same measurement (every setting of :data:`SETTINGS` it has is
+    equal, else :class:`RowConflict` names the difference). The new row keeps the fields the replaced one had and it
+    lacks, and gets the replaced row's provenance (run id, commit, hardware, time, command) at the head of its
+    ``history``. A row of the same run (same run id) is rewritten as it is."""
+    root = Path(root)
+    path = record.path(root)
+    with folder_lock(root, purpose=f"record {path}", what="leaderboard folder"):
+        recorded = _existing(path)
+        row = record.leaderboard_json()
+        if recorded is None or recorded.get("run_id") == row.get("run_id"):
+            atomic.write_json(path, row)
+            return Recorded(path)
+        difference = settings_difference(recorded, row, record.KIND)
+        if difference:
+            raise RowConflict(conflict_message(path, difference))
+        entry = {k: recorded["provenance"][k] for k in HISTORY_FIELDS[1:] if k in recorded.get("provenance", {})}
+        entry = {"run_id": recorded.get("run_id"), **entry,
+                 "replaced_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds")}
+        kept = []
+        for key, value in recorded.items():
+            if key in row or key == "history":
+                continue
+            if DESCRIBES.get(key) in row:
+                entry[key] = value
+                continue
+            row[key] = value
+            kept.append(key)
+        history = [entry, *(recorded.get("history") or [])]
+        row["history"] = history
+        atomic.write_json(path, dict(sorted(row.items())))
+        record.history = history
+    return Recorded(path, entry, kept)
 
 
 def thumbnail(values: np.ndarray, axes: tuple[np.ndarray, ...], labels: tuple[str, ...]) -> dict[str, Any]:

@@ -18,7 +18,7 @@ import numpy as np
 
 from empbench.base import atomic
 from empbench.base.deadline import deadline
-from empbench.base.errors import EmpbenchError
+from empbench.base.errors import EmpbenchError, writing
 from empbench.contract.estimator import (
     EstimatorInfo,
     FitContext,
@@ -33,7 +33,7 @@ from empbench.contract.scene import Grid, Scene
 from empbench.maths.metrics import affine_fit, region_means, score
 from empbench.running import names, provenance, runs
 from empbench.running.encoders import EncoderService, parse_encoder
-from empbench.running.records import RunRecord, thumbnail
+from empbench.running.records import Recorded, RowConflict, RunRecord, check_replaceable, record_into, thumbnail
 from empbench.sim.scenes import load_scene
 
 EVAL_BATCH = 4096
@@ -100,6 +100,7 @@ class RunResult:
     estimate: np.ndarray
     reference: np.ndarray
     grid: Grid
+    recorded: Recorded | None = None  # the leaderboard result file written, and the row it replaced, if any
 
     @property
     def metrics(self) -> dict[str, Any]:
@@ -186,8 +187,9 @@ def reference_for(scene: Scene, grid: Grid, *, preset: str = "default",
 
 
 # ---------------------------------------------------------------------------------------------- the run
-def run(config: RunConfig) -> RunResult:
-    """Run one estimator on one env end to end (see module docstring)."""
+def plan(config: RunConfig) -> tuple[EstimatorInfo, str, Scene, Grid, ReferenceProvider]:
+    """Everything of a run that is checked before any work: the estimator, its preset, the encoder, the scene (with
+    the channel overrides), its grid and the reference (their resource checks). Raises naming the fault."""
     config.validate()
     info = get_plugins().estimator(config.estimator)
     preset = info.resolve_preset(config.preset)  # before anything is written
@@ -204,8 +206,17 @@ def run(config: RunConfig) -> RunResult:
     scene = load_scene(config.env).with_channel(**config.channel_overrides)
     grid = scene.grid()  # resource checks (grid states, the reference's alphabet and memory) before any work
     reference = reference_estimator(scene, preset=config.reference_preset)
+    return info, preset, scene, grid, reference
+
+
+def run(config: RunConfig) -> RunResult:
+    """Run one estimator on one env end to end (see module docstring)."""
+    info, preset, scene, grid, reference = plan(config)
     if config.leaderboard is not None:  # checked now, not after minutes of training
         runs.check_writable(Path(config.leaderboard) / "results", "--leaderboard")
+        planned = planned_row(config, info, preset, scene, grid, reference)
+        check_replaceable(Path(config.leaderboard), RunRecord.from_json(planned).path(Path(config.leaderboard)),
+                          planned, RunRecord.KIND)
     command = config.command or sys.argv
     with runs.staged(config.out, f"{info.name}-{names.env_slug(config.env)}-{preset}-seed{config.seed}",
                      description=f"{info.name} on {config.env}, preset {preset}, seed {config.seed}",
@@ -214,8 +225,34 @@ def run(config: RunConfig) -> RunResult:
         result = _run_stages(config, info, preset, scene, grid, reference, staged, time.perf_counter())
     result.run_dir = result.record.source = staged.dir
     if config.leaderboard is not None:
-        result.record.save(config.leaderboard)
+        result.recorded = record_run(Path(config.leaderboard), result.record)
     return result
+
+
+def record_run(board: Path, record: RunRecord) -> Recorded:
+    """Record a finished run into the leaderboard folder ``board`` (:func:`empbench.running.records.record_into`); a
+    write fault or a conflicting row says that the run folder itself is complete."""
+    complete = f"the run itself is complete in {record.source}"
+    try:
+        with writing("record", hint="pass --leaderboard a folder on another file system", note=complete):
+            return record_into(board, record)
+    except RowConflict as exc:
+        raise RowConflict(f"{exc}; {complete}") from None
+
+
+def planned_row(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scene, grid: Grid,
+                reference: ReferenceProvider) -> dict[str, Any]:
+    """What a run's result file will say of its settings, as far as they are known before the run (the encoder of a
+    preset that picks its own is known only after the fit)."""
+    row: dict[str, Any] = {
+        "run_id": "(planned)", "estimator": info.name, "env": config.env, "env_slug": names.env_slug(config.env),
+        "seed": config.seed, "preset": preset, "scene_hash": scene.content_hash, "estimates": info.channel(preset),
+        "device": config.device, "units": "nats", "grid": {"shape": list(grid.shape)},
+        "reference": {"preset": config.reference_preset, "levels": int(reference.levels)},
+        "metrics": {}, "cost": {}, "provenance": {}}
+    if config.encoder:
+        row["encoder"] = parse_encoder(config.encoder)[0]
+    return row
 
 
 def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scene, grid: Grid,

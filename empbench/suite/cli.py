@@ -62,4 +62,4 @@ def _suite(estimator: str | None, list_tasks: bool, pattern: str | None, preset:
                                    progress=not no_progress,
                                    command=rerunnable(["empbench", *sys.argv[1:]])))
     click.echo(report.table())
-    return 0 if not report.failed else 1
+    return 0 if not report.failed and not report.refused else 1

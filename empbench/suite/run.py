@@ -8,7 +8,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from empbench.running.records import SuiteRecord
+from empbench.base.errors import writing
+from empbench.base.locks import folder_lock
+from empbench.running.records import RowConflict, SuiteRecord, record_into
 from empbench.suite.tasks import select
 
 
@@ -33,9 +35,19 @@ class SuiteReport:
     failed: list[str]
     written: list[Path]
     manifest: Path
+    replaced: list[str] = dataclasses.field(default_factory=list)  # a line per result file whose row was replaced
+    refused: list[str] = dataclasses.field(default_factory=list)  # a line per result not recorded (other settings)
 
     def table(self) -> str:
-        return result_table(self.results, failed=self.failed, written=self.written, manifest=self.manifest)
+        lines = [result_table(self.results, failed=self.failed, written=self.written, manifest=self.manifest)]
+        if self.replaced:
+            lines.append(f"replaced {len(self.replaced)} result file(s), each by a row of the same preset, seed and "
+                         "settings:")
+            lines += [f"  {line}" for line in self.replaced]
+        if self.refused:
+            lines.append(f"not recorded: {len(self.refused)} result(s), whose files hold rows of other settings:")
+            lines += [f"  {line}" for line in self.refused]
+        return "\n".join(lines)
 
 
 def _fmt(x: Any, digits: int = 6) -> str:
@@ -103,17 +115,28 @@ def run_suite(config: SuiteConfig) -> SuiteReport:
                                     resources=Resources(), leaderboard=None, resume=config.resume,
                                     progress=config.progress,
                                     command=config.command))
-    scored, failed, written = [], [], []
+    scored, failed, written, replaced, refused = [], [], [], [], []
     for row in summary.rows:
         if row.status != "done" or row.run_dir is None:
             failed.append(row.key)
             continue
         cell = cells[row.key]
         t = get_task(cell.env)
-        result = suite_results.build_result(t, Path(row.run_dir), command=config.command)
-        scored.append(result)
-        if config.leaderboard is not None:
-            result.save(config.leaderboard)
+        scored.append(suite_results.build_result(t, Path(row.run_dir), command=config.command))
     if config.leaderboard is not None and scored:
-        written = regenerate_suite(config.leaderboard)
-    return SuiteReport(scored, failed, written, summary.manifest)
+        board = Path(config.leaderboard)
+        with folder_lock(board, purpose="record suite results", what="leaderboard folder"):
+            for result in scored:
+                try:
+                    with writing("record", hint="pass --leaderboard a folder on another file system",
+                                 note=f"every run is complete in {config.out}"):
+                        recorded = record_into(board, result)
+                except RowConflict as exc:
+                    refused.append(str(exc))
+                    continue
+                if recorded.replaced is not None:
+                    replaced.append(recorded.describe())
+            with writing("leaderboard", note=f"the result files are written; regenerate the tables with `empbench "
+                                             f"leaderboard --dir {board}`"):
+                written = regenerate_suite(board)  # reads the results inside the lock
+    return SuiteReport(scored, failed, written, summary.manifest, replaced, refused)

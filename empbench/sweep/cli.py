@@ -31,9 +31,10 @@ from empbench.sweep.engines import ENGINES
 @click.option("--device", default=None, help="cpu or cuda[:N] for learned estimators (default cpu).")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("empbench-sweep"), show_default=True,
               help="Sweep folder: manifest.jsonl, runs/, logs/.")
-@click.option("--leaderboard", type=click.Path(path_type=Path), default=Path("leaderboards"), show_default=True,
-              help="Write each cell's result to LEADERBOARD/results/... and regenerate the tables at the end.")
-@click.option("--no-leaderboard", is_flag=True, help="Write run folders only.")
+@click.option("--leaderboard", type=click.Path(path_type=Path), default=None,
+              help="Also write each cell's result to LEADERBOARD/results/... and regenerate the tables at the end "
+                   "(a result file already there is replaced only by a row of the same preset, seed and settings).")
+@click.option("--no-leaderboard", is_flag=True, help="Write run folders only (the default; kept for older scripts).")
 @click.option("--resume", is_flag=True, help="Continue the sweep in --out: redo only the cells not done.")
 @click.option("--no-progress", is_flag=True, help="No live progress line.")
 def sweep(**options: Any) -> None:
@@ -46,14 +47,16 @@ def sweep(**options: Any) -> None:
       empbench sweep --resume --out empbench-sweep
 
     Every cell is recorded in OUT/manifest.jsonl; a failed cell is recorded and the sweep goes on; Ctrl-C
-    cancels cleanly and --resume continues. Exit status 1 when a cell failed, 130/143 when cancelled.
+    cancels cleanly and --resume continues. Results go into a leaderboard only with --leaderboard. Exit status 1
+    when a cell failed or a result was not recorded, 2 on bad input or a write the file system refused (the sweep
+    stops; --resume continues), 130/143 when cancelled.
     """
     sys.exit(_sweep(**options))
 
 
 def _sweep(grid_file: Path | None, estimators: str | None, envs: str | None, seeds: str | None, preset: str | None,
            engine: str, address: str | None, workers: int | None, cpus: float | None, gpus: float | None,
-           memory: str | None, device: str | None, out: Path, leaderboard: Path, no_leaderboard: bool,
+           memory: str | None, device: str | None, out: Path, leaderboard: Path | None, no_leaderboard: bool,
            resume: bool, no_progress: bool) -> int:
     from empbench.running.runner import RunConfig
     from empbench.sweep.driver import SweepConfig, run_sweep
@@ -78,4 +81,4 @@ def _sweep(grid_file: Path | None, estimators: str | None, envs: str | None, see
     click.echo(summary.table())
     if summary.cancelled_by:
         return 130 if summary.cancelled_by == "SIGINT" else 143
-    return 1 if summary.count("failed") else 0
+    return 1 if summary.count("failed") or summary.refused else 0
