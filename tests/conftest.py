@@ -47,3 +47,38 @@ def one_torch_thread():
 @pytest.fixture(scope="session")
 def data_dir() -> Path:
     return DATA
+
+
+def _test_hooks():
+    """tests/data/sitecustomize_hooks/sitecustomize.py as a module (refused writes, stubbed figures)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("empbench_test_hooks", DATA / "sitecustomize_hooks" /
+                                                  "sitecustomize.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+HOOKS = _test_hooks()
+
+
+@pytest.fixture(scope="session")
+def refusing():
+    """``with refusing(errno.ENOSPC, "part", ...) as hits:`` makes every write to a path containing a part fail with
+    that errno inside (os.open, open, os.mkdir, rerun's file sink); ``hits`` lists the refused paths."""
+    from contextlib import contextmanager
+
+    @contextmanager
+    def refuse(code, *parts):
+        with pytest.MonkeyPatch.context() as mp:
+            yield HOOKS.install(code, parts, setattr=mp.setattr)
+
+    return refuse
+
+
+@pytest.fixture()
+def stub_figures(monkeypatch):
+    """Every run and leaderboard figure a stub PNG (matplotlib takes seconds a figure)."""
+    HOOKS.stub_figures(monkeypatch.setattr)
