@@ -218,7 +218,7 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
     cells = grid.cells()  # names checked before anything is written
     states = cell_states(events)
     runs = out / "runs"
-    resume_hint = f"then continue with `empbench sweep --resume --out {out}`"
+    resume_hint = f"continue with `empbench sweep --resume --out {out}`"
 
     rows: dict[str, CellReport] = {c.key: CellReport(c.key, "pending") for c in cells}
     todo: deque[Cell] = deque()
@@ -252,6 +252,7 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
     replaced: list[str] = []
     refused: list[str] = []
     fault: list[WriteError] = []  # the first write the file system refused; the sweep stops on it
+    started = bool(events)  # the manifest holds the sweep, so --resume can continue it
     try:
         manifest = Manifest.open(manifest_path)
         manifest.append("sweep", resume=config.resume, grid=grid.as_dict(), cells=[c.key for c in cells],
@@ -259,6 +260,7 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
                         leaderboard=str(board) if board else None, out=str(out), engine=engine.describe(),
                         command=config.command, git_commit=git_commit(), versions=package_versions(),
                         hardware=hardware(), pid=os.getpid())
+        started = True
         if not config.resume:
             for cell in cells:
                 manifest.append("scheduled", cell=cell.key, **cell.as_dict())
@@ -361,8 +363,9 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
                 manifest.close()
     if fault:
         first = fault[0]
+        again = resume_hint if started else "run the sweep again"
         first.note = first.note or (f"the sweep stopped; {sum(r.status == 'done' for r in rows.values())} of "
-                                    f"{len(cells)} cells are done; {resume_hint} once the file system takes writes")
+                                    f"{len(cells)} cells are done; {again} once the file system takes writes")
         raise first
 
     tables: list[Path] = []
