@@ -101,8 +101,16 @@ def folder_lock(folder: str | os.PathLike[str], *, purpose: str = "write", timeo
 
 def _acquire(path: Path, folder: Path, *, purpose: str, timeout: float, what: str) -> int | None:
     """The descriptor holding the lock (None where the file system cannot lock: warned, not locked)."""
-    with writing("lock", hint="pass another folder"):
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        with writing("lock", hint="pass another folder"):
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:  # another user's lock file, in a folder this one may write: flock needs no write access
+        if exc.errno not in (errno.EACCES, errno.EPERM, errno.EROFS):
+            raise
+        try:
+            fd = os.open(path, os.O_RDONLY)
+        except OSError:
+            raise exc from None
     deadline = time.monotonic() + timeout
     pause = 0.01
     while True:
