@@ -146,6 +146,7 @@ def test_a_sweep_replaces_a_row_of_the_same_settings_keeping_its_provenance_and_
     path = board / "results" / f"{CELL}.json"
     old = json.loads(path.read_text())
     summary = _sweep(tmp_path, board)
+    assert 0 < summary.wall_seconds < 300
     new = json.loads(path.read_text())
     assert new["run_id"] == made[1][0].record.run_id and new["metrics"] == old["metrics"]
     (entry,) = new["history"]

@@ -252,7 +252,7 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
     replaced: list[str] = []
     refused: list[str] = []
     fault: list[WriteError] = []  # the first write the file system refused; the sweep stops on it
-    started = bool(events)  # the manifest holds the sweep, so --resume can continue it
+    resumable = bool(events)  # the manifest holds the sweep, so --resume can continue it
     try:
         manifest = Manifest.open(manifest_path)
         manifest.append("sweep", resume=config.resume, grid=grid.as_dict(), cells=[c.key for c in cells],
@@ -260,7 +260,7 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
                         leaderboard=str(board) if board else None, out=str(out), engine=engine.describe(),
                         command=config.command, git_commit=git_commit(), versions=package_versions(),
                         hardware=hardware(), pid=os.getpid())
-        started = True
+        resumable = True
         if not config.resume:
             for cell in cells:
                 manifest.append("scheduled", cell=cell.key, **cell.as_dict())
@@ -363,7 +363,7 @@ def run_sweep(config: SweepConfig) -> SweepSummary:
                 manifest.close()
     if fault:
         first = fault[0]
-        again = resume_hint if started else "run the sweep again"
+        again = resume_hint if resumable else "run the sweep again"
         first.note = first.note or (f"the sweep stopped; {sum(r.status == 'done' for r in rows.values())} of "
                                     f"{len(cells)} cells are done; {again} once the file system takes writes")
         raise first
