@@ -9,18 +9,24 @@ from typing import Any
 
 import click
 
-from empbench.base.errors import EmpbenchError
+from empbench.base.errors import EmpbenchError, WriteError, is_write_fault
 
 
 class Main(click.Group):
     """The one error policy of every subcommand: an :class:`EmpbenchError` (a message meant for the user, naming
-    the thing at fault and the fix) prints as one line with exit status 2, never as a traceback."""
+    the thing at fault and the fix) prints as one line with exit status 2, never as a traceback; so does a write
+    the file system refused (a full disk, an I/O error, no permission) wherever it was raised."""
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
         except EmpbenchError as exc:
             click.echo(f"error: {exc}", err=True)
+            ctx.exit(2)
+        except OSError as exc:
+            if not is_write_fault(exc):
+                raise
+            click.echo(f"error: {WriteError.of(exc).at(ctx.invoked_subcommand or 'empbench')}", err=True)
             ctx.exit(2)
 
 
@@ -167,6 +173,13 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
                               echo=lambda message: click.echo(message, err=True)))
     flat = flat_metrics(result.metrics)
     click.echo(f"run folder: {result.run_dir}")
+    if leaderboard is not None and result.recorded is not None:
+        from empbench.boards.leaderboard import regenerate_env
+
+        tables = [p for p in regenerate_env(leaderboard, result.record.env_slug) if p.suffix == ".md"]
+        click.echo(f"recorded: {result.recorded.path}; table: {', '.join(str(t) for t in tables)}")
+        if result.recorded.replaced is not None:
+            click.echo(f"  {result.recorded.describe()}", err=True)
     if not shown:
         for line in score_lines(result.metrics):  # the lines the README's first run shows
             click.echo(line)
@@ -262,12 +275,15 @@ def draft(source: str, out: Path | None, budget: float | None, seed: int, force:
 def leaderboard(root: Path) -> None:
     """Regenerate <dir>/<env>.md, downstream.md and suite.md (with their figures) from the result files, and the
     score block of the README beside <dir> (between its markers, where it has them)."""
+    from empbench.base.errors import writing
+    from empbench.base.locks import folder_lock
     from empbench.boards.front_page import write_blocks
     from empbench.boards.leaderboard import regenerate
     from empbench.rl.leaderboard import regenerate_downstream
     from empbench.suite.board import regenerate_suite
 
-    written = [*regenerate(root), *filter(None, [regenerate_downstream(root)]), *regenerate_suite(root)]
+    with writing("leaderboard"), folder_lock(root, purpose="regenerate the tables", what="leaderboard folder"):
+        written = [*regenerate(root), *filter(None, [regenerate_downstream(root)]), *regenerate_suite(root)]
     readme = write_blocks(Path(root).resolve().parent / "README.md", root)  # its marked blocks, if any
     written += [readme] if readme is not None else []
     if not written:

@@ -139,8 +139,8 @@ INFO: dict[str, PresetInfo] = {p.name: p for p in (
     PresetInfo("rollout", "recommended", "the default from pixels: a one-step model of fixed PCA codes, composed over "
                "the horizon and read out by Blahut-Arimoto over a held action alphabet (at most 64 sequences)",
                "not measured yet", "alphabet"),
-    PresetInfo("cpu-pca", "recommended", "the default from pixels: a fixed PCA embedding of blurred frames (no learned "
-               "metric to warp) with the seed's A-network and loss; fast and steady on both scenes",
+    PresetInfo("cpu-pca", "recommended", "the seed's water-filling on a fixed PCA embedding of blurred frames (no "
+               "learned metric to warp): the Gaussian channel from pixels, fast and steady on both scenes",
                "450 s pendulum, 478 s tunnel (1 thread, Intel Xeon)", _WATER),
     PresetInfo("learned-smooth-6400", "recommended", "the best pendulum ranking from pixels: a learned, "
                "isometry-pinned encoder, twice the data and a smoothness term on the channel",
