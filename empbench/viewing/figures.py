@@ -15,6 +15,8 @@ from empbench.viewing.style import png_bytes
 
 __all__ = ["axis_label", "landscape_figure", "png_bytes", "prediction_panels"]
 
+IMAGE_WIDTH = 2.4  # inches per image panel (a 2-D grid)
+PROFILE_WIDTH = 3.3  # inches per line-plot panel (a 1-D grid)
 PANEL_TITLES = {"estimate": "estimate", "reference": "reference (Blahut-Arimoto)",
                 "error": "affine-fitted estimate - reference"}
 
@@ -34,29 +36,35 @@ def landscape_figure(grid: Grid, panels: dict[str, np.ndarray], *, title: str = 
     error on another. ``units`` are the grid components' units, shown on the axes. Any other grid gets a figure
     that says what it varies in.
     """
-    with style.figure_style() as plt:
-        varying = grid.varying
+    varying = grid.varying
+    width = (IMAGE_WIDTH * len(panels) if len(varying) == 2 else
+             PROFILE_WIDTH * (2 if "error" in panels else 1) if len(varying) == 1 else 5.0)
+    with style.figure_style(width) as plt:
         if len(varying) == 2:
             fig = _images(plt, grid, panels, varying, units)
         elif len(varying) == 1:
             fig = _profiles(plt, grid, panels, varying[0], units, bracket)
         else:
-            fig, ax = plt.subplots(figsize=(5, 1.6))
+            fig, ax = plt.subplots(figsize=(width, 1.6))
             ax.axis("off")
-            ax.text(0.5, 0.5, f"the grid varies in {len(varying)} components: no landscape picture "
-                    "(landscape.npz holds the values)", ha="center", va="center", transform=ax.transAxes)
+            ax.text(0.5, 0.5, style.wrap(f"the grid varies in {len(varying)} components: no landscape picture "
+                                         "(landscape.npz holds the values)", 0.9 * width, style.size("label")),
+                    ha="center", va="center", transform=ax.transAxes)
         if title:
-            fig.suptitle(title)
+            fig.suptitle(style.wrap(title, 0.95 * width, style.size("title")))
         return style.encode(fig)
 
 
 def _images(plt: Any, grid: Grid, panels: dict[str, np.ndarray], varying: tuple[int, ...],
             units: tuple[str, ...] | None) -> Any:
+    from matplotlib.ticker import MaxNLocator
+
     i, j = varying
     xs, ys = grid.axes[i], grid.axes[j]
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.2), squeeze=False)
+    fig, axes = plt.subplots(1, len(panels), figsize=(IMAGE_WIDTH * len(panels), 3.3), squeeze=False,
+                             sharey=True, layout="constrained")
     extent = [xs[0], xs[-1], ys[0], ys[-1]]
-    for ax, (name, values) in zip(axes[0], panels.items()):
+    for k, (ax, (name, values)) in enumerate(zip(axes[0], panels.items())):
         img = np.asarray(values, dtype=float).reshape(len(xs), len(ys)).T  # rows = y
         kwargs: dict[str, float] = {}
         if name == "error":
@@ -65,10 +73,15 @@ def _images(plt: Any, grid: Grid, panels: dict[str, np.ndarray], varying: tuple[
         im = ax.imshow(np.ma.masked_invalid(img), origin="lower", extent=extent, aspect="auto",
                        cmap=style.cmap(style.SIGNED_CMAP if name == "error" else style.LANDSCAPE_CMAP),
                        interpolation="nearest", **kwargs)
-        fig.colorbar(im, ax=ax, label="nats")
+        bar = fig.colorbar(im, ax=ax, fraction=0.08, pad=0.03, aspect=25)
+        bar.locator = MaxNLocator(4)
+        bar.update_ticks()
+        ax.xaxis.set_major_locator(MaxNLocator(4))
         ax.set_xlabel(axis_label(grid.labels[i], units[i] if units else None))
-        ax.set_ylabel(axis_label(grid.labels[j], units[j] if units else None))
-        ax.set_title(PANEL_TITLES.get(name, name))
+        if k == 0:  # the panels share the grid: its y coordinate is named once
+            ax.set_ylabel(axis_label(grid.labels[j], units[j] if units else None))
+        ax.set_title(style.wrap(PANEL_TITLES.get(name, name) + " (nats)", 0.9 * IMAGE_WIDTH, style.size("label")),
+                     fontsize=style.size("label"))
     return fig
 
 
@@ -77,8 +90,8 @@ def _profiles(plt: Any, grid: Grid, panels: dict[str, np.ndarray], i: int, units
     xs = grid.axes[i]
     lines = {k: np.asarray(v, dtype=float).ravel() for k, v in panels.items() if k != "error"}
     error = panels.get("error")
-    fig, axes = plt.subplots(1, 2 if error is not None else 1, figsize=(8.4 if error is not None else 4.6, 3.6),
-                             squeeze=False)
+    fig, axes = plt.subplots(1, 2 if error is not None else 1, squeeze=False, layout="constrained",
+                             figsize=(PROFILE_WIDTH * (2 if error is not None else 1), 3.4))
     ax = axes[0, 0]
     if bracket is not None:
         ax.fill_between(xs, np.ravel(bracket[0]), np.ravel(bracket[1]), color=style.BRACKET, lw=0,
@@ -87,14 +100,15 @@ def _profiles(plt: Any, grid: Grid, panels: dict[str, np.ndarray], i: int, units
         colour = {"estimate": style.ESTIMATE, "reference": style.REFERENCE}.get(name, style.series_colour(k + 1))
         ax.plot(xs, values, color=colour, marker="o", ms=2.5, lw=1.2, label=PANEL_TITLES.get(name, name))
     ax.set_ylabel("empowerment (nats)")
-    ax.set_title("estimate and reference")
-    ax.legend(frameon=False, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3)
+    ax.set_title("estimate and reference", fontsize=style.size("label"))
+    fig.legend(*ax.get_legend_handles_labels(), frameon=False, loc="outside lower center", ncol=3)
     if error is not None:
         err_ax = axes[0, 1]
         err_ax.axhline(0.0, color=style.GRID_LINES, lw=1.0)
         err_ax.plot(xs, np.ravel(error), color=style.HIGHLIGHT, marker="o", ms=2.5, lw=1.2)
         err_ax.set_ylabel("nats")
-        err_ax.set_title(PANEL_TITLES["error"])
+        err_ax.set_title(style.wrap(PANEL_TITLES["error"], 0.9 * PROFILE_WIDTH, style.size("label")),
+                         fontsize=style.size("label"))
     for a in axes[0]:
         a.set_xlabel(axis_label(grid.labels[i], units[i] if units else None))
         a.set_xlim(xs[0], xs[-1])
