@@ -31,10 +31,11 @@ def test_committed_figures_regenerate_byte_for_byte():
     for slug, results in by_env.items():
         accuracy, gallery = figure_names(slug)
         env = results[0].env
-        assert accuracy_figure(env, results) == (root / accuracy).read_bytes(), \
-            f"leaderboards/{accuracy} is stale: run `empbench leaderboard`"
-        assert gallery_figure(env, results, "reference") == (root / gallery).read_bytes(), \
-            f"leaderboards/{gallery} is stale: run `empbench leaderboard`"
+        for name, figure in ((accuracy, accuracy_figure(env, results)),
+                             (gallery, gallery_figure(env, results, "reference"))):
+            for fmt, data in figure.items():
+                path = (root / name).with_suffix(f".{fmt}")
+                assert data == path.read_bytes(), f"leaderboards/{path.name} is stale: run `empbench leaderboard`"
         assert f"]({accuracy})" in (root / f"{slug}.md").read_text()
 
 
@@ -63,11 +64,12 @@ def test_a_real_run_puts_its_landscape_into_the_gallery(tmp_path, data_dir):
     written = regenerate(board)
     gallery = _pixels((board / "pendulum_9x9-landscapes.png").read_bytes())
     without = RunRecord.from_json({k: v for k, v in row.to_json().items() if k != "landscape"})
-    empty = _pixels(gallery_figure(row.env, [without]))
+    empty = _pixels(gallery_figure(row.env, [without])["png"])
     colourful = lambda img: int(((img.max(axis=2).astype(int) - img.min(axis=2)) > 60).sum())  # noqa: E731
     assert colourful(gallery) > 20 * max(colourful(empty), 1)  # the thumbnail is drawn; without data it is not
     assert regenerate(board) == written and (board / "pendulum_9x9.png").read_bytes() == \
-        accuracy_figure(row.env, [row])
+        accuracy_figure(row.env, [row])["png"]
+    assert (board / "pendulum_9x9.pdf").read_bytes() == accuracy_figure(row.env, [row])["pdf"]
 
 
 def test_attach_landscape_only_from_an_identical_rerun(tmp_path, data_dir):

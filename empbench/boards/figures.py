@@ -10,15 +10,17 @@ re-run into the original row, keeping that row's cost and provenance, only when 
 re-run equals the row's exactly (a seed fixes every result on CPU), and records which run it came from
 (``landscape_from``). That keeps the cost columns from the original, quiet-machine runs.
 
-Reproducibility: the Agg canvas of a bare :class:`matplotlib.figure.Figure` (no pyplot state), matplotlib's
-bundled DejaVu Sans, fixed size and dpi, ``metadata={"Software": None}`` (no version string in the PNG) and sorted
-inputs. The same matplotlib and FreeType give the same bytes; the committed figures were made with the versions
-pinned in pyproject.toml.
+Each figure is written as PNG with a PDF beside it, in the one style of :mod:`empbench.viewing.style`: an
+estimator's colour is the same in every figure, its presets differ by marker, and no annotation sits on the data
+(the accuracy panel is the cost panel's key).
+
+Reproducibility: matplotlib's bundled DejaVu Sans, fixed sizes, sorted inputs, a layout computed once and files
+without dates or version strings (:func:`empbench.viewing.style.encode`). The same matplotlib and FreeType give
+the same bytes; the committed figures were made with the versions pinned in pyproject.toml.
 """
 
 from __future__ import annotations
 
-import io
 import math
 from collections import defaultdict
 from dataclasses import dataclass
@@ -29,10 +31,8 @@ import numpy as np
 
 from empbench.base import atomic
 from empbench.running.records import RunRecord
+from empbench.viewing import style
 
-DPI = 100
-STYLE: dict[str, Any] = {"font.family": "DejaVu Sans", "font.size": 9, "axes.titlesize": 10, "svg.hashsalt": "empbench",
-         "image.interpolation": "nearest", "path.simplify": False}
 #: Seconds below this are drawn at it on the log axis (a cached or closed-form estimator costs ~0).
 MIN_SECONDS = 1e-2
 
@@ -47,7 +47,9 @@ def figure_links(env_slug: str) -> list[str]:
     accuracy, gallery = figure_names(env_slug)
     return ["## Figures", "",
             f"![Spearman per estimator with seed error bars; accuracy against fit + evaluation time]({accuracy})", "",
-            f"![Reference landscape and each estimator's best seed]({gallery})", ""]
+            f"![Reference landscape and each estimator's best seed]({gallery})", "",
+            f"For a paper: [{Path(accuracy).with_suffix('.pdf')}]({Path(accuracy).with_suffix('.pdf')}), "
+            f"[{Path(gallery).with_suffix('.pdf')}]({Path(gallery).with_suffix('.pdf')}).", ""]
 
 
 # ------------------------------------------------------------------------------------- what a run stores
@@ -131,104 +133,148 @@ def _mean_std(x: np.ndarray) -> tuple[float, float]:
     return float(x.mean()), float(x.std(ddof=1)) if x.size > 1 else 0.0
 
 
-def _png(fig) -> bytes:  # noqa: ANN001 - a matplotlib Figure on an Agg canvas
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
-    return buf.getvalue()
+def _group_names(groups: list[Group]) -> list[tuple[str, str]]:
+    return [(g.estimator, g.preset) for g in groups]
 
 
-def _new_figure(width: float, height: float):  # noqa: ANN202
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def accuracy_figure(env: str, results: list[RunRecord]) -> bytes:
-    """PNG: Spearman per estimator (seed error bars) and Spearman against fit + evaluation seconds (log)."""
-    import matplotlib
-
+def draw_accuracy(env: str, results: list[RunRecord]) -> Any:
+    """The accuracy figure (see :func:`accuracy_figure`), laid out but not encoded."""
     groups = _groups(results)
-    with matplotlib.rc_context(STYLE):  # type: ignore[arg-type]
-        fig = _new_figure(11.0, 0.45 * len(groups) + 2.2)
-        left, right = fig.subplots(1, 2, width_ratios=[1, 1.2])
-        colours = matplotlib.colormaps["tab10"]
-        for k, g in enumerate(groups):
-            mean, std = _mean_std(g.values(_spearman))
-            n = g.values(_spearman).size
-            y = len(groups) - 1 - k
-            left.errorbar([mean], [y], xerr=[std] if n > 1 else None, fmt="o", color=colours(k % 10), capsize=4)
-            left.text(1.02, y, f"n={n}", va="center", fontsize=8, transform=left.get_yaxis_transform())
-            secs, sstd = _mean_std(np.maximum(g.values(_seconds), MIN_SECONDS))
-            right.errorbar([secs], [mean], xerr=[min(sstd, secs - MIN_SECONDS / 2)] if n > 1 else None,
-                           yerr=[std] if n > 1 else None, fmt="o", color=colours(k % 10), capsize=3, label=g.name)
-            right.annotate(g.name, (secs, mean), textcoords="offset points", xytext=(5, 4), fontsize=7)
+    markers = style.preset_markers(_group_names(groups))
+    width, row = 5.6, 0.24
+    rows = [(g, g.values(_spearman), np.maximum(g.values(_seconds), MIN_SECONDS)) for g in groups]
+    spread = [v for _, s, _ in rows for v in (*s, *(_mean_std(s)[0] + k * _mean_std(s)[1] for k in (-1, 1)))]
+    rho_lim = style.fitted(spread, bounds=(-1.05, 1.05)) or (-1.05, 1.05)
+    with style.figure_style(width) as plt:
+        fig = plt.figure(figsize=(width, row * len(groups) + 4.4), layout="constrained")
+        top, bottom = fig.subfigures(2, 1, height_ratios=[row * len(groups) + 1.0, 3.4])
+        left = top.subplots()
+        right = bottom.subplots()
+        y_of = {id(g): len(groups) - 1 - k for k, g in enumerate(groups)}
+        secs_all = []
+        for g, rho, secs in rows:
+            mean, std = _mean_std(rho)
+            colour, marker = style.estimator_colour(g.estimator), markers[(g.estimator, g.preset)]
+            y = y_of[id(g)]
+            if rho.size:
+                bars = left.errorbar([mean], [y], xerr=[std] if rho.size > 1 else None, fmt=marker, color=colour,
+                                     capsize=3, ms=5, label=g.name)
+                style.tag(bars.lines[0], g.estimator)
+            left.text(1.01, y, f"n={rho.size}", va="center", fontsize=style.size("small"),
+                      transform=left.get_yaxis_transform())
+            if rho.size and secs.size:
+                s_mean, s_std = _mean_std(secs)
+                low = min(s_std, 0.9 * s_mean)
+                bars = right.errorbar([s_mean], [mean], xerr=[[low], [s_std]] if secs.size > 1 else None,
+                                      yerr=[std] if rho.size > 1 else None, fmt=marker, color=colour, capsize=2,
+                                      ms=5, label=g.name)
+                style.tag(bars.lines[0], g.estimator)
+                secs_all += [s_mean - low, s_mean + s_std]
         left.set_yticks(range(len(groups)), [g.name for g in reversed(groups)])
-        left.axvline(0.0, color="0.6", lw=0.8)
-        left.set_xlim(-1.05, 1.05)
-        left.set_xlabel("Spearman rank correlation with the reference (mean ± sample std over seeds)")
+        left.set_ylim(-0.6, len(groups) - 0.4)
+        left.set_xlim(*rho_lim)
+        right.set_ylim(*rho_lim)
+        for ax, line in ((left, left.axvline), (right, right.axhline)):
+            if rho_lim[0] < 0.0 < rho_lim[1]:
+                line(0.0, color=style.MASKED, lw=0.8)
+            ax.grid(True, which="major", color=style.GRID_LINES)
+            ax.set_axisbelow(True)
+        left.set_xlabel("Spearman with the reference (mean ± std over seeds)")
         left.set_title(f"{env}: accuracy")
         right.set_xscale("log")
-        spent = [max(float(np.mean(g.values(_seconds))), MIN_SECONDS) for g in groups if g.values(_seconds).size]
-        if spent:  # room on the right for the labels
-            right.set_xlim(min(spent) / 2, max(spent) * 8)
-        right.set_xlabel(f"fit + grid evaluation time, s (log; < {MIN_SECONDS:g} s drawn at {MIN_SECONDS:g})")
+        lim = style.fitted(secs_all, log=True, pad=0.08)
+        if lim:
+            right.set_xlim(*lim)
+            style.log_ticks(right.xaxis, *lim)
+        right.set_xlabel(f"fit + grid evaluation time (s; under {MIN_SECONDS:g} s drawn at {MIN_SECONDS:g})")
         right.set_ylabel("Spearman")
-        right.set_ylim(-1.05, 1.1)
-        right.axhline(0.0, color="0.6", lw=0.8)
-        right.set_title(f"{env}: accuracy against cost")
-        right.grid(True, which="major", color="0.9")
-        return _png(fig)
+        right.set_title(f"{env}: accuracy against cost (markers as above)")
+        return fig
 
 
-def gallery_figure(env: str, results: list[RunRecord], reference: str | None = None) -> bytes:
-    """PNG: the reference landscape, then each estimator/preset's best seed (its own colour scale, nats)."""
-    import matplotlib
+def accuracy_figure(env: str, results: list[RunRecord]) -> dict[str, bytes]:
+    """PNG and PDF: (top) Spearman per estimator/preset with the seeds' std as error bars, one colour per
+    estimator and one marker per preset; (bottom) Spearman against fit + evaluation seconds (log) in the same
+    colours and markers, so the top panel is the bottom one's key."""
+    return style.encode(draw_accuracy(env, results))
+
+
+def draw_gallery(env: str, results: list[RunRecord], reference: str | None = None) -> Any:
+    """The landscape gallery (see :func:`gallery_figure`), laid out but not encoded."""
+    from matplotlib.ticker import MaxNLocator
 
     groups = _groups(results)
     truth = next((g for g in groups if g.estimator == reference), None)  # the reference provider's own row
-    tiles: list[tuple[str, dict[str, Any] | None]] = []
+    tiles: list[tuple[Group, str, dict[str, Any] | None]] = []
     ordered = ([truth] if truth else []) + [g for g in groups if g is not truth]
     for g in ordered:
         best = max(g.results, key=lambda r: (np.nan_to_num(_spearman(r), nan=-2.0), -r.seed))
-        title = (f"{g.name}\nreference (Blahut–Arimoto)" if g is truth
-                 else f"{g.name}\nbest seed {best.seed}: Spearman {_spearman(best):.3f}")
-        tiles.append((title, best.landscape))
-    cols = min(4, max(1, len(tiles)))
+        note = ("reference (Blahut–Arimoto)" if g is truth
+                else f"best seed {best.seed}: Spearman {_spearman(best):.3f}")
+        tiles.append((g, f"{g.estimator}\n{g.preset}\n{note}", best.landscape))
+    cols = min(3, max(1, len(tiles)))
     rows = math.ceil(len(tiles) / cols)
-    with matplotlib.rc_context(STYLE):  # type: ignore[arg-type]
-        fig = _new_figure(3.1 * cols, 2.9 * rows + 0.4)
+    tile = 2.1
+    width = tile * cols
+    with style.figure_style(width) as plt:
+        fig = plt.figure(figsize=(width, 2.35 * rows + 0.5), layout="constrained")
         axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
         for ax in axes[len(tiles):]:
             ax.set_axis_off()
-        cmap = matplotlib.colormaps["viridis"].with_extremes(bad="0.6")
-        for ax, (title, block) in zip(axes, tiles):
-            ax.set_title(title, fontsize=8)
-            picture = _landscape_image(block) if block else None
+        small = style.size("small")
+        pictures = [_landscape_image(block) if block else None for _, _, block in tiles]
+        lowest = {k % cols: k for k, pic in enumerate(pictures) if pic is not None}  # per column: its x labels
+        for k, (ax, (g, title, block), picture) in enumerate(zip(axes, tiles, pictures)):
+            ax.set_title(style.wrap(title, 0.95 * tile, small), fontsize=small)
+            for spine in ax.spines.values():  # the estimator's colour frames its tile
+                spine.set_visible(True)
+                spine.set_edgecolor(style.estimator_colour(g.estimator))
+                spine.set_linewidth(1.6)
+            style.tag(ax.spines["left"], g.estimator)
             if picture is None:
                 ax.set_xticks([])
                 ax.set_yticks([])
-                why = ("no landscape in this result file:\nit predates result files storing one;\n"
-                       "re-run this row to add it") if not block else "grid is not two-dimensional"
-                ax.text(0.5, 0.5, why, ha="center", va="center", fontsize=7, color="0.35", transform=ax.transAxes)
+                why = ("no landscape in this result file (it predates result files storing one): re-run this row "
+                       "to add it") if not block else "grid is not two-dimensional"
+                ax.text(0.5, 0.5, style.wrap(why, 0.55 * tile, small), ha="center", va="center", fontsize=small,
+                        color="0.35", transform=ax.transAxes)
                 continue
             img, extent, (xl, yl) = picture
-            im = ax.imshow(np.ma.masked_invalid(img), origin="lower", extent=extent, aspect="auto", cmap=cmap)
-            fig.colorbar(im, ax=ax, shrink=0.85, label="nats")
-            ax.set_xlabel(xl, fontsize=7)
-            ax.set_ylabel(yl, fontsize=7)
-            ax.tick_params(labelsize=6)
-        fig.suptitle(f"{env}: landscapes (each on its own colour scale; grey = masked)")
-        return _png(fig)
+            im = ax.imshow(np.ma.masked_invalid(img), origin="lower", extent=extent, aspect="auto",
+                           cmap=style.cmap(), interpolation="nearest")
+            bar = fig.colorbar(im, ax=ax, fraction=0.07, pad=0.03, aspect=18)
+            bar.locator = MaxNLocator(3)
+            bar.update_ticks()
+            ax.xaxis.set_major_locator(MaxNLocator(3))
+            ax.yaxis.set_major_locator(MaxNLocator(4))
+            if k % cols == 0:  # every tile has the same grid: its coordinates are named on the outer tiles
+                ax.set_ylabel(yl)
+            else:
+                ax.tick_params(labelleft=False)
+            if lowest.get(k % cols) == k:
+                ax.set_xlabel(xl)
+            else:
+                ax.tick_params(labelbottom=False)
+        fig.suptitle(style.wrap(f"{env}: landscapes (nats), each on its own colour scale; grey: masked",
+                                0.95 * width, style.size("title")))
+        return fig
+
+
+def gallery_figure(env: str, results: list[RunRecord], reference: str | None = None) -> dict[str, bytes]:
+    """PNG and PDF: the reference landscape, then each estimator/preset's best seed (its own colour scale, nats),
+    each tile framed in its estimator's colour."""
+    return style.encode(draw_gallery(env, results, reference))
 
 
 def write_env_figures(root: Path, env_slug: str, results: list[RunRecord], *, reference: str | None = None
                       ) -> list[Path]:
-    """Write ``<env>.png`` and ``<env>-landscapes.png`` under ``root`` (``reference``: the name of the estimator
-    whose row is the truth's tile); returns their paths."""
+    """Write ``<env>.png`` and ``<env>-landscapes.png``, each with its PDF beside it, under ``root``
+    (``reference``: the name of the estimator whose row is the truth's tile); returns their paths."""
     env = results[0].env
     accuracy, gallery = figure_names(env_slug)
-    return [atomic.write_bytes(Path(root) / accuracy, accuracy_figure(env, results)),
-            atomic.write_bytes(Path(root) / gallery, gallery_figure(env, results, reference))]
+    written = []
+    figures = ((accuracy, accuracy_figure(env, results)), (gallery, gallery_figure(env, results, reference)))
+    for name, encoded in figures:
+        for fmt, data in encoded.items():
+            written.append(atomic.write_bytes(Path(root) / Path(name).with_suffix(f".{fmt}"), data))
+    return written
