@@ -216,11 +216,12 @@ def test_a_run_on_a_suite_task_scores_at_round_off_and_regenerates_identically(t
     assert abs(suite_result.scores["log_ratio"]) < 1e-9
     suite_result.save(tmp_path / "board")
     assert suite_records(tmp_path / "board")[0].task == t.name
-    md, png = regenerate_suite(tmp_path / "board")
-    text, image = md.read_text(), png.read_bytes()
+    md, png, pdf = regenerate_suite(tmp_path / "board")
+    text, image, vectors = md.read_text(), png.read_bytes(), pdf.read_bytes()
     assert "| suite/linear-1dof-k1 | analytic | default | 0 |" in text and image[:4] == b"\x89PNG"
+    assert pdf.name == "suite.pdf" and vectors[:5] == b"%PDF-"
     regenerate_suite(tmp_path / "board")
-    assert md.read_text() == text and png.read_bytes() == image
+    assert md.read_text() == text and png.read_bytes() == image and pdf.read_bytes() == vectors
 
 
 def test_committed_suite_table_and_figure_regenerate_unchanged():
@@ -233,7 +234,9 @@ def test_committed_suite_table_and_figure_regenerate_unchanged():
         pytest.skip("no committed suite results yet")
     assert render_table(results, reference_name="reference") == (root / "suite.md").read_text(), \
         "suite.md is stale: run `empbench leaderboard`"
-    assert render_figure(results) == (root / "suite.png").read_bytes(), "suite.png is stale"
+    figure = render_figure(results)
+    assert figure["png"] == (root / "suite.png").read_bytes(), "suite.png is stale"
+    assert figure["pdf"] == (root / "suite.pdf").read_bytes(), "suite.pdf is stale"
 
 
 # ------------------------------------------------------------------------------------------- warped observations

@@ -1,7 +1,8 @@
-"""``leaderboards/suite.md`` and ``leaderboards/suite.png``, generated from the suite result files alone.
+"""``leaderboards/suite.md`` and ``leaderboards/suite.png`` (with ``suite.pdf`` beside it), generated from the suite
+result files alone.
 
-Regenerating from the committed files reproduces both byte for byte (no dates, no machine state; the PNG is written
-without matplotlib's software/date metadata).
+Regenerating from the committed files reproduces them byte for byte (no dates, no machine state; the figures are
+written by :func:`empbench.viewing.style.encode`, without software or date metadata).
 """
 
 from __future__ import annotations
@@ -16,11 +17,12 @@ import numpy as np
 from empbench.base import atomic
 from empbench.running.records import SuiteRecord, suite_records
 from empbench.suite.tasks import FAMILIES, all_tasks
+from empbench.viewing import style
 
 TABLE = "suite.md"
 FIGURE = "suite.png"
 MATRIX_FAMILIES = FAMILIES
-PANELS_PER_ROW = 4  # the figure wraps its one panel per family into rows of this many
+PANELS_PER_ROW = 2  # the figure wraps its one panel per family into rows of this many (readable at a column)
 
 
 def _num(x: Any, digits: int = 3) -> str:
@@ -72,7 +74,7 @@ def render_table(results: list[SuiteRecord], *, reference_name: str = "") -> str
         "landscape otherwise). Errors and log-ratios are shown only where the estimator estimates the truth's "
         "channel (analytic and latent: gaussian; reference: alphabet); ranks (Spearman, top-10% IoU) are scored "
         "against either. A Spearman of `undef` means a landscape was constant: a rank correlation does not "
-        "exist there (it is not 0). Figure: [suite.png](suite.png).",
+        "exist there (it is not 0). Figure: [suite.png](suite.png) (for a paper: [suite.pdf](suite.pdf)).",
         "",
         f"Reproduce: `empbench suite {','.join(sorted({e for e, _ in estimators}))} --leaderboard leaderboards` "
         "(`--tasks 'suite/linear-*'` for a family); estimators here: " + names + ".",
@@ -195,85 +197,93 @@ def render_table(results: list[SuiteRecord], *, reference_name: str = "") -> str
     return "\n".join(lines) + "\n"
 
 
-def render_figure(results: list[SuiteRecord]) -> bytes:
-    """PNG: estimate against truth, one panel per family, one colour per estimator (bmi's style). Flat tasks give
-    one point per run (mean over states); landscape tasks one point per grid state; hollow markers where the
-    estimator estimates another channel than the truth's. Log axes where all values are positive and span over a
-    decade."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+def draw_figure(results: list[SuiteRecord]) -> Any:
+    """The suite figure (see :func:`render_figure`), laid out but not encoded."""
+    from matplotlib.lines import Line2D
 
     families = [f for f in FAMILIES if any(r.family == f for r in results)]
     estimators = sorted({r.estimator for r in results})
-    colours = {e: plt.get_cmap("tab10")(i % 10) for i, e in enumerate(estimators)}
     n = max(1, len(families))
     cols = min(n, PANELS_PER_ROW)
     rows = -(-n // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 4.0 * rows), squeeze=False)
-    for ax in axes.ravel()[len(families):]:
-        ax.set_visible(False)
-    for ax, family in zip(axes.ravel(), families):
-        rs = sorted((r for r in results if r.family == family), key=lambda r: (r.estimator, r.task, r.seed))
-        xs_all, ys_all = [], []
-        for e in estimators:
-            for matched in (True, False):
-                xs, ys = [], []
-                for r in rs:
-                    if r.estimator != e or r.same_channel != matched:
-                        continue
-                    if r.truth["flat"]:
-                        xs.append(r.truth["value"])
-                        ys.append(float(np.mean(r.estimate)))
-                    else:
-                        xs.extend(r.truth["values"])
-                        ys.extend(r.estimate)
-                if not xs:
-                    continue
-                flat = rs[0].truth["flat"]
-                label = e if matched else f"{e} (other channel)"
-                # hollow markers: the estimator estimates another channel than the truth's (ranks only)
-                ax.scatter(xs, ys, s=30 if flat else 6, alpha=0.85 if flat else 0.35, label=label,
-                           facecolors=colours[e] if matched else "none", edgecolors=colours[e])
-                xs_all += xs
-                ys_all += ys
-        vals = np.asarray(xs_all + ys_all, dtype=float)
-        vals = vals[np.isfinite(vals)]
-        if vals.size:
-            lo, hi = float(vals.min()), float(vals.max())
-            if lo > 0 and hi / lo > 10:
+    width = 2.8 * cols
+    with style.figure_style(width) as plt:
+        fig, axes = plt.subplots(rows, cols, figsize=(width, 2.45 * rows + 1.2), squeeze=False, layout="constrained")
+        for ax in axes.ravel()[len(families):]:
+            ax.set_visible(False)
+        for ax, family in zip(axes.ravel(), families):
+            rs = sorted((r for r in results if r.family == family), key=lambda r: (r.estimator, r.task, r.seed))
+            flat = rs[0].truth["flat"]
+            series = []
+            for e in estimators:
+                for matched in (True, False):
+                    xs, ys = [], []
+                    for r in rs:
+                        if r.estimator != e or r.same_channel != matched:
+                            continue
+                        if r.truth["flat"]:
+                            xs.append(r.truth["value"])
+                            ys.append(float(np.mean(r.estimate)))
+                        else:
+                            xs.extend(r.truth["values"])
+                            ys.extend(r.estimate)
+                    if xs:
+                        series.append((e, matched, np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)))
+            xs_all = np.concatenate([s[2] for s in series])
+            ys_all = np.concatenate([s[3] for s in series])
+            both = np.concatenate([xs_all, ys_all])
+            both = both[np.isfinite(both)]
+            log = bool(both.size) and float(both.min()) > 0 and float(both.max()) / float(both.min()) > 10
+            # each axis fits its own data (the truth's range is not the estimates')
+            x_lo, x_hi = style.fitted(xs_all, log=log) or (0.0, 1.0)
+            y_lo, y_hi = style.fitted(ys_all, log=log) or (0.0, 1.0)
+            for e, matched, px, py in series:
+                colour = style.estimator_colour(e)
+                style.tag(ax.scatter(px, py, marker="o", s=24 if flat else 6, alpha=0.9 if flat else 0.45,
+                                     linewidths=0.8, facecolors=colour if matched else "none", edgecolors=colour), e)
+            lo, hi = max(x_lo, y_lo), min(x_hi, y_hi)
+            if lo < hi:
+                ax.plot([lo, hi], [lo, hi], color=style.MASKED, lw=0.8, ls="--", label=style.GUIDE + "identity")
+            if log:
                 ax.set_xscale("log")
                 ax.set_yscale("log")
-                lo, hi = lo / 1.3, hi * 1.3
-            else:
-                pad = 0.05 * (hi - lo or 1.0)
-                lo, hi = lo - pad, hi + pad
-            ax.plot([lo, hi], [lo, hi], color="0.5", lw=0.8, ls="--")
-            ax.set_xlim(lo, hi)
-            ax.set_ylim(lo, hi)
-        ax.set_title(family)
-        ax.set_xlabel("truth (nats)")
-        ax.set_ylabel("estimate (nats)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper left")
-    fig.suptitle("empbench suite: estimate vs truth")
-    fig.tight_layout()
-    import io
+                style.log_ticks(ax.xaxis, x_lo, x_hi)
+                style.log_ticks(ax.yaxis, y_lo, y_hi)
+            ax.set_xlim(x_lo, x_hi)
+            ax.set_ylim(y_lo, y_hi)
+            ax.set_title(family)
+            ax.set_xlabel("truth (nats)")
+            ax.set_ylabel("estimate (nats)")
+            ax.grid(True, color=style.GRID_LINES)
+            ax.set_axisbelow(True)
+        handles = [Line2D([], [], ls="", marker="o", color=style.estimator_colour(e), label=e) for e in estimators]
+        handles += [Line2D([], [], ls="", marker="o", mfc="none", color="0.3",
+                           label="hollow: another channel than the truth's"),
+                    Line2D([], [], ls="", marker="o", ms=3, color="0.3",
+                           label="small: a landscape's state; large: a run"),
+                    Line2D([], [], ls="--", color=style.MASKED, label="estimate = truth")]
+        fig.legend(handles=handles, loc="outside lower center", ncol=2, frameon=False)
+        fig.suptitle("empbench suite: estimate against truth")
+        return fig
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, metadata={"Software": None})
-    plt.close(fig)
-    return buf.getvalue()
+
+def render_figure(results: list[SuiteRecord]) -> dict[str, bytes]:
+    """PNG and PDF: estimate against truth, one panel per family, one colour per estimator (the colour it has in
+    every figure). Flat tasks give one point per run (mean over states); landscape tasks one point per grid state;
+    hollow markers where the estimator estimates another channel than the truth's. Log axes where all values are
+    positive and span over a decade; each axis fits its own data; the legend below the panels."""
+    return style.encode(draw_figure(results))
 
 
 def regenerate_suite(leaderboard: Path) -> list[Path]:
-    """Rewrite ``suite.md`` and ``suite.png`` from the suite result files; [] when there are none."""
+    """Rewrite ``suite.md``, ``suite.png`` and ``suite.pdf`` from the suite result files; [] when there are none."""
     results = suite_records(leaderboard)
     if not results:
         return []
     root = Path(leaderboard)
     from empbench.contract.registry import get_plugins
 
-    return [atomic.write_text(root / TABLE, render_table(results, reference_name=get_plugins().reference().name)),
-            atomic.write_bytes(root / FIGURE, render_figure(results))]
+    written = [atomic.write_text(root / TABLE, render_table(results, reference_name=get_plugins().reference().name))]
+    for fmt, data in render_figure(results).items():
+        written.append(atomic.write_bytes(root / Path(FIGURE).with_suffix(f".{fmt}"), data))
+    return written
