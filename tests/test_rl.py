@@ -182,7 +182,7 @@ def tiny_run(small_pendulum, tmp_path_factory, data_dir):
 def test_ppo_run_writes_the_run_folder(tiny_run):
     first, _, _ = tiny_run
     names = {p.name for p in first.run_dir.iterdir()}
-    assert {"metrics.json", "rl.png", "run.rrd", "trajectories.npz"} <= names
+    assert {"metrics.json", "rl.png", "rl.pdf", "run.rrd", "trajectories.npz"} <= names
     assert not any(p.name.endswith(".partial") for p in first.run_dir.parent.iterdir())
     m = json.loads((first.run_dir / "metrics.json").read_text())
     assert m["reward_source"] == "lookup" and m["ppo"]["total_timesteps"] == 512 and m["units"] == "nats"

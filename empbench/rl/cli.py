@@ -78,7 +78,7 @@ def rl(estimator: str, env: str, beta: str | None, steps: int, seed: int, ppo_se
     \b
     Tasks: pendulum = swing-up from hanging at rest (reward: empowerment only);
            double_tunnel = reach the goal, R = 1[goal] + beta * E(s) (seed Fig. 5).
-    Writes OUT/<run-id>/ with metrics.json, rl.png, trajectories.npz and run.rrd.
+    Writes OUT/<run-id>/ with metrics.json, rl.png (and rl.pdf), trajectories.npz and run.rrd.
     """
     from empbench.rl.train import RLConfig, train
 

@@ -10,9 +10,10 @@ makes parking there beat reaching the goal; see docs/rl.md). E_max is recorded i
 
 A run writes, like ``empbench run``, into ``OUT/.<run-id>.partial`` and renames it to ``OUT/<run-id>`` when it is
 complete; a failed run leaves ``OUT/<run-id>/error.json``. The folder holds ``metrics.json`` (task metrics over
-the evaluation episodes, the learning curve, PPO settings, cost, provenance), ``rl.png`` (trajectories over the
-landscape, evaluation curves), ``trajectories.npz`` and ``run.rrd`` (learning curves under ``train/``, the
-landscape under ``landscape/estimate`` with every evaluation trajectory drawn over it as Points2D + LineStrips2D).
+the evaluation episodes, the learning curve, PPO settings, cost, provenance), ``rl.png`` and ``rl.pdf``
+(trajectories over the landscape, evaluation curves), ``trajectories.npz`` and ``run.rrd`` (learning curves under
+``train/``, the landscape under ``landscape/estimate`` with every evaluation trajectory drawn over it as Points2D +
+LineStrips2D).
 
 Everything is seeded: the estimator (``seed``), and PPO, the training envs and the evaluation episodes (``ppo_seed``,
 which defaults to ``seed``); with one torch thread (the default here) a run is reproducible on CPU. With
@@ -307,10 +308,12 @@ def _stages(config: RLConfig, info: Any, preset: str, scene: Any, task: Any, bet
                      **{f"axis_{i}": a for i, a in enumerate(land_grid.axes)})
     from empbench.rl.figure import rl_figure
 
-    atomic.write_bytes(staging / "rl.png", rl_figure(
+    figure = rl_figure(
         scene, land_grid, land_values, episodes, greedy, log.curve, task.curve_keys,
         title=f"PPO, {info.name} empowerment ({config.reward_source}), reward {reward_label(beta, config.intrinsic)} "
-              f"on {config.env}, {env_steps} steps, seed {config.seed}{ppo_seed_note(config)}"))
+              f"on {config.env}, {env_steps} steps, seed {config.seed}{ppo_seed_note(config)}")
+    for fmt, data in figure.items():  # rl.png, and rl.pdf beside it
+        atomic.write_bytes(staging / f"rl.{fmt}", data)
     _record(recording, scene, land_grid, land_values, episodes, greedy, metrics)
     atomic.write_json(staging / "metrics.json", RLRecord.from_json(metrics).to_json())
     return metrics
