@@ -24,7 +24,8 @@ bench_render.py), so their fit times are the floor of a real fit, not a real fit
 measurement on a shared machine. For each curve the script fits log(time) = a log(x) + b by least squares and
 reports a; for the reference it also fits time against M. ``--write`` replaces the table between the
 ``<!-- scaling:begin -->`` and ``<!-- scaling:end -->`` markers of that file and writes the log-log figure
-beside it (performance.png).
+beside it (performance.png and performance.pdf; every estimator in its empbench colour, each curve's fitted
+exponent in its panel's legend).
 """
 
 from __future__ import annotations
@@ -182,35 +183,63 @@ def main() -> None:
         write(args.write, rows, curves)
 
 
+AXIS_UNITS = {"grid states": "grid states n", "horizon k": "horizon k", "actuators nu": "actuators nu",
+              "degrees of freedom": "degrees of freedom"}
+
+
+def figure(rows, curves) -> dict[str, bytes]:
+    """The log-log cost curves, one panel per axis, as PNG and PDF: one colour per estimator (its colour in every
+    empbench figure), solid circles for evaluation and dashed squares for fitting, and each curve's fitted exponent
+    a in its panel's legend (time ~ x^a)."""
+    from empbench.viewing import style
+
+    exponent = {(e, a, c): x for e, a, c, x, _ in rows}
+    width = 5.6
+    with style.figure_style(width) as plt:
+        fig = plt.figure(figsize=(width, 7.4), layout="constrained")
+        panels = fig.subfigures(2, 2).ravel()
+        for sub, (axis, series) in zip(panels, curves.items()):
+            ax = sub.subplots()
+            xs_all, ts_all = [], []
+            for label, (xs, ts) in series.items():
+                est, cost = label.rsplit(" ", 1)
+                ts = np.maximum(np.asarray(ts, dtype=float), 1e-4)
+                line, = ax.plot(xs, ts, "o-" if cost == "eval" else "s--", color=style.estimator_colour(est), ms=3.5,
+                                lw=1.2, label=f"{est} {cost}: a = {exponent[(est, axis, cost)]:.2f}")
+                style.tag(line, est)
+                xs_all += list(xs)
+                ts_all += list(ts)
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            for ax_, values in ((ax.xaxis, xs_all), (ax.yaxis, ts_all)):
+                lim = style.fitted(values, log=True)
+                if lim:
+                    (ax.set_xlim if ax_ is ax.xaxis else ax.set_ylim)(*lim)
+                    style.log_ticks(ax_, *lim)
+            ax.set_xlabel(AXIS_UNITS.get(axis, axis))
+            ax.set_ylabel("seconds")
+            ax.grid(True, which="major", color=style.GRID_LINES)
+            sub.legend(loc="outside lower center", ncol=1, frameon=False, title="fitted exponent a (time ~ x^a)")
+        fig.suptitle(style.wrap("empbench cost curves: the pendulum, and the suite's linear chains for degrees of "
+                                "freedom; learned estimators at their tiny presets, from the state", 0.95 * width,
+                                style.size("title")))
+        return style.encode(fig)
+
+
 def write(doc: Path, rows, curves) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 4, figsize=(19, 4.5))
-    for ax, (axis, series) in zip(axes, curves.items()):
-        for label, (xs, ts) in series.items():
-            ax.loglog(xs, np.maximum(ts, 1e-4), "o-" if "eval" in label else "s--", label=label, ms=4)
-        ax.set_xlabel(axis)
-        ax.set_ylabel("seconds")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle("empbench cost curves (pendulum, and the suite's linear chains for degrees of freedom; learned "
-                 "estimators at their tiny presets, from the state)")
-    fig.tight_layout()
-    png = doc.with_name("performance.png")
-    fig.savefig(png, dpi=110)
     table = ["| estimator | axis | cost | fitted exponent | points (x: seconds) |", "| --- | --- | --- | --- | --- |"]
     table += [f"| {e} | {a} | {c} | {x:.2f} | {p} |" for e, a, c, x, p in rows]
     text = doc.read_text()
     start, end = "<!-- scaling:begin -->", "<!-- scaling:end -->"
     if start not in text or end not in text:
         raise SystemExit(f"{doc} has no {start} ... {end} block to fill")
+    png = doc.with_name("performance.png")
+    for fmt, data in figure(rows, curves).items():  # performance.png, and performance.pdf beside it
+        png.with_suffix(f".{fmt}").write_bytes(data)
     head, rest = text.split(start, 1)
     _, tail = rest.split(end, 1)
     doc.write_text(head + start + "\n" + "\n".join(table) + "\n" + end + tail)
-    print(f"wrote the table into {doc} and the figure to {png}")
+    print(f"wrote the table into {doc} and the figure to {png} (and its PDF)")
 
 
 if __name__ == "__main__":
