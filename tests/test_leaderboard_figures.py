@@ -66,7 +66,8 @@ def test_a_real_run_puts_its_landscape_into_the_gallery(tmp_path, data_dir):
     without = RunRecord.from_json({k: v for k, v in row.to_json().items() if k != "landscape"})
     empty = _pixels(gallery_figure(row.env, [without])["png"])
     colourful = lambda img: int(((img.max(axis=2).astype(int) - img.min(axis=2)) > 60).sum())  # noqa: E731
-    assert colourful(gallery) > 20 * max(colourful(empty), 1)  # the thumbnail is drawn; without data it is not
+    # the thumbnail is drawn; without data it is not (both tiles are framed in the estimator's colour)
+    assert colourful(gallery) > 5 * max(colourful(empty), 1)
     assert regenerate(board) == written and (board / "pendulum_9x9.png").read_bytes() == \
         accuracy_figure(row.env, [row])["png"]
     assert (board / "pendulum_9x9.pdf").read_bytes() == accuracy_figure(row.env, [row])["pdf"]

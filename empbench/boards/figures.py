@@ -180,7 +180,7 @@ def draw_accuracy(env: str, results: list[RunRecord]) -> Any:
             ax.grid(True, which="major", color=style.GRID_LINES)
             ax.set_axisbelow(True)
         left.set_xlabel("Spearman with the reference (mean ± std over seeds)")
-        left.set_title(f"{env}: accuracy")
+        left.set_title("accuracy")
         right.set_xscale("log")
         lim = style.fitted(secs_all, log=True, pad=0.08)
         if lim:
@@ -188,7 +188,8 @@ def draw_accuracy(env: str, results: list[RunRecord]) -> Any:
             style.log_ticks(right.xaxis, *lim)
         right.set_xlabel(f"fit + grid evaluation time (s; under {MIN_SECONDS:g} s drawn at {MIN_SECONDS:g})")
         right.set_ylabel("Spearman")
-        right.set_title(f"{env}: accuracy against cost (markers as above)")
+        right.set_title("accuracy against cost (markers as above)")
+        fig.suptitle(style.wrap(f"{env} leaderboard", 0.95 * width, style.size("title")))
         return fig
 
 

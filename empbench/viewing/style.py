@@ -162,8 +162,11 @@ def figure_style(width: float | None = None) -> Iterator[Any]:
 
 
 def wrap(text: str, width_in: float, fontsize: float | None = None) -> str:
-    """``text`` broken at spaces into lines no wider than ``width_in`` inches at ``fontsize`` (default: the style's
-    small size); existing line breaks are kept, a word wider than the width stays whole."""
+    """``text`` broken into lines no wider than ``width_in`` inches at ``fontsize`` (default: the style's small
+    size): at spaces, and a word wider than the line (a path) after a ``/``, ``-`` or ``_``, or anywhere as a last
+    resort; existing line breaks are kept."""
+    import re
+
     from matplotlib.font_manager import FontProperties
     from matplotlib.textpath import TextToPath
 
@@ -173,16 +176,34 @@ def wrap(text: str, width_in: float, fontsize: float | None = None) -> str:
     def inches(s: str) -> float:
         return float(measure.get_text_width_height_descent(s, prop, ismath=False)[0]) / 72.0
 
+    def pieces(word: str) -> list[str]:
+        """A word as parts that each fit, to be joined without spaces."""
+        if inches(word) <= width_in:
+            return [word]
+        parts = [q for q in re.split(r"(?<=[/_-])", word) if q]
+        out: list[str] = []
+        for part in parts:
+            while inches(part) > width_in and len(part) > 1:
+                cut = max(k for k in range(1, len(part) + 1) if k == 1 or inches(part[:k]) <= width_in)
+                out.append(part[:cut])
+                part = part[cut:]
+            if out and inches(out[-1] + part) <= width_in:
+                out[-1] += part
+            else:
+                out.append(part)
+        return out
+
     lines = []
     for para in text.split("\n"):
         line = ""
         for word in para.split(" "):
-            trial = f"{line} {word}" if line else word
-            if line and inches(trial) > width_in:
-                lines.append(line)
-                line = word
-            else:
-                line = trial
+            for k, piece in enumerate(pieces(word)):
+                trial = (f"{line} {piece}" if k == 0 else line + piece) if line else piece
+                if line and inches(trial) > width_in:
+                    lines.append(line)
+                    line = piece
+                else:
+                    line = trial
         lines.append(line)
     return "\n".join(lines)
 
