@@ -1,4 +1,6 @@
-"""Shared fixtures: every test gets its own empty empowerment cache (no cross-test or user-cache leakage)."""
+"""Shared fixtures: every test gets its own empty empowerment cache (no cross-test or user-cache leakage), and every
+figure drawn during the tests is checked (``EMPBENCH_CHECK_FIGURES``: overlapping or unreadable text, data outside
+its axes or under a legend; see :func:`empbench.viewing.style.check`)."""
 
 from __future__ import annotations
 
@@ -16,6 +18,15 @@ def _isolated_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytes
     cache = tmp_path_factory.mktemp("empbench-cache")
     monkeypatch.setenv("EMPBENCH_CACHE", str(cache))
     return cache
+
+
+@pytest.fixture(autouse=True)
+def _checked_figures(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every figure encoded in a test (or in a subprocess it starts, which inherits the variable) is checked, and a
+    figure with a problem fails the test."""
+    from empbench.viewing.style import CHECK_ENV
+
+    monkeypatch.setenv(CHECK_ENV, "1")
 
 
 @pytest.fixture(scope="session")
