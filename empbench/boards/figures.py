@@ -242,7 +242,7 @@ def draw_gallery(env: str, results: list[RunRecord], reference: str | None = Non
                 continue
             img, extent, (xl, yl) = picture
             im = ax.imshow(np.ma.masked_invalid(img), origin="lower", extent=extent, aspect="auto",
-                           cmap=style.cmap(), interpolation="nearest")
+                           cmap=style.cmap(), interpolation="nearest", **style.colour_limits(img))
             bar = fig.colorbar(im, ax=ax, fraction=0.07, pad=0.03, aspect=18)
             bar.locator = MaxNLocator(3)
             bar.update_ticks()

@@ -27,7 +27,7 @@ def draw_rl(scene: Scene, grid: Grid, landscape: np.ndarray, episodes: list[Epis
             xs, ys = grid.axes[i], grid.axes[j]
             img = np.asarray(landscape, dtype=float).reshape(len(xs), len(ys)).T
             im = ax.imshow(np.ma.masked_invalid(img), origin="lower", extent=[xs[0], xs[-1], ys[0], ys[-1]],
-                           aspect="auto", cmap=style.cmap(), interpolation="nearest")
+                           aspect="auto", cmap=style.cmap(), interpolation="nearest", **style.colour_limits(img))
             fig.colorbar(im, ax=ax, label="empowerment (nats)", fraction=0.08, pad=0.03)
             lo, hi = np.array([xs[0], ys[0]], dtype=float), np.array([xs[-1], ys[-1]], dtype=float)
             for k, ep in enumerate(episodes + [greedy]):

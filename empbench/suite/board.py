@@ -206,7 +206,7 @@ def draw_figure(results: list[SuiteRecord]) -> Any:
     n = max(1, len(families))
     cols = min(n, PANELS_PER_ROW)
     rows = -(-n // cols)
-    width = 2.8 * cols
+    width = max(2.8 * cols, style.COLUMN_IN)  # one family alone still has room for the legend
     with style.figure_style(width) as plt:
         fig, axes = plt.subplots(rows, cols, figsize=(width, 2.45 * rows + 1.2), squeeze=False, layout="constrained")
         for ax in axes.ravel()[len(families):]:
@@ -262,7 +262,7 @@ def draw_figure(results: list[SuiteRecord]) -> Any:
                     Line2D([], [], ls="", marker="o", ms=3, color="0.3",
                            label="small: a landscape's state; large: a run"),
                     Line2D([], [], ls="--", color=style.MASKED, label="estimate = truth")]
-        fig.legend(handles=handles, loc="outside lower center", ncol=2, frameon=False)
+        fig.legend(handles=handles, loc="outside lower center", ncol=2 if cols > 1 else 1, frameon=False)
         fig.suptitle("empbench suite: estimate against truth")
         return fig
 

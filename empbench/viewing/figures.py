@@ -66,21 +66,18 @@ def _images(plt: Any, grid: Grid, panels: dict[str, np.ndarray], varying: tuple[
     extent = [xs[0], xs[-1], ys[0], ys[-1]]
     for k, (ax, (name, values)) in enumerate(zip(axes[0], panels.items())):
         img = np.asarray(values, dtype=float).reshape(len(xs), len(ys)).T  # rows = y
-        kwargs: dict[str, float] = {}
-        if name == "error":
-            lim = float(np.nanmax(np.abs(img))) if np.isfinite(img).any() else 1.0
-            kwargs = {"vmin": -lim, "vmax": lim}
+        kwargs = style.colour_limits(img, signed=name == "error")
         im = ax.imshow(np.ma.masked_invalid(img), origin="lower", extent=extent, aspect="auto",
                        cmap=style.cmap(style.SIGNED_CMAP if name == "error" else style.LANDSCAPE_CMAP),
                        interpolation="nearest", **kwargs)
         bar = fig.colorbar(im, ax=ax, fraction=0.08, pad=0.03, aspect=25)
         bar.locator = MaxNLocator(4)
         bar.update_ticks()
-        ax.xaxis.set_major_locator(MaxNLocator(4))
+        ax.xaxis.set_major_locator(MaxNLocator(3))
         ax.set_xlabel(axis_label(grid.labels[i], units[i] if units else None))
         if k == 0:  # the panels share the grid: its y coordinate is named once
             ax.set_ylabel(axis_label(grid.labels[j], units[j] if units else None))
-        ax.set_title(style.wrap(PANEL_TITLES.get(name, name) + " (nats)", 0.9 * IMAGE_WIDTH, style.size("label")),
+        ax.set_title(style.wrap(PANEL_TITLES.get(name, name) + " (nats)", 0.7 * IMAGE_WIDTH, style.size("label")),
                      fontsize=style.size("label"))
     return fig
 

@@ -128,6 +128,24 @@ def cmap(name: str = LANDSCAPE_CMAP) -> Any:
     return matplotlib.colormaps[name].with_extremes(bad=MASKED)
 
 
+def colour_limits(values: Any, *, signed: bool = False) -> dict[str, float]:
+    """``vmin``/``vmax`` for an image of ``values``: their finite range, symmetric about 0 when ``signed``; a
+    constant (to round-off) landscape gets a range around its value, so its colour bar reads that value rather than
+    an offset and round-off ticks."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return {"vmin": -1.0, "vmax": 1.0} if signed else {"vmin": 0.0, "vmax": 1.0}
+    if signed:
+        lim = max(float(np.abs(v).max()), 1e-9)
+        return {"vmin": -lim, "vmax": lim}
+    lo, hi = float(v.min()), float(v.max())
+    if hi - lo <= 1e-9 * max(1.0, abs(hi)):
+        pad = 0.01 * max(1.0, abs(hi))
+        lo, hi = lo - pad, hi + pad
+    return {"vmin": lo, "vmax": hi}
+
+
 def native_width() -> float:
     """The widest figure (inches) the base sizes keep readable at :data:`COLUMN_IN`."""
     return COLUMN_IN * min(float(RC[k]) for k in FONT_KEYS) / MIN_PT
@@ -364,8 +382,8 @@ def _texts(fig: Any, renderer: Any) -> list[tuple[str, Any, Any]]:
 def _data(ax: Any) -> tuple[np.ndarray, np.ndarray]:
     """(points in data coordinates, points in display coordinates) of an axes' data: the vertices of its lines in
     data coordinates (not axhline or axvline; a line labelled ``_guide...``, such as a diagonal, is a guide, not data)
-    and its scatter points and error bars."""
-    from matplotlib.collections import LineCollection, PathCollection
+    and its scatter points, error bars and filled bands (fill_between)."""
+    from matplotlib.collections import LineCollection, PathCollection, PolyCollection
 
     data, shown = [], []
     for line in ax.get_lines():
@@ -376,7 +394,7 @@ def _data(ax: Any) -> tuple[np.ndarray, np.ndarray]:
     for coll in ax.collections:
         if isinstance(coll, PathCollection) and coll.get_offset_transform() == ax.transData:
             data.append(np.asarray(coll.get_offsets(), dtype=float).reshape(-1, 2))
-        elif isinstance(coll, LineCollection) and coll.get_transform() == ax.transData:
+        elif isinstance(coll, (LineCollection, PolyCollection)) and coll.get_transform() == ax.transData:
             data += [np.asarray(p.vertices, dtype=float) for p in coll.get_paths()]
     pts = np.concatenate(data) if data else np.zeros((0, 2))
     pts = pts[np.isfinite(pts).all(axis=1)]
