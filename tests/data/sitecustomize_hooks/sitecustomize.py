@@ -81,9 +81,10 @@ def stub_figures(setattr: Callable[[Any, str, Any], None] = builtins.setattr) ->
     import empbench.viewing.figures as run_figures
 
     png = b"\x89PNG\r\n\x1a\n(stub)"
-    setattr(run_figures, "landscape_figure", lambda *a, **k: {"png": png, "pdf": b"%PDF-1.4 (stub)"})
-    setattr(board_figures, "accuracy_figure", lambda *a, **k: png)
-    setattr(board_figures, "gallery_figure", lambda *a, **k: png)
+    encoded = {"png": png, "pdf": b"%PDF-1.4 (stub)"}
+    setattr(run_figures, "landscape_figure", lambda *a, **k: encoded)
+    setattr(board_figures, "accuracy_figure", lambda *a, **k: encoded)
+    setattr(board_figures, "gallery_figure", lambda *a, **k: encoded)
 
 
 _spec = os.environ.get("EMPBENCH_TEST_REFUSE")
