@@ -64,7 +64,8 @@ def main() -> None:
             env["UV_CACHE_DIR"] = str(work / "uv-cache")
         commit = subprocess.run(["git", "-C", str(clone), "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, check=True).stdout.strip()
-        print(f"fresh clone of {commit} in {clone}; uv cache {'empty' if args.cold_uv_cache else 'warm (the user's)'}")
+        cache = "empty" if args.cold_uv_cache else "warm (the user's)"
+        print(f"fresh clone of {commit} in {clone}; uv cache {cache}")
         print(f"command: {command}")
         t_install, _ = timed(install.strip(), clone, env)
         t_job, out = timed(job.strip(), clone, env)
