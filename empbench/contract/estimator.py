@@ -16,9 +16,7 @@ read the states (the batch refuses); a ``"state"`` estimator receives raw states
 from __future__ import annotations
 
 import dataclasses
-import time
-from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Protocol, Self, runtime_checkable
 
@@ -298,12 +296,3 @@ def preset_named(presets: Mapping[str, Any], name: str, estimator: str, **overri
     return dataclasses.replace(presets[name], **overrides) if overrides else presets[name]
 
 
-@contextmanager
-def timed() -> Iterator[dict[str, float]]:
-    """``with timed() as t: ...`` then ``t['seconds']``."""
-    out: dict[str, float] = {}
-    start = time.perf_counter()
-    try:
-        yield out
-    finally:
-        out["seconds"] = time.perf_counter() - start

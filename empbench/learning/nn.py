@@ -51,34 +51,6 @@ def mlp(sizes: list[int], *, last_act: bool = False, act: str = "relu") -> nn.Se
     return nn.Sequential(*layers)
 
 
-class HeadsMLP(nn.Module):
-    """``heads`` independent MLPs of the same ``sizes`` (``act`` between layers), run as one batched product per layer:
-    x (B, in) -> (heads, B, out). Each head is initialised as :func:`mlp`'s ``nn.Linear`` layers would be, from
-    its own draws, so the heads start apart and, trained on the same batches, stay an ensemble."""
-
-    def __init__(self, heads: int, sizes: list[int], *, act: str = "relu") -> None:
-        super().__init__()
-        if heads < 1:
-            raise ValueError(f"heads must be >= 1; got {heads}")
-        self.heads = heads
-        self.act = activation(act)
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
-            layers = [nn.Linear(fan_in, fan_out) for _ in range(heads)]
-            self.weights.append(nn.Parameter(torch.stack([lin.weight.detach().T for lin in layers])))
-            self.biases.append(nn.Parameter(torch.stack([lin.bias.detach() for lin in layers]).unsqueeze(1)))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = x.unsqueeze(0).expand(self.heads, -1, -1)
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            h = torch.baddbmm(b, h, w)
-            if i < last:
-                h = self.act(h)
-        return h
-
-
 def pool_frames(frames: torch.Tensor, p: int) -> torch.Tensor:
     """uint8 (B, H, W, C) frames -> float (B, C, H/p, W/p) in [0, 1], p x p average-pooled."""
     if p == 1:

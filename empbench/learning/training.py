@@ -143,12 +143,3 @@ def _number(value: Any) -> float:
     return float(value.detach()) if isinstance(value, torch.Tensor) else float(value)
 
 
-def base_lr_groups(groups: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Optimizer parameter groups, each with its ``base_lr`` (its ``lr``) for :class:`StepLoop`'s schedule."""
-    return [{**g, "base_lr": g["lr"]} for g in groups]
-
-
-def require(condition: bool, message: str) -> None:
-    """A preset check: ``ValueError(message)`` unless ``condition``."""
-    if not condition:
-        raise ValueError(message)
