@@ -1,5 +1,5 @@
 """Torch building blocks shared by the built-in learned estimators (latent and variational), so that no plugin
-imports another: MLPs, frame pooling, the seed's CNN frame encoder, a fixed PCA frame embedding, and state
+imports another: MLPs, frame pooling, the paper's CNN frame encoder, a fixed PCA frame embedding, and state
 features (cos/sin for wrapped angles). Imports torch: import this module only where torch is needed.
 """
 
@@ -26,7 +26,7 @@ class EncoderSpec(Protocol):
     def conv(self) -> tuple[int, ...]: ...  # CNN widths (4x4, stride 2)
 
     @property
-    def seed_conv(self) -> bool: ...  # the seed's unpadded convs, z = the flattened conv output
+    def seed_conv(self) -> bool: ...  # the paper's unpadded convs, z = the flattened conv output
 
     @property
     def blur(self) -> float: ...  # Gaussian blur std of the frames before the encoder, in pooled pixels

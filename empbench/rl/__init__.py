@@ -1,4 +1,4 @@
-"""Empowerment as an intrinsic reward (the seed's section 5): a stable-baselines3 reward wrapper, PPO training
+"""Empowerment as an intrinsic reward (the paper's section 5): a stable-baselines3 reward wrapper, PPO training
 with the run-folder layout of ``empbench run``, the pendulum swing-up and double-tunnel safety tasks, and the
 downstream leaderboard.
 

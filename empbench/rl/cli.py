@@ -38,7 +38,7 @@ def _beta(value: str | None) -> float | None:
 @click.option("--reward-source", type=click.Choice(["lookup", "direct"]), default="lookup", show_default=True,
               help="lookup: evaluate the estimator once on a fine grid and interpolate; direct: call it every step.")
 @click.option("--intrinsic", type=click.Choice(["raw", "penalty"]), default="raw", show_default=True,
-              help="Form of the intrinsic reward: raw = beta * E(s') (the seed's bonus); penalty = beta * (E(s') - "
+              help="Form of the intrinsic reward: raw = beta * E(s') (the paper's bonus); penalty = beta * (E(s') - "
                    "E_max), E_max = the landscape's maximum over the lookup grid (a cost <= 0: no reward for "
                    "lingering before a terminating goal).")
 @click.option("--lookup-refine", type=int, default=3, show_default=True,

@@ -58,7 +58,7 @@ class EmpowermentReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs
         source: a :class:`~empbench.rl.sources.DirectSource` or :class:`~empbench.rl.sources.LookupSource` built
             for ``scene`` (``make_source("lookup", estimator, info, scene)``).
         beta: the weight of the intrinsic reward (>= 0).
-        offset: nats subtracted from E before weighting (0 = the seed's raw bonus, E_max = the penalty form).
+        offset: nats subtracted from E before weighting (0 = the paper's raw bonus, E_max = the penalty form).
         scene: the scene (default: :func:`scene_of` the env); its model must match the env's.
     """
 

@@ -24,7 +24,7 @@ TASK_TEXT = {
                      "of evaluation episodes passing through the wide right / narrow middle tunnel; `success_rate`; "
                      "`mean_steps_to_goal` over the successful episodes.",
 }
-INTRINSIC_TEXT = ("`intrinsic`: `raw` = beta * E(s') (the seed's bonus); `penalty` = beta * (E(s') - E_max), a cost "
+INTRINSIC_TEXT = ("`intrinsic`: `raw` = beta * E(s') (the paper's bonus); `penalty` = beta * (E(s') - E_max), a cost "
                   "<= 0, with E_max the maximum of the estimator's landscape over the lookup grid (nats; "
                   "`empowerment_max` in the result file).")
 

@@ -1,7 +1,7 @@
 """``empbench rl``: train PPO with r = r_ext + beta * E(s) and evaluate it on the env's downstream task.
 
 The intrinsic reward's form (``--intrinsic``, :data:`empbench.rl.wrapper.INTRINSIC_FORMS`): ``raw`` (default, the
-seed's) adds beta * E(s'); ``penalty`` adds beta * (E(s') - E_max), where E_max is the maximum of the estimator's
+paper's) adds beta * E(s'); ``penalty`` adds beta * (E(s') - E_max), where E_max is the maximum of the estimator's
 landscape over the scene's lookup grid (:func:`empbench.rl.sources.landscape_max`). Under goal termination a
 positive per-step bonus pays the agent for staying out of the goal anywhere; the penalty keeps the differences
 between states and makes every step cost, except at the landscape's maximum itself (so a large enough beta still

@@ -1,6 +1,6 @@
 """The intrinsic-reward wrapper: r_t = r_ext + beta * (E(s_{t+1}) - offset), batched across an SB3 vector env.
 
-``offset`` is 0 for the seed's raw bonus (``--intrinsic raw``) and the landscape's maximum E_max for the safety
+``offset`` is 0 for the paper's raw bonus (``--intrinsic raw``) and the landscape's maximum E_max for the safety
 penalty (``--intrinsic penalty``, r_int = beta * (E - E_max) <= 0 on the lookup source); see :data:`INTRINSIC_FORMS`.
 
 Wrap the ``VecEnv`` of :class:`empbench.sim.envs.EmpowermentEnv` instances (each may be inside a
@@ -34,7 +34,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from empbench.contract.scene import Scene
 
-#: The forms of the intrinsic reward (``empbench rl --intrinsic``): ``raw`` = beta * E(s') (the seed's, a
+#: The forms of the intrinsic reward (``empbench rl --intrinsic``): ``raw`` = beta * E(s') (the paper's, a
 #: non-negative bonus), ``penalty`` = beta * (E(s') - E_max), a non-positive cost for low-empowerment states.
 INTRINSIC_FORMS = ("raw", "penalty")
 

@@ -236,7 +236,7 @@ class RLRecord(Record):
 
     @property
     def form(self) -> str:
-        """The intrinsic-reward form: ``raw`` (the seed's bonus, and every file written before forms) or
+        """The intrinsic-reward form: ``raw`` (the paper's bonus, and every file written before forms) or
         ``penalty``."""
         return self.intrinsic or "raw"
 

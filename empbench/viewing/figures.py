@@ -1,5 +1,5 @@
 """Static figures (matplotlib, Agg, styled by :mod:`empbench.viewing.style`): a run's landscape panels, and the
-seed's Fig. 3 prediction layout."""
+paper's Fig. 3 prediction layout."""
 
 from __future__ import annotations
 
@@ -114,7 +114,7 @@ def _profiles(plt: Any, grid: Grid, panels: dict[str, np.ndarray], i: int, units
 
 def prediction_panels(start: np.ndarray, true: np.ndarray, predicted: np.ndarray, labels: list[str], *,
                       title: str = "", path: str | Path | None = None) -> np.ndarray:
-    """The seed's Fig. 3 layout: the start frame, then for each action sequence the true frame at t+k above the
+    """The paper's Fig. 3 layout: the start frame, then for each action sequence the true frame at t+k above the
     model's decoded prediction. Frames are RGB floats in [0, 1] (``start`` uint8 or float); returns the figure as
     an RGB uint8 image, and writes it as PNG to ``path`` when given."""
     with style.figure_style() as plt:

@@ -2,12 +2,12 @@
 
 Registers, through the public hooks as any third-party plugin would:
 
-* the estimator ``latent`` (observation="pixels"): codes z of the frames (a frozen encoder's, or the seed's CNN
+* the estimator ``latent`` (observation="pixels"): codes z of the frames (a frozen encoder's, or the paper's CNN
   trained with the model), an encoding b of the k-step action sequence, an MLP z -> A(z) (d_z x d_b) trained with
-  the seed's loss; E(s) is the Gaussian water-filling capacity of A(z(s)) in nats, or with ``readout="alphabet"``
+  the paper's loss; E(s) is the Gaussian water-filling capacity of A(z(s)) in nats, or with ``readout="alphabet"``
   the capacity of a head nonlinear in the actions over the action alphabet (:mod:`empbench_latent.alphabet`);
 * ``latent-state`` (observation="state"): the same model on the state's features;
-* the encoder ``learned``: a pixel encoder started at the PCA of the frames and trained with the seed's loss and a
+* the encoder ``learned``: a pixel encoder started at the PCA of the frames and trained with the paper's loss and a
   decoder isometry term, then frozen (:mod:`empbench_latent.learned`); any estimator can take it
   (``empbench run contrastive pendulum --encoder learned``).
 
@@ -42,5 +42,5 @@ def register_estimators(register: Callable[..., None]) -> None:
 def register_encoders(register: Callable[..., None]) -> None:
     register("learned", fit=deferred("empbench_latent.learned:fit"), load=deferred("empbench_latent.learned:load"),
              observation="pixels", settings=LEARNED_SETTINGS,
-             description="a pixel encoder started at the PCA of blurred frames, trained with the seed's loss and a "
+             description="a pixel encoder started at the PCA of blurred frames, trained with the paper's loss and a "
                          "decoder isometry term (the learned preset's first joint_steps), then frozen")

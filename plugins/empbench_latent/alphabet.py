@@ -1,14 +1,14 @@
 """The latent estimator's alphabet readout: a transition head nonlinear in the actions, and the capacity of its
 predictions over the scene's action alphabet by Gaussian-mixture Blahut-Arimoto (``readout="alphabet"``).
 
-The seed's model z' = A(z) b + c(z) is linear in the action code at each state, so water-filling on A(z) measures
+The paper's model z' = A(z) b + c(z) is linear in the action code at each state, so water-filling on A(z) measures
 the outcome's mean slope. Where walls clip the outcome (the double tunnel) that slope is not what the reference
 counts: how many distinguishable end points the alphabet reaches. The head
 
     z_{t+k} = z_t + s * g([z_t / s, a]),   a = the k-step action sequence scaled to [-1, 1],
 
 an MLP g with smooth (SiLU) units and s the codes' standard deviation, is trained on the frozen encoder's codes
-after the seed's training (the encoder, and so the metric the capacity is read in, stays the one that training
+after the paper's training (the encoder, and so the metric the capacity is read in, stays the one that training
 fixed). At a state the head predicts the code of every alphabet sequence. The empowerment is the capacity of the
 channel a -> pred(z, a) + sqrt(noise) * eps over those inputs, eps ~ N(0, I), where ``noise`` is the preset's latent
 noise VARIANCE. The figure is the certified lower bound of :func:`empbench.maths.channel.gaussian_mixture_capacity`

@@ -1,6 +1,6 @@
 """The latent water-filling estimator (Zhao, Tiomkin & Abbeel 2019): fit, evaluate, checkpoints, diagnostics.
 
-A fit: the representation (a frozen encoder's codes from ``context.encoders``, or the seed's own CNN trained end to
+A fit: the representation (a frozen encoder's codes from ``context.encoders``, or the paper's own CNN trained end to
 end), random-policy trajectories (:func:`empbench.sim.collect.collect_shared`, the same data set as the encoder's
 when they ask for the same), the model trained on them for the preset's steps through
 :class:`empbench.learning.training.StepLoop`, and for ``readout="alphabet"`` the head after it.
@@ -76,7 +76,7 @@ class LatentEstimator(CheckpointMixin):
             self.alphabet = readout_alphabet(scene, p.alphabet_levels or default_levels(scene), p.readout_sequences)
         self.report: dict[str, float] = {}
         self.loss_history: list[float] = []
-        self.encoder: Any = None  # the frozen encoder's codes (None for the seed's CNN)
+        self.encoder: Any = None  # the frozen encoder's codes (None for the paper's CNN)
         self.model: LatentModel | None = None
         self.optimizer: torch.optim.Optimizer | None = None
         self._fused: FusedPCAMap | None = None
@@ -186,7 +186,7 @@ class LatentEstimator(CheckpointMixin):
         train_seconds = loop.elapsed
         head_report: dict[str, float] = {}
         if model.alphabet_head is not None:  # also after a ``seconds`` cap: evaluate needs a trained head
-            if ckpt is not None:  # the seed's model is finished: keep it before the head trains
+            if ckpt is not None:  # the paper's model is finished: keep it before the head trains
                 self._save_training(ckpt, rng, train_seconds)
             head_report = self._fit_alphabet_head(data, n_train, codes, recorder)
         if ckpt is not None:
@@ -263,7 +263,7 @@ class LatentEstimator(CheckpointMixin):
     def _fit_alphabet_head(self, data: Dataset, n_train: int, codes: np.ndarray | None,
                            recorder: Any) -> dict[str, float]:
         """Train the alphabet readout's head on the frozen codes of the first ``n_train`` trajectories (skipped when a
-        resumed checkpoint holds a trained one); its own random stream, so the seed's training is the same as
+        resumed checkpoint holds a trained one); its own random stream, so the paper's training is the same as
         without it. Returns report figures (time, held-out relative error of the k-step change)."""
         import time
 
@@ -481,7 +481,7 @@ def _check(p: Preset, observation: str) -> None:
         raise ValueError(f"readout_sequences must be >= 2 (or None for the scene's alphabet); got "
                          f"{p.readout_sequences}")
     if p.trunk == "cnn" and (p.encoder is not None or observation != "pixels"):
-        raise ValueError(f"preset {p.name!r}: the seed's CNN (trunk 'cnn') reads frames, not an encoder's codes; "
+        raise ValueError(f"preset {p.name!r}: the paper's CNN (trunk 'cnn') reads frames, not an encoder's codes; "
                          "pass trunk='none' or 'mlp' with an encoder")
     if p.trunk != "cnn" and p.encoder is None:
         raise ValueError(f"preset {p.name!r}: trunk {p.trunk!r} reads an encoder's codes; name one (encoder='pca')")

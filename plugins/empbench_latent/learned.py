@@ -1,4 +1,4 @@
-"""The ``learned`` encoder: a pixel encoder trained with the seed's loss and a decoder isometry term, then frozen.
+"""The ``learned`` encoder: a pixel encoder trained with the paper's loss and a decoder isometry term, then frozen.
 
 Its fit is the first ``joint_steps`` of the ``learned`` preset's training: the whole latent model (an encoder
 started at the PCA of the frames, :class:`~empbench_latent.model.PCAInitEncoder`, its decoder, the A-network)

@@ -6,7 +6,7 @@ dec(A(z_t) b (+ c(z_t))).
 
 The encoder is one of (``Preset.trunk``):
 
-* ``"cnn"``: the seed's convolutional encoder and decoder of the frames, trained end to end with the model;
+* ``"cnn"``: the paper's convolutional encoder and decoder of the frames, trained end to end with the model;
 * ``"mlp"``: an MLP encoder and decoder of the codes of a frozen encoder (the state's features, for ``latent-state``),
   trained end to end with the model;
 * ``"pca-init"``: the ``learned`` encoder's, a linear projection started at the PCA of the frames plus a residual MLP
@@ -39,7 +39,7 @@ ISO_STEP = 0.05  # latent step of the finite-difference Jacobian-vector products
 class PCAInitEncoder(nn.Module):
     """A *learned* encoder started at the PCA solution: z = u + g(u), u = W x + w0, where W, w0 are initialised by
     :meth:`fit` to the fixed embedding's projection and the residual MLP g starts at zero. Every weight is then
-    trained from frames with the seed's loss (plus the decoder's isometry term, which keeps the latent metric pinned
+    trained from frames with the paper's loss (plus the decoder's isometry term, which keeps the latent metric pinned
     while the encoder moves). ``scale`` (a buffer) is the PCA codes' scale at the start."""
 
     scale: torch.Tensor
@@ -106,9 +106,9 @@ class PixelDecoder(nn.Module):
         super().__init__()
         s = size // p.pool
         layers: list[nn.Module] = []
-        if p.seed_conv:  # the seed's deconv stack: 1024 -> 1x1 -> 5 -> 13 -> 30 -> 64
+        if p.seed_conv:  # the paper's deconv stack: 1024 -> 1x1 -> 5 -> 13 -> 30 -> 64
             if s != 64:
-                raise ValueError("the seed's decoder produces 64x64 images; use pool=1")
+                raise ValueError("the paper's decoder produces 64x64 images; use pool=1")
             self.base: tuple[int, ...] = (1024, 1, 1)
             self.fc = nn.Sequential(nn.Linear(p.d_z, 1024), nn.ReLU())
             c = 1024
@@ -135,7 +135,7 @@ def isometry_penalty(base: torch.Tensor, moved: torch.Tensor, c: float) -> torch
     """E_v (||J_dec(z) v||^2 - c)^2 / c^2 from decoded rows ``base`` = dec(z) and ``moved`` = dec(z + h v) (unit v,
     h = :data:`ISO_STEP`, so J v ~ (moved - base) / h). Zero exactly when J^T J = c I along every direction: unit
     latent noise is then the output noise c pulled back, so the decoder fixes the latent metric that the capacity
-    is computed in, which nothing else in the seed's loss does (its norm regulariser fixes only the mean norm;
+    is computed in, which nothing else in the paper's loss does (its norm regulariser fixes only the mean norm;
     see the project guide, section 4). A random direction per row estimates how far J^T J is from c I without J."""
     jv2 = ((moved - base) / ISO_STEP).flatten(1).pow(2).sum(1)
     return ((jv2 - c) / c).pow(2).mean()
@@ -254,7 +254,7 @@ class LatentModel(nn.Module):
 
     # ------------------------------------------------------------------------------------------- loss
     def _total(self, out: dict[str, torch.Tensor], b: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Add the seed's weighted sum of the terms (``loss``) and the batch's power E||b||^2 (``b2``)."""
+        """Add the paper's weighted sum of the terms (``loss``) and the batch's power E||b||^2 (``b2``)."""
         p = self.p
         reg = out["reg_b"] + (out["reg_z"] if p.reg_z else 0.0)
         out["loss"] = (p.alpha_obs * out["obs"] + p.alpha_act * out["act"] + p.alpha_lat * out["lat"]
@@ -268,7 +268,7 @@ class LatentModel(nn.Module):
         return out
 
     def losses(self, x_t: torch.Tensor, actions: torch.Tensor, x_tk: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The seed's loss terms (squared L2 norms summed over pixels / components, averaged over the batch), from
+        """The paper's loss terms (squared L2 norms summed over pixels / components, averaged over the batch), from
         the network inputs :meth:`prep` makes of the observations."""
         p = self.p
         B = x_t.shape[0]
@@ -339,6 +339,6 @@ class LatentModel(nn.Module):
     # --------------------------------------------------------------------------------------- channel
     @torch.no_grad()
     def channel(self, x: torch.Tensor) -> torch.Tensor:
-        """Network input (B, ...) -> the channel matrix A(z) (B, d_z, d_b) to water-fill (the seed's channel)."""
+        """Network input (B, ...) -> the channel matrix A(z) (B, d_z, d_b) to water-fill (the paper's channel)."""
         return self.transition(self.encode(x))[0]
 

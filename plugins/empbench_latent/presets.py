@@ -7,7 +7,7 @@ Every preset stops on a fixed number of ``steps`` (deterministic under a seed on
 when set, the fit calls ``torch.set_num_threads(threads)`` (``empbench run --threads N`` overrides it). On a frozen
 encoder (``cpu-pca`` and the ``learned*`` presets) the result is the same to the bit for any thread count; the CNN
 presets' convolutions round differently with another thread count. Any field can be overridden for experiments:
-``LatentEstimator(scene, preset="cpu-pca", steps=500)``. The loss weights are the seed's (alpha_obs, alpha_act,
+``LatentEstimator(scene, preset="cpu-pca", steps=500)``. The loss weights are the paper's (alpha_obs, alpha_act,
 alpha_lat, alpha_org, alpha_reg) = (100, 10, 1, 100, 1) with squared L2 *norms* (sums over pixels), as in its appendix.
 """
 
@@ -26,7 +26,7 @@ class Preset:
     # --- representation
     encoder: str | None = None                      # a registered encoder whose codes the model reads ("pca",
                                                     # "learned", "identity", a plugin's); None: the frames themselves
-    trunk: str = "cnn"                              # the model's own encoder: "cnn" (the seed's, of the frames),
+    trunk: str = "cnn"                              # the model's own encoder: "cnn" (the paper's, of the frames),
                                                     # "mlp" (of the encoder's codes) or "none" (the codes themselves)
     encoder_settings: dict[str, Any] | None = None  # None: the built-in encoder's settings from the fields below;
                                                     # else the encoder's defaults updated with these
@@ -35,7 +35,7 @@ class Preset:
     pool: int = 2                                   # average-pool factor of the 64x64 frames (cnn; learned, pca)
     blur: float = 0.0                               # Gaussian blur std (pooled pixels) of the frames
     conv: tuple[int, ...] = (16, 32, 64)            # trunk "cnn": conv widths (4x4, stride 2)
-    seed_conv: bool = False                         # trunk "cnn": the seed's layout, no padding, z = flattened convs
+    seed_conv: bool = False                         # trunk "cnn": the paper's layout, no padding, z = flattened convs
     d_z: int = 32
     state_hidden: tuple[int, ...] = (128, 128)      # trunk "mlp": encoder and decoder widths
     residual_hidden: tuple[int, ...] = (64,)        # encoder "learned": widths of the residual MLPs (zero start)
@@ -46,7 +46,7 @@ class Preset:
     act_enc: tuple[int, ...] = (64, 64)             # action-sequence encoder hidden widths
     act_dec: tuple[int, ...] = (64, 64)
     a_net: tuple[int, ...] = (128, 128)             # z -> A(z) hidden widths
-    offset: bool = True                             # z' = A(z) b + c(z) (False: the seed's z' = A(z) b)
+    offset: bool = True                             # z' = A(z) b + c(z) (False: the paper's z' = A(z) b)
     stop_grad_target: bool = True                   # detach enc(S_{t+k}) in the latent loss
     # --- loss weights (seed appendix) and terms beyond it
     alpha_obs: float = 100.0
@@ -54,7 +54,7 @@ class Preset:
     alpha_lat: float = 1.0
     alpha_org: float = 100.0
     alpha_reg: float = 1.0
-    reg_z: bool = True                              # the seed's norm regulariser on z (off where the isometry term
+    reg_z: bool = True                              # the paper's norm regulariser on z (off where the isometry term
                                                     # fixes the latent's scale; the one on b stays)
     iso_weight: float = 0.0                         # decoder local-isometry penalty (model.isometry_penalty)
     iso_scale: float = 1.0                          # its target: J_dec^T J_dec = iso_scale * I (PCA start's units)
@@ -63,7 +63,7 @@ class Preset:
     gram_batch: int | None = None                   # that term on the first this-many samples of each code batch
     # --- channel and readout
     power: str | float = "mean_b2"                  # "scene" (declared P), "mean_b2" (E||b||^2 over data) or a number
-    noise: float = 1.0                              # latent noise VARIANCE (unit noise, the seed's choice)
+    noise: float = 1.0                              # latent noise VARIANCE (unit noise, the paper's choice)
     readout: str = "water-filling"                  # water-filling on A(z) (the seed), or "alphabet": a head
                                                     # nonlinear in the actions read out by Blahut-Arimoto over the
                                                     # scene's action alphabet (empbench_latent.alphabet)
@@ -139,7 +139,7 @@ INFO: dict[str, PresetInfo] = {p.name: p for p in (
     PresetInfo("rollout", "recommended", "the default from pixels: a one-step model of fixed PCA codes, composed over "
                "the horizon and read out by Blahut-Arimoto over a held action alphabet (at most 64 sequences)",
                "not measured yet", "alphabet"),
-    PresetInfo("cpu-pca", "recommended", "the seed's water-filling on a fixed PCA embedding of blurred frames (no "
+    PresetInfo("cpu-pca", "recommended", "the paper's water-filling on a fixed PCA embedding of blurred frames (no "
                "learned metric to warp): the Gaussian channel from pixels, fast and steady on both scenes",
                "450 s pendulum, 478 s tunnel (1 thread, Intel Xeon)", _WATER),
     PresetInfo("learned-smooth-6400", "recommended", "the best pendulum ranking from pixels: a learned, "
@@ -154,12 +154,12 @@ INFO: dict[str, PresetInfo] = {p.name: p for p in (
     PresetInfo("learned-smooth-6400-g128", "experimental", "learned-smooth-6400 with the smoothness term on a quarter "
                "of each batch: the pixel reward that balanced the swing-up in 9 of 9 PPO runs",
                "806 s pendulum (1 thread, AMD EPYC)", _WATER),
-    PresetInfo("paper", "experimental", "the seed's layer sizes (d_z = 1024, a 300M-parameter A-network): for a GPU",
+    PresetInfo("paper", "experimental", "the paper's layer sizes (d_z = 1024, a 300M-parameter A-network): for a GPU",
                "not measured on a CPU", _WATER),
     PresetInfo("tiny", "smoke-test", "seconds: checks that the pipeline runs; its numbers mean nothing", "", _WATER),
 )}
 STATE_INFO: dict[str, PresetInfo] = {p.name: p for p in (
-    PresetInfo("cpu", "experimental", "the seed's model on the state's features with an MLP encoder",
+    PresetInfo("cpu", "experimental", "the paper's model on the state's features with an MLP encoder",
                "34 s pendulum (1 thread, Intel Xeon)", _WATER),
     PresetInfo("tiny", "smoke-test", "seconds: checks that the pipeline runs; its numbers mean nothing", "", _WATER),
 )}

@@ -4,7 +4,7 @@ schedule. Each preset's tier, purpose and measured fit cost are in :data:`INFO`;
 
 Each training step draws ``envs`` fresh action sequences from omega in the env (``envs_state`` for the state
 variant) and takes one on-policy gradient step on them (no replay); a fixed number of steps on one torch thread,
-deterministic under a seed. ``encoder="cnn"`` learns the seed's CNN of the frames with the bound; ``"pca"`` (and any
+deterministic under a seed. ``encoder="cnn"`` learns the paper's CNN of the frames with the bound; ``"pca"`` (and any
 registered encoder) reads a frozen encoder's codes, for ``pca`` fitted to ``pca_frames`` reset-state frames.
 Any field can be overridden: ``VariationalEstimator(scene, preset="cpu", steps=500)``.
 """
