@@ -84,12 +84,17 @@ def envs() -> None:
 
 @main.command()
 def metrics() -> None:
-    """List the registered scoring metrics."""
+    """List the registered scoring metrics, each with the cases where it is undefined."""
     from empbench.contract.registry import get_plugins
+    from empbench.maths.metrics import RESOLUTION
 
     for info in sorted(get_plugins().metrics.values(), key=lambda m: m.name):
         better = {True: "higher is better", False: "lower is better", None: ""}[info.higher_is_better]
         click.echo(f"{info.name:<20} [{info.plugin}] {info.description} {f'({better})' if better else ''}".rstrip())
+        click.echo(f"{'':<20} {info.needs.describe()}")
+    click.echo(f"(an undefined metric is recorded as null with its reason, shown as 'undefined' and left out of means; "
+               f"one resolution, {RESOLUTION:g} nats, decides what is constant and what ties at the top; absolute "
+               "errors only against a truth of the estimate's channel)")
 
 
 @main.command()

@@ -21,7 +21,7 @@ from empbench.sim.scenes import is_path, load_scene
 from empbench.suite import linear, nonlinear
 from empbench.suite.linear import LinearParams
 from empbench.suite.params import ParamError
-from empbench.suite.score import score_task, spearman_or_none
+from empbench.suite.score import score_task
 from empbench.suite.tasks import FAMILIES, all_tasks, select, task
 
 REPO = Path(__file__).resolve().parents[1]
@@ -50,6 +50,10 @@ def test_ladder_has_at_least_20_tasks_over_3_families_and_lists_them():
     for name, t in tasks.items():
         line = next(ln for ln in out.output.splitlines() if ln.startswith(name + " "))
         assert t.family in line and t.truth_kind in line
+        if t.truth_value is not None:  # docs/suite.md: --list prints the truth
+            assert f"{t.truth_value():.6f}" in line
+        else:
+            assert "landscape: the reference (certified bracket)" in line
     flat = [t.truth_value() for t in tasks.values() if t.family == "linear"]
     assert min(flat) < 0.2 and max(flat) > 10  # the linear ladder spans ~0.1 to 10+ nats
 
@@ -190,16 +194,37 @@ def test_the_reference_refuses_an_alphabet_it_cannot_enumerate(tunnel):
     assert np.all(alpha[:, 0::4] == alpha[:, 3::4]) and len(np.unique(alpha.reshape(1024, -1), axis=0)) == 1024
 
 
-def test_spearman_is_undefined_not_zero_on_constant_landscapes():
+def test_scores_are_undefined_not_zero_on_constant_landscapes():
     flat = np.full(10, 1.5)
-    assert spearman_or_none(flat, flat) is None
-    assert spearman_or_none(flat + 1e-14 * np.arange(10), flat) is None  # round-off is not a landscape
     ramp = np.arange(10.0)
-    assert spearman_or_none(ramp, ramp**2) == pytest.approx(1.0)
-    s = score_task(flat=False, estimate=flat, truth=flat, matched=False)
-    assert s["spearman"] is None and "error_nats" not in s
-    s = score_task(flat=True, estimate=flat * 1.1, truth=flat, matched=True)
+    s = score_task(flat=False, estimate=flat, truth=ramp, estimate_channel="gaussian", truth_channel="alphabet")
+    assert s["spearman"] is None and s["top10_iou"] is None and s["error_nats"] is None
+    assert "constant" in s["undefined"]["spearman"] and "another channel" in s["undefined"]["error_nats"]
+    assert s["collapsed"]
+    # a reference flat to end-point merging noise (1.6e-6 nats) is constant too: no rank correlation exists there
+    s = score_task(flat=False, estimate=ramp, truth=1.5 + 1.6e-6 * np.sin(ramp), estimate_channel="alphabet",
+                   truth_channel="alphabet")
+    assert s["spearman"] is None and "truth is constant" in s["undefined"]["spearman"]
+    assert s["error_nats"] is not None  # an absolute error of the same channel exists on any landscape
+    s = score_task(flat=False, estimate=ramp, truth=ramp**2, estimate_channel="own", truth_channel="alphabet")
+    assert s["spearman"] == pytest.approx(1.0) and s["top10_iou"] == 1.0 and not s["collapsed"]
+    s = score_task(flat=True, estimate=flat * 1.1, truth=flat, estimate_channel="gaussian", truth_channel="gaussian")
     assert s["error_nats"] == pytest.approx(0.15) and s["log_ratio"] == pytest.approx(np.log(1.1))
+    assert not s["collapsed"] and s["undefined"] == {}  # a constant estimate of a flat truth is right
+
+
+def test_an_estimate_of_zero_everywhere_is_collapsed_even_on_a_flat_truth():
+    zeros, flat = np.zeros(3), np.full(3, 1.6)
+    s = score_task(flat=True, estimate=zeros, truth=flat, estimate_channel="own", truth_channel="gaussian")
+    assert s["collapsed"] and s["error_nats"] is None
+
+
+def test_ties_at_the_top_leave_the_top10_iou_undefined():
+    truth = np.arange(40.0)
+    plateau = np.r_[np.zeros(30), np.full(10, 2.0)]  # 10 states tie at the top; the IoU picks 4
+    s = score_task(flat=False, estimate=plateau, truth=truth, estimate_channel="own", truth_channel="alphabet")
+    assert s["top10_iou"] is None and "tie at the top" in s["undefined"]["top10_iou"]
+    assert s["spearman"] is not None  # ranks with ties exist
 
 
 def test_a_run_on_a_suite_task_scores_at_round_off_and_regenerates_identically(tmp_path):

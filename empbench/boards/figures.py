@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ import numpy as np
 
 from empbench.base import atomic
 from empbench.base.locks import folder_lock
+from empbench.boards.scores import Truth, judged_metrics, row_collapsed, truth_of
 from empbench.running.records import RunRecord
 from empbench.viewing import style
 
@@ -116,18 +118,23 @@ class Group:
         return arr[np.isfinite(arr)]
 
 
-def _groups(results: list[RunRecord]) -> list[Group]:
+def _groups(results: list[RunRecord], spearman: Callable[[RunRecord], float]) -> list[Group]:
     by: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     for r in results:
         by[(r.estimator, r.preset)].append(r)
     groups = [Group(e, p, tuple(sorted(rs, key=lambda r: r.seed))) for (e, p), rs in sorted(by.items())]
-    return sorted(groups, key=lambda g: (-float(np.mean(g.values(_spearman))) if g.values(_spearman).size
+    return sorted(groups, key=lambda g: (-float(np.mean(g.values(spearman))) if g.values(spearman).size
                                          else math.inf, g.estimator, g.preset))
 
 
-def _spearman(r: RunRecord) -> float:
-    value = r.metrics.get("spearman")
-    return float("nan") if value is None else float(value)
+def spearman_reader(results: list[RunRecord], reference: str | None) -> Callable[[RunRecord], float]:
+    """A row's Spearman as the tables show it (:mod:`empbench.boards.scores`): NaN where undefined."""
+    truth = truth_of(results, reference) if reference else Truth()
+
+    def spearman(r: RunRecord) -> float:
+        value = judged_metrics(r, truth).get("spearman")
+        return float("nan") if value is None else float(value)
+    return spearman
 
 
 def _seconds(r: RunRecord) -> float:
@@ -144,12 +151,13 @@ def _group_names(groups: list[Group]) -> list[tuple[str, str]]:
     return [(g.estimator, g.preset) for g in groups]
 
 
-def draw_accuracy(env: str, results: list[RunRecord]) -> Any:
+def draw_accuracy(env: str, results: list[RunRecord], reference: str | None = None) -> Any:
     """The accuracy figure (see :func:`accuracy_figure`), laid out but not encoded."""
-    groups = _groups(results)
+    spearman = spearman_reader(results, reference)
+    groups = [g for g in _groups(results, spearman) if g.estimator != reference]  # the truth is not scored
     markers = style.preset_markers(_group_names(groups))
     width, row = 5.6, 0.24
-    rows = [(g, g.values(_spearman), np.maximum(g.values(_seconds), MIN_SECONDS)) for g in groups]
+    rows = [(g, g.values(spearman), np.maximum(g.values(_seconds), MIN_SECONDS)) for g in groups]
     spread = [v for _, s, _ in rows for v in (*s, *(_mean_std(s)[0] + k * _mean_std(s)[1] for k in (-1, 1)))]
     rho_lim = style.fitted(spread, bounds=(-1.05, 1.05)) or (-1.05, 1.05)
     with style.figure_style(width) as plt:
@@ -167,7 +175,9 @@ def draw_accuracy(env: str, results: list[RunRecord]) -> Any:
                 bars = left.errorbar([mean], [y], xerr=[std] if rho.size > 1 else None, fmt=marker, color=colour,
                                      capsize=3, ms=5, label=g.name)
                 style.tag(bars.lines[0], g.estimator)
-            left.text(1.01, y, f"n={rho.size}", va="center", fontsize=style.size("small"),
+            count = (f"n={rho.size}" if rho.size == len(g.results) else
+                     f"n={rho.size} of {len(g.results)}" if rho.size else "undefined")
+            left.text(1.01, y, count, va="center", fontsize=style.size("small"),
                       transform=left.get_yaxis_transform())
             if rho.size and secs.size:
                 s_mean, s_std = _mean_std(secs)
@@ -200,25 +210,29 @@ def draw_accuracy(env: str, results: list[RunRecord]) -> Any:
         return fig
 
 
-def accuracy_figure(env: str, results: list[RunRecord]) -> dict[str, bytes]:
+def accuracy_figure(env: str, results: list[RunRecord], reference: str | None = None) -> dict[str, bytes]:
     """PNG and PDF: (top) Spearman per estimator/preset with the seeds' std as error bars, one colour per
     estimator and one marker per preset; (bottom) Spearman against fit + evaluation seconds (log) in the same
-    colours and markers, so the top panel is the bottom one's key."""
-    return style.encode(draw_accuracy(env, results))
+    colours and markers, so the top panel is the bottom one's key. Undefined scores are left out (``n=k of m``, or
+    ``undefined``); the ``reference`` estimator's rows are the truth and are not drawn."""
+    return style.encode(draw_accuracy(env, results, reference))
 
 
 def draw_gallery(env: str, results: list[RunRecord], reference: str | None = None) -> Any:
     """The landscape gallery (see :func:`gallery_figure`), laid out but not encoded."""
     from matplotlib.ticker import MaxNLocator
 
-    groups = _groups(results)
+    spearman = spearman_reader(results, reference)
+    groups = _groups(results, spearman)
     truth = next((g for g in groups if g.estimator == reference), None)  # the reference provider's own row
     tiles: list[tuple[Group, str, dict[str, Any] | None]] = []
     ordered = ([truth] if truth else []) + [g for g in groups if g is not truth]
     for g in ordered:
-        best = max(g.results, key=lambda r: (np.nan_to_num(_spearman(r), nan=-2.0), -r.seed))
-        note = ("reference (Blahut–Arimoto)" if g is truth
-                else f"best seed {best.seed}: Spearman {_spearman(best):.3f}")
+        best = max(g.results, key=lambda r: (np.nan_to_num(spearman(r), nan=-2.0), -r.seed))
+        rho = spearman(best)
+        told = f"Spearman {rho:.3f}" if math.isfinite(rho) else "Spearman undefined"
+        note = ("reference (Blahut–Arimoto): the truth" if g is truth
+                else f"best seed {best.seed}: {told}" + (", collapsed" if row_collapsed(best) else ""))
         tiles.append((g, f"{g.estimator}\n{g.preset}\n{note}", best.landscape))
     cols = min(3, max(1, len(tiles)))
     rows = math.ceil(len(tiles) / cols)
@@ -281,7 +295,8 @@ def write_env_figures(root: Path, env_slug: str, results: list[RunRecord], *, re
     env = results[0].env
     accuracy, gallery = figure_names(env_slug)
     written = []
-    figures = ((accuracy, accuracy_figure(env, results)), (gallery, gallery_figure(env, results, reference)))
+    figures = ((accuracy, accuracy_figure(env, results, reference)),
+               (gallery, gallery_figure(env, results, reference)))
     for name, encoded in figures:
         for fmt, data in encoded.items():
             written.append(atomic.write_bytes(Path(root) / Path(name).with_suffix(f".{fmt}"), data))

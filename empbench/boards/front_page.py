@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from empbench.base import atomic
+from empbench.boards.scores import Truth, judged_metrics, truth_of
 from empbench.running.records import RunRecord, run_records
 
 SCENES = ("pendulum", "double_tunnel")  # the scenes the front page shows, in this order; the rest are linked
@@ -31,8 +32,15 @@ def markers(name: str) -> tuple[str, str]:
             f"<!-- {name}:end -->")
 
 
-def _spearman(rows: list[RunRecord]) -> np.ndarray:
-    return np.array([float(v) for r in rows if (v := r.metrics.get("spearman")) is not None and np.isfinite(v)])
+def _truths(records: list[RunRecord], reference: str) -> dict[str, Truth]:
+    return {slug: truth_of([r for r in records if r.env_slug == slug], reference)
+            for slug in {r.env_slug for r in records}}
+
+
+def _spearman(rows: list[RunRecord], truths: dict[str, Truth]) -> np.ndarray:
+    """The rows' defined Spearman values, as the tables judge them (:mod:`empbench.boards.scores`)."""
+    values = [judged_metrics(r, truths[r.env_slug]).get("spearman") for r in rows]
+    return np.array([float(v) for v in values if v is not None and np.isfinite(v)])
 
 
 def _told(values: np.ndarray) -> str:
@@ -61,13 +69,14 @@ def _groups(records: list[RunRecord], reference: str) -> dict[tuple[str, str, st
 def scores_block(records: list[RunRecord], *, reference: str) -> str:
     """The top rows per front-page scene."""
     groups = _groups(records, reference)
+    truths = _truths(records, reference)
     lines = ["| scene | estimator | preset | observes | seeds | Spearman | fit |", "|---|---|---|---|---|---|---|"]
     for scene in SCENES:
         rows = sorted(((k, rs) for k, rs in groups.items() if k[0] == scene),
-                      key=lambda kv: (-(m.mean() if (m := _spearman(kv[1])).size else -np.inf), kv[0]))
+                      key=lambda kv: (-(m.mean() if (m := _spearman(kv[1], truths)).size else -np.inf), kv[0]))
         for (_, estimator, preset), rs in rows[:TOP]:
             lines.append(f"| {scene} | {estimator} | {preset} | {_observes(rs[0])} | {len(rs)} | "
-                         f"{_told(_spearman(rs))} | {_fit(rs)} |")
+                         f"{_told(_spearman(rs, truths))} | {_fit(rs)} |")
     return "\n".join(lines)
 
 
@@ -76,6 +85,7 @@ def picks_block(records: list[RunRecord], *, reference: str) -> str:
     from empbench.contract.registry import get_plugins
 
     groups = _groups(records, reference)
+    truths = _truths(records, reference)
     plugins = get_plugins()
     picks = []
     for name, info in plugins.estimators.items():
@@ -86,7 +96,8 @@ def picks_block(records: list[RunRecord], *, reference: str) -> str:
             if preset.tier != "recommended" or not any(rows.values()):
                 continue
             order = (OBSERVATION_ORDER.get(info.observation, 2) + 2 * bool(info.needs_simulator),
-                     -np.nanmean([m.mean() if (m := _spearman(rs)).size else np.nan for rs in rows.values()]))
+                     -np.nanmean([m.mean() if (m := _spearman(rs, truths)).size else np.nan
+                                  for rs in rows.values()]))
             picks.append((order, name, preset, info, rows))
     picks.sort(key=lambda p: (p[0], p[1], p[2].name))
     lines = ["| you have | run | " + " | ".join(f"{s} Spearman" for s in SCENES) + " | fit | what it is |",
@@ -94,7 +105,7 @@ def picks_block(records: list[RunRecord], *, reference: str) -> str:
     for _, name, preset, info, rows in picks[:PICKS]:
         command = f"`{name}`" if preset.name == info.default_preset else f"`{name} --preset {preset.name}`"
         have = info.observation + (" and the simulator" if info.needs_simulator else "")
-        cells = " | ".join(_told(_spearman(rows[s])) for s in SCENES)
+        cells = " | ".join(_told(_spearman(rows[s], truths)) for s in SCENES)
         any_rows = [r for rs in rows.values() for r in rs]
         purpose = preset.purpose.split(":")[0].split(";")[0].rstrip(".")
         lines.append(f"| {have} | {command} | {cells} | {_fit(any_rows)} | {purpose} |")

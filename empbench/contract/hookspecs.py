@@ -53,6 +53,8 @@ def register_envs(register: Callable[..., None]) -> None:
 def register_metrics(register: Callable[..., None]) -> None:
     """Register scoring metrics.
 
-    Call ``register(name, fn, *, description, higher_is_better)`` where ``fn(inputs)`` takes a
-    :class:`empbench.maths.metrics.MetricInputs` and returns a float or a dict of named floats.
+    Call ``register(name, fn, *, description, higher_is_better, needs)`` where ``fn(inputs)`` takes a
+    :class:`empbench.maths.metrics.MetricInputs` and returns a float or a dict of named floats, and ``needs`` (an
+    :class:`empbench.maths.metrics.Needs`; default: both landscapes must vary) says where the metric is undefined:
+    there it is not called, and it is recorded as null with the reason.
     """

@@ -72,6 +72,7 @@ class MetricInfo:
     description: str
     higher_is_better: bool | None
     plugin: str = "?"
+    needs: Any = None  # an empbench.maths.metrics.Needs: when the metric is defined (both landscapes varying if None)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -221,9 +222,15 @@ class PluginSystem:
         self.envs[name] = EnvInfo(name, loader, description, plugin_name)
 
     def _add_metric(self, name: str, fn: Callable[..., Any], *, plugin_name: str, description: str = "",
-                    higher_is_better: bool | None = None) -> None:
+                    higher_is_better: bool | None = None, needs: Any = None) -> None:
+        from empbench.maths.metrics import RANKS, Needs
+
         self._check_free(self.metrics, "metric", name, plugin_name)
-        self.metrics[name] = MetricInfo(name, fn, description, higher_is_better, plugin_name)
+        if needs is not None and not isinstance(needs, Needs):
+            raise EmpbenchError(f"metric {name!r} of plugin {plugin_name!r}: needs= must be an "
+                                f"empbench.maths.metrics.Needs, got {type(needs).__name__}")
+        self.metrics[name] = MetricInfo(name, fn, description, higher_is_better, plugin_name,
+                                        RANKS if needs is None else needs)
 
     @staticmethod
     def _check_free(table: dict[str, Any], kind: str, name: str, plugin_name: str) -> None:

@@ -2,26 +2,139 @@
 
 Latent units are arbitrary, so the headline metrics are invariant to an affine change of the estimate:
 Spearman rank correlation, Pearson after an affine fit, normalised RMSE after that fit, the argmax location
-error and the IoU of the top-10% regions. ``mean_signed_error`` (nats) is reported too, meaningful only where
-the estimator's units are nats of the same channel. All metrics are computed over the grid's mask.
-Metrics are ordinary plugins: this module registers the built-ins through ``register_metrics``.
+error and the IoU of the top-10% regions. ``mean_signed_error`` (nats) is reported too. All metrics are computed
+over the grid's mask. Metrics are ordinary plugins: this module registers the built-ins through ``register_metrics``.
+
+**Undefined, in one place.** Every metric declares what it needs (:class:`Needs`) and :func:`undefined_reason` is the
+one judge of it, used by runs, the leaderboards, the suite, the pytest plugin and the figures. A metric is undefined
+(recorded as ``null``, with its reason under ``metrics["undefined"]``, never as 0) where:
+
+* a landscape it needs to vary is constant: its range over the scored states is below :data:`RESOLUTION` nats;
+* the states it picks are tied at the top: more states lie within :data:`RESOLUTION` of the maximum than it picks
+  (1 for the argmax, the top 10% for the IoU), so the state order, not the values, would pick them;
+* it is an absolute error (``absolute``) and the estimate is of another channel than the truth (``gaussian`` with
+  power P, ``alphabet``, or an estimator's ``own``): absolute errors compare only within one channel, ranks against
+  either.
+
+:data:`RESOLUTION` is one tolerance in nats. Empowerment is a capacity: a ratio of the signal's spread to the channel's
+noise, unchanged when both are scaled, so a tolerance in nats is already relative to the channel's noise scale and one
+value serves every channel. At 1e-3 nats it is far above what the solvers leave (the reference stops Blahut-Arimoto
+near 1e-7 nats and merges end points at about 1e-6) and far below the range of any landscape the benchmark scores
+(0.06 nats at the least). An estimate that is 0 everywhere, or constant in this sense where the truth is not, is
+*collapsed* (:func:`collapsed`): the tables flag it.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 
 from empbench.contract.hookspecs import hookimpl
 from empbench.contract.scene import Grid
 
+RESOLUTION = 1e-3  # nats: a landscape whose range is below this is constant; states this close to the top tie
+TOP_FRACTION = 0.1  # the top10_iou region: this fraction of the scored states
+UNDEFINED = "undefined"  # the key of a metrics block that maps each undefined metric to its reason
+OTHER_CHANNEL = "another channel"  # how the reason of an absolute error across channels begins
+
+
+@dataclasses.dataclass(frozen=True)
+class Needs:
+    """When a metric is defined (see module docstring): which landscapes must vary, how many top states it picks
+    (they must not tie), and whether it is an absolute error (defined only within one channel)."""
+
+    varying_estimate: bool = True
+    varying_truth: bool = True
+    top: Callable[[int], int] | None = None  # states picked at the top, given the number of states
+    absolute: bool = False
+
+    def describe(self) -> str:
+        """The metric's undefined cases, in words (``empbench metrics`` prints them)."""
+        cases = [f"the {what} is constant (range < {RESOLUTION:g} nats)" for what, needed in
+                 (("estimate", self.varying_estimate), ("truth", self.varying_truth)) if needed]
+        if self.top is not None:
+            cases.append(f"more states than it picks tie at the top (within {RESOLUTION:g} nats of the maximum)")
+        if self.absolute:
+            cases.append("the estimate is of another channel than the truth")
+        return "undefined where " + "; or ".join(cases) if cases else "always defined"
+
+
+def top_count(states: int) -> int:
+    """The number of states in a landscape's top-10% region (at least 1)."""
+    return max(1, int(round(TOP_FRACTION * states)))
+
+
+def one_state(states: int) -> int:
+    return 1
+
+
+def constant(values: np.ndarray) -> bool:
+    """Whether a landscape is constant: its finite values span less than :data:`RESOLUTION` nats."""
+    finite = np.asarray(values, dtype=np.float64)
+    finite = finite[np.isfinite(finite)]
+    return bool(finite.size == 0 or np.ptp(finite) < RESOLUTION)
+
+
+def collapsed(estimate: np.ndarray, truth: np.ndarray | None = None) -> bool:
+    """Whether an estimate has collapsed: 0 everywhere (within :data:`RESOLUTION`), or the same value everywhere
+    (:func:`constant`) where the truth varies or is not known. A constant estimate of a flat truth is right."""
+    finite = np.asarray(estimate, dtype=np.float64)
+    finite = finite[np.isfinite(finite)]
+    if finite.size and float(np.max(np.abs(finite))) < RESOLUTION:
+        return True
+    return constant(finite) and (truth is None or not constant(truth))
+
+
+def tied_at_top(values: np.ndarray) -> int:
+    """The number of states within :data:`RESOLUTION` of a landscape's maximum."""
+    finite = np.asarray(values, dtype=np.float64)
+    finite = finite[np.isfinite(finite)]
+    return int(np.count_nonzero(finite >= finite.max() - RESOLUTION)) if finite.size else 0
+
+
+def undefined_reason(needs: Needs, *, estimate: np.ndarray | None = None, truth: np.ndarray | None = None,
+                     estimate_channel: str | None = None, truth_channel: str | None = None) -> str | None:
+    """Why a metric with these needs is undefined here, or None where it is defined. A landscape that is not known
+    (None) is not judged; channels are compared as given (two unknown channels are the caller's own comparison)."""
+    if needs.absolute and estimate_channel != truth_channel:
+        return (f"{OTHER_CHANNEL}: the estimate is of {channel_words(estimate_channel)}, the truth of "
+                f"{channel_words(truth_channel)}; absolute errors compare within one channel")
+    for what, values, needed in (("truth", truth, needs.varying_truth),
+                                 ("estimate", estimate, needs.varying_estimate)):  # the truth's hold for every row
+        if values is None:
+            continue
+        if needed and constant(values):
+            finite = np.asarray(values, dtype=np.float64)
+            finite = finite[np.isfinite(finite)]
+            span = float(np.ptp(finite)) if finite.size else 0.0
+            return f"the {what} is constant (range {span:.2g} nats < {RESOLUTION:g})"
+        if needs.top is not None:
+            picks, tied = needs.top(int(np.isfinite(np.asarray(values, dtype=np.float64)).sum())), tied_at_top(values)
+            if tied > picks:
+                return (f"{tied} states of the {what} tie at the top (within {RESOLUTION:g} nats of its maximum), "
+                        f"more than the {picks} it picks")
+    return None
+
+
+def channel_words(channel: str | None) -> str:
+    """A channel as the reasons name it."""
+    if channel is None:
+        return "a channel not recorded"
+    return "the estimator's own channel" if channel == "own" else f"the {channel} channel"
+
+
+def across_channels(reason: str | None) -> bool:
+    """Whether an undefined reason is an absolute error across channels (tables show it as ``other channel``)."""
+    return bool(reason) and str(reason).startswith(OTHER_CHANNEL)
+
 
 @dataclasses.dataclass(frozen=True)
 class MetricInputs:
     """What a metric sees: estimate and reference over the masked grid states (flat), the states themselves
-    (raw and normalised), and the grid."""
+    (raw and normalised), the grid, and the channels of the estimate and of the truth (None: not said)."""
 
     estimate: np.ndarray
     reference: np.ndarray
@@ -29,14 +142,22 @@ class MetricInputs:
     normalised_states: np.ndarray
     grid: Grid
     wrap: np.ndarray  # per component: 1 where the normalised coordinate is periodic on [-1, 1)
+    estimate_channel: str | None = None
+    truth_channel: str | None = None
 
     @classmethod
-    def from_landscapes(cls, estimate: np.ndarray, reference: np.ndarray, grid: Grid, scene) -> MetricInputs:
+    def from_landscapes(cls, estimate: np.ndarray, reference: np.ndarray, grid: Grid, scene, *,
+                        estimate_channel: str | None = None, truth_channel: str | None = None) -> MetricInputs:
         mask = grid.mask.ravel()
         points = grid.points[mask]
         return cls(np.asarray(estimate, dtype=np.float64).ravel()[mask],
                    np.asarray(reference, dtype=np.float64).ravel()[mask], points, scene.normalise(points), grid,
-                   scene.spec.state_wrap)
+                   scene.spec.state_wrap, estimate_channel, truth_channel)
+
+    def undefined(self, needs: Needs) -> str | None:
+        """Why a metric with ``needs`` is undefined on these inputs (None: it is defined)."""
+        return undefined_reason(needs, estimate=self.estimate, truth=self.reference,
+                                estimate_channel=self.estimate_channel, truth_channel=self.truth_channel)
 
 
 def affine_fit(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -44,10 +165,6 @@ def affine_fit(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
     design = np.stack([estimate, np.ones_like(estimate)], axis=1)
     coef, *_ = np.linalg.lstsq(design, reference, rcond=None)
     return design @ coef
-
-
-def _constant(x: np.ndarray) -> bool:
-    return bool(np.ptp(x) <= 1e-12 * max(1.0, float(np.abs(x).max(initial=0.0))))
 
 
 def average_ranks(x: np.ndarray) -> np.ndarray:
@@ -106,8 +223,7 @@ def rank_correlation(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def spearman(m: MetricInputs) -> float:
-    if _constant(m.estimate) or _constant(m.reference):
-        return 0.0
+    """Spearman's rank correlation with the reference (the caller has checked that both landscapes vary)."""
     if not (np.all(np.isfinite(m.estimate)) and np.all(np.isfinite(m.reference))):
         return float("nan")
     return rank_correlation(m.estimate, m.reference)
@@ -115,14 +231,12 @@ def spearman(m: MetricInputs) -> float:
 
 def pearson(m: MetricInputs) -> float:
     """Pearson correlation with the reference; an affine fit of the estimate leaves it unchanged."""
-    if _constant(m.estimate) or _constant(m.reference):
-        return 0.0
     return float(np.corrcoef(m.estimate, m.reference)[0, 1])
 
 
 def nrmse_affine(m: MetricInputs) -> float:
     """RMSE of the affinely fitted estimate, divided by the reference's range (0 is perfect)."""
-    span = float(np.ptp(m.reference)) or 1.0
+    span = float(np.ptp(m.reference))
     return float(np.sqrt(np.mean((affine_fit(m.estimate, m.reference) - m.reference) ** 2)) / span)
 
 
@@ -147,9 +261,14 @@ def argmax_error(m: MetricInputs) -> dict[str, float]:
 
 def top10_iou(m: MetricInputs) -> float:
     """Intersection over union of the top-10% states of the estimate and of the reference."""
-    n = max(1, int(round(0.1 * len(m.estimate))))
-    top_e = set(np.argsort(-m.estimate, kind="stable")[:n].tolist())
-    top_r = set(np.argsort(-m.reference, kind="stable")[:n].tolist())
+    return top_overlap(m.estimate, m.reference)
+
+
+def top_overlap(estimate: np.ndarray, truth: np.ndarray) -> float:
+    """IoU of the top-10% states (:func:`top_count`) of two landscapes over the same states."""
+    n = top_count(len(estimate))
+    top_e = set(np.argsort(-np.asarray(estimate), kind="stable")[:n].tolist())
+    top_r = set(np.argsort(-np.asarray(truth), kind="stable")[:n].tolist())
     return len(top_e & top_r) / len(top_e | top_r)
 
 
@@ -158,38 +277,105 @@ def mean_signed_error(m: MetricInputs) -> float:
     return float(np.mean(m.estimate - m.reference))
 
 
-BUILTIN: dict[str, tuple[Callable[[MetricInputs], float | dict[str, float]], str, bool | None]] = {
-    "spearman": (spearman, "Spearman rank correlation with the reference", True),
-    "pearson": (pearson, "Pearson correlation (affine-invariant)", True),
-    "nrmse_affine": (nrmse_affine, "RMSE after an affine fit / reference range", False),
-    "argmax_error": (argmax_error, "argmax distance (normalised state units; per component raw)", False),
-    "top10_iou": (top10_iou, "IoU of the top-10% regions", True),
-    "mean_signed_error": (mean_signed_error, "mean estimate - reference (nats)", None),
+MetricFn = Callable[[MetricInputs], float | dict[str, float]]
+RANKS = Needs()  # scale-free comparisons: both landscapes must vary; any channel
+BUILTIN: dict[str, tuple[MetricFn, str, bool | None, Needs]] = {
+    "spearman": (spearman, "Spearman rank correlation with the reference", True, RANKS),
+    "pearson": (pearson, "Pearson correlation (affine-invariant)", True, RANKS),
+    "nrmse_affine": (nrmse_affine, "RMSE after an affine fit / reference range", False,
+                     Needs(varying_estimate=False, absolute=True)),
+    "argmax_error": (argmax_error, "argmax distance (normalised state units; per component raw)", False,
+                     Needs(top=one_state)),
+    "top10_iou": (top10_iou, "IoU of the top-10% regions", True, Needs(top=top_count)),
+    "mean_signed_error": (mean_signed_error, "mean estimate - reference (nats)", None,
+                          Needs(varying_estimate=False, varying_truth=False, absolute=True)),
 }
 
 
 @hookimpl
 def register_metrics(register: Callable[..., None]) -> None:
-    for name, (fn, description, higher) in BUILTIN.items():
-        register(name, fn, description=description, higher_is_better=higher)
+    for name, (fn, description, higher, needs) in BUILTIN.items():
+        register(name, fn, description=description, higher_is_better=higher, needs=needs)
 
 
 def score(estimate: np.ndarray, reference: np.ndarray, grid: Grid, scene,
-          metrics: dict[str, Callable[[MetricInputs], float | dict[str, float]]] | None = None) -> dict[str, float]:
-    """All registered metrics (or the given ones) of an estimated landscape against the reference."""
+          metrics: Mapping[str, MetricFn | tuple[MetricFn, Needs]] | None = None, *,
+          estimate_channel: str | None = None, truth_channel: str | None = None) -> dict[str, Any]:
+    """All registered metrics (or the given ones: a function, or a function and its :class:`Needs`) of an estimated
+    landscape against the reference. An undefined metric is None, with its reason under ``out["undefined"]`` (a
+    metric returning several values: each of them)."""
     if metrics is None:
         from empbench.contract.registry import get_plugins
 
-        metrics = {name: info.fn for name, info in get_plugins().metrics.items()}
-    inputs = MetricInputs.from_landscapes(estimate, reference, grid, scene)
-    out: dict[str, float] = {}
-    for name, fn in metrics.items():
+        metrics = {name: (info.fn, info.needs) for name, info in get_plugins().metrics.items()}
+    inputs = MetricInputs.from_landscapes(estimate, reference, grid, scene, estimate_channel=estimate_channel,
+                                          truth_channel=truth_channel)
+    out: dict[str, Any] = {}
+    undefined: dict[str, str] = {}
+    for name, entry in metrics.items():
+        fn, needs = entry if isinstance(entry, tuple) else (entry, RANKS)
+        why = inputs.undefined(needs)
+        if why is not None:
+            for key in value_keys(name, fn, inputs):
+                out[key], undefined[key] = None, why
+            continue
         value = fn(inputs)
         if isinstance(value, dict):
             out.update({k: float(v) for k, v in value.items()})
         else:
             out[name] = float(value)
+    out[UNDEFINED] = undefined
     return out
+
+
+def value_keys(name: str, fn: MetricFn, inputs: MetricInputs) -> list[str]:
+    """The keys a metric writes (its name, or the names of the values it returns), found without judging them."""
+    if fn is argmax_error:
+        return [name, *(f"{name}_{label}" for label in inputs.grid.labels)]
+    return [name]
+
+
+def metric_of(key: str, names: list[str] | tuple[str, ...] | Mapping[str, Any]) -> str | None:
+    """The metric that wrote ``key`` (``argmax_error_hinge.pos``: ``argmax_error``), of the metric ``names``."""
+    candidates = [n for n in names if key == n or key.startswith(f"{n}_")]
+    return max(candidates, key=len) if candidates else None
+
+
+def judge(values: Mapping[str, Any], needs: Mapping[str, Needs], *, estimate: np.ndarray | None = None,
+          truth: np.ndarray | None = None, estimate_channel: str | None = None,
+          truth_channel: str | None = None) -> dict[str, Any]:
+    """A metrics block read with these rules: every value whose metric is undefined here becomes None with its
+    reason under ``"undefined"`` (reasons already there are kept). For recorded results, where only some of the
+    evidence survives (a landscape not kept is not judged)."""
+    out = {k: v for k, v in values.items() if k != UNDEFINED}
+    undefined = dict(values.get(UNDEFINED) or {})
+    for key in list(out):
+        metric = metric_of(key, needs)
+        if metric is None:
+            continue
+        why = undefined_reason(needs[metric], estimate=estimate, truth=truth, estimate_channel=estimate_channel,
+                               truth_channel=truth_channel)
+        if why is not None:
+            out[key], undefined[key] = None, why
+    for key, value in out.items():
+        if value is None and key not in undefined:
+            undefined[key] = "undefined when it was scored"
+    out[UNDEFINED] = undefined
+    return out
+
+
+def metric_values(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """The metric values of a metrics block (without its ``undefined`` reasons)."""
+    return {k: v for k, v in metrics.items() if k != UNDEFINED}
+
+
+def defined_summary(values: list[float | None]) -> tuple[float | None, float | None, int, int]:
+    """(mean, sample std, defined count, count) of values of which None (undefined) and non-finite ones are left
+    out; mean and std None where too few are left."""
+    kept = np.asarray([v for v in values if v is not None and np.isfinite(v)], dtype=float)
+    mean = float(kept.mean()) if kept.size else None
+    std = float(kept.std(ddof=1)) if kept.size > 1 else None
+    return mean, std, int(kept.size), len(values)
 
 
 def region_means(values: np.ndarray, grid: Grid, scene) -> dict[str, float]:

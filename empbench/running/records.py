@@ -123,6 +123,7 @@ class RunRecord(Record):
     tier: str | None = None
     estimates: str | None = None  # the channel the preset estimates (gaussian, alphabet or own)
     encoder: str | None = None
+    collapsed: bool | None = None  # the estimate is constant (empbench.maths.metrics.collapsed); None: not recorded
     region_means: dict[str, Any] | None = None
     estimator_report: dict[str, Any] | None = None
     grid: dict[str, Any] | None = None

@@ -31,7 +31,15 @@ from empbench.contract.estimator import (
 )
 from empbench.contract.registry import get_plugins
 from empbench.contract.scene import Grid, Scene
-from empbench.maths.metrics import affine_fit, region_means, score
+from empbench.maths.metrics import (
+    RESOLUTION,
+    UNDEFINED,
+    affine_fit,
+    collapsed,
+    metric_values,
+    region_means,
+    score,
+)
 from empbench.running import names, provenance, runs
 from empbench.running.encoders import EncoderService, parse_encoder
 from empbench.running.records import Recorded, RowConflict, RunRecord, check_replaceable, record_into, thumbnail
@@ -354,7 +362,9 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
         raise EmpbenchError(f"every grid state of {config.env!r} was dropped as numerically unstable "
                             f"({scene.faults.unstable} unstable rollouts); check the scene's timestep and contacts")
     scored_grid = dataclasses.replace(grid, mask=valid)
-    scores = score(estimate, reference, scored_grid, scene) if reference is not None else {}
+    truth_channel = reference_channel(config.reference_preset)
+    scores = (score(estimate, reference, scored_grid, scene, estimate_channel=info.channel(preset),
+                    truth_channel=truth_channel) if reference is not None else {})
     report = report_of(estimator)
     transitions = context.transitions + int(report.pop("eval_transitions", 0))
     metrics: dict[str, Any] = {
@@ -369,8 +379,9 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
                             else {})},
         "simulation": {**scene.faults.as_dict(), "states_dropped": dropped,
                        "states_scored": int(valid.sum())},
-        "reference": _reference_block(config.reference_preset, land),
+        "reference": _reference_block(config.reference_preset, land, truth_channel),
         "estimate_range": [float(np.nanmin(estimate)), float(np.nanmax(estimate))],
+        "collapsed": collapsed(estimate[valid.ravel()], None if reference is None else reference[valid.ravel()]),
         "cost": {"fit_seconds": fit_seconds, "env_transitions": transitions, "peak_rss_mb": provenance.peak_rss_mb(),
                  "encoders": encoders.used,
                  **timing, "evaluate_and_reference_seconds": stage_eval},
@@ -403,9 +414,11 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
     rho = scores.get("spearman")
     told = ("not scored (--no-reference)" if reference is None else
             f"Spearman {rho:.3f}" if rho is not None and np.isfinite(rho) else "Spearman undefined")
+    if metrics["collapsed"]:
+        told += ", collapsed"
     figure = landscape_figure(scored_grid, panels, units=scene.state_units,
                               bracket=(land.lower, land.upper) if land is not None else None,
-                              title=f"{info.name} (preset {preset}, seed {config.seed}) on {config.env}: {told}")
+                              title=f"{info.name} ({preset}, seed {config.seed}) on {config.env}: {told}")
     for fmt, data in figure.items():
         atomic.write_bytes(staging / f"landscape.{fmt}", data)
     _record(recording, scored_grid, panels, metrics, scene.state_units)
@@ -414,25 +427,41 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
     return RunResult(staging, record, estimate, reference, grid)
 
 
-def _reference_block(preset: str, land: GridLandscape | None) -> dict[str, Any]:
+def reference_channel(preset: str = "default") -> str:
+    """The channel the reference's landscape is the capacity of: a run's truth (its ``reference.channel``)."""
+    return get_plugins().reference().channel(preset)
+
+
+def _reference_block(preset: str, land: GridLandscape | None, channel: str) -> dict[str, Any]:
     if land is None:
         return {"computed": False, "why": "--no-reference"}
-    return {"preset": preset, "levels": int(land.levels), "sequences_per_state": int(land.sequences),
+    return {"preset": preset, "channel": channel, "levels": int(land.levels),
+            "sequences_per_state": int(land.sequences),
             "cached": bool(land.cached), "seconds": float(land.seconds),
             "mean_bound_gap": float(np.nanmean(land.upper - land.lower)),
             "value_range": [float(np.nanmin(land.value)), float(np.nanmax(land.value))]}
 
 
 def score_lines(metrics: dict[str, Any]) -> list[str]:
-    """The headline scores of a metrics.json as ``empbench run`` prints them (name, value to 4 digits)."""
+    """The headline scores of a metrics.json as ``empbench run`` prints them (name, value to 4 digits, or
+    ``undefined`` with the reason), and a line for a collapsed estimate."""
     flat = flat_metrics(metrics)
-    return [f"  {m.name:<18} {flat[m.name]:.4g}" for m in get_plugins().headline()
-            if isinstance(flat.get(m.name), (int, float))]
+    why = metrics["metrics"].get(UNDEFINED, {})
+    lines = []
+    for m in get_plugins().headline():
+        if m.name in why:
+            lines.append(f"  {m.name:<18} undefined: {why[m.name]}")
+        elif isinstance(flat.get(m.name), (int, float)):
+            lines.append(f"  {m.name:<18} {flat[m.name]:.4g}")
+    if metrics.get("collapsed"):
+        lines.append(f"  collapsed: the estimate is 0, or the same, everywhere (within {RESOLUTION:g} nats)")
+    return lines
 
 
 def flat_metrics(metrics: dict[str, Any]) -> dict[str, float]:
-    """The numeric headline and cost figures of a metrics.json, flattened for tables and recordings."""
-    flat = {k: v for k, v in metrics["metrics"].items()}
+    """The numeric headline and cost figures of a metrics.json, flattened for tables and recordings (undefined
+    metrics left out)."""
+    flat = {k: v for k, v in metric_values(metrics["metrics"]).items() if v is not None}
     for k in ("fit_seconds", "env_transitions", "eval_states_per_s", "peak_rss_mb", "wall_seconds"):
         if k in metrics["cost"]:
             flat[k] = metrics["cost"][k]

@@ -35,7 +35,8 @@ def build_result(task: Task, run_dir: Path, *, command: list[str] | None = None)
     else:
         truth = ref_value  # the certified reference of the task's declared alphabet is this task's truth
     matched = run.estimates == task.truth_kind
-    scores = score_task(flat=task.flat, estimate=estimate, truth=truth, matched=matched)
+    scores = score_task(flat=task.flat, estimate=estimate, truth=truth, estimate_channel=run.estimates,
+                        truth_channel=task.truth_kind)
     reference = {"levels": run.reference["levels"], "sequences": run.reference["sequences_per_state"],
                  "lower": ref_lower.tolist(), "upper": ref_upper.tolist(),
                  "mean_gap": float(np.mean(ref_upper - ref_lower))}
@@ -56,3 +57,30 @@ def build_result(task: Task, run_dir: Path, *, command: list[str] | None = None)
         truth=truth_block, estimate=estimate.tolist(), reference=reference, scores=scores,
         cost={k: run.cost[k] for k in ("fit_seconds", "env_transitions", "wall_seconds") if k in run.cost},
         run_id=run.run_id, scene_hash=run.scene_hash, provenance={**run.provenance, "suite_command": command})
+
+
+def estimate_channel(record: SuiteRecord) -> str | None:
+    """The channel a suite record's run estimates: the truth's where it recorded the same one, else its preset's
+    registration (None where unknown, or where that contradicts the record)."""
+    kind = record.truth["kind"]
+    if record.same_channel:
+        return str(kind)
+    from empbench.contract.registry import get_plugins
+
+    info = get_plugins().estimators.get(record.estimator)
+    channel = info.channel(record.preset) if info is not None and record.preset in info.presets else None
+    return None if channel == kind else channel
+
+
+def truth_values(record: SuiteRecord) -> np.ndarray:
+    """The truth on each scored state of a suite record (a flat task's one value repeated)."""
+    if record.truth["flat"]:
+        return np.full(len(record.estimate), float(record.truth["value"]))
+    return np.asarray(record.truth["values"], dtype=float)
+
+
+def rescore(record: SuiteRecord) -> dict[str, Any]:
+    """A suite record's scores computed again from what it holds (its estimate and truth), with today's rules."""
+    return score_task(flat=bool(record.truth["flat"]), estimate=np.asarray(record.estimate, dtype=float),
+                      truth=truth_values(record), estimate_channel=estimate_channel(record),
+                      truth_channel=str(record.truth["kind"]))

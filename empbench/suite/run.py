@@ -10,8 +10,9 @@ from typing import Any
 
 from empbench.base.errors import writing
 from empbench.base.locks import folder_lock
+from empbench.maths.metrics import UNDEFINED, across_channels
 from empbench.running.records import RowConflict, SuiteRecord, record_into
-from empbench.suite.tasks import select
+from empbench.suite.tasks import Task, select
 
 
 @dataclasses.dataclass
@@ -57,6 +58,14 @@ def _fmt(x: Any, digits: int = 6) -> str:
     return f"{x:.2e}" if x != 0 and abs(x) < 1e-3 else f"{x:.{digits}f}"
 
 
+def _score(scores: dict[str, Any], name: str, digits: int = 6) -> str:
+    """A score's cell: ``·`` for an absolute error across channels, ``undefined`` where it does not exist."""
+    why = (scores.get(UNDEFINED) or {}).get(name)
+    if across_channels(why) or (why is None and name not in scores):
+        return "·"
+    return "undefined" if scores.get(name) is None else _fmt(scores[name], digits)
+
+
 def result_table(results: list[SuiteRecord], *, failed: tuple[str, ...] | list[str] = (),
                  written: tuple[Path, ...] | list[Path] = (),
                  manifest: Path | None = None) -> str:
@@ -66,16 +75,15 @@ def result_table(results: list[SuiteRecord], *, failed: tuple[str, ...] | list[s
     for r in results:
         s = r.scores
         truth = r.truth["value"] if r.truth["flat"] else None
-        rho = s.get("spearman")
-        rows.append([r.task, r.estimator, str(r.seed), _fmt(truth), _fmt(s["estimate_mean"]),
-                     _fmt(s.get("error_nats")) if "error_nats" in s else "·", _fmt(s.get("log_ratio")),
-                     ("undef" if rho is None else _fmt(rho, 3)) if not r.truth["flat"] else "",
-                     _fmt(s.get("top10_iou"), 3) if "top10_iou" in s else "",
+        rows.append([r.task, r.estimator + (" (collapsed)" if s.get("collapsed") else ""), str(r.seed), _fmt(truth),
+                     _fmt(s["estimate_mean"]), _score(s, "error_nats"), _score(s, "log_ratio"),
+                     _score(s, "spearman", 3) if not r.truth["flat"] else "",
+                     _score(s, "top10_iou", 3) if not r.truth["flat"] else "",
                      _fmt((r.cost or {}).get("fit_seconds"), 2)])
     widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in rows]
     lines.append("(empowerment in nats; error = estimate - truth, shown only where the estimator estimates the "
-                 "truth's channel; '·' elsewhere)")
+                 "truth's channel, '·' elsewhere; 'undefined' where a score does not exist: `empbench metrics`)")
     for key in failed:
         lines.append(f"FAILED: {key} (see the manifest and its log)")
     if manifest is not None:
@@ -85,12 +93,20 @@ def result_table(results: list[SuiteRecord], *, failed: tuple[str, ...] | list[s
     return "\n".join(lines)
 
 
+def truth_text(t: Task) -> str:
+    """A task's truth as ``suite --list`` prints it: the value in nats (flat tasks), or what it is (landscapes)."""
+    if t.truth_value is None:
+        return "landscape: the reference (certified bracket)"
+    return f"{t.truth_value():.6f}"
+
+
 def task_listing(pattern: str | None = None) -> str:
-    """``empbench suite --list``: every task with its family, dimensions, horizon and truth."""
-    rows = [["task", "family", "state", "k", "nu", "truth", "source"]]
+    """``empbench suite --list``: every task with its family, dimensions, horizon, truth channel, truth (nats) and
+    where the truth comes from."""
+    rows = [["task", "family", "state", "k", "nu", "channel", "truth (nats)", "source"]]
     for t in select(pattern):
         rows.append([t.name, t.family, str(t.state_dim), str(t.horizon), str(t.actuators), t.truth_kind,
-                     t.truth_source])
+                     truth_text(t), t.truth_source])
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
 

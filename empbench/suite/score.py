@@ -2,14 +2,14 @@
 
 * Flat tasks (one truth for every state): ``error_nats`` = mean estimate - truth, ``max_abs_error`` over the
   grid states, and ``log_ratio`` = ln(mean estimate / truth).
-* Landscape tasks: ``spearman`` over the grid states (None, i.e. undefined, when either landscape is constant:
-  a rank correlation of a constant is not 0, it does not exist) and ``top10_iou``; ``error_nats`` too where the
-  channels agree.
+* Landscape tasks: ``spearman`` and ``top10_iou`` over the grid states; ``error_nats`` too where the channels agree.
 * Absolute figures (errors, log-ratio) only when the estimator's channel is the truth's: an estimator of the
   Gaussian channel with power P is not wrong for differing from the capacity of a 2-level alphabet.
 
-Which channel a run estimates is its preset's declaration (``estimates`` in its record, from the registration); a
-preset of its own channel (``own``) is scored on ranks only.
+Where a score is undefined is decided by :mod:`empbench.maths.metrics` (one rule for runs, leaderboards and the
+suite): it is None, with its reason under ``scores["undefined"]``. Which channel a run estimates is its preset's
+declaration (``estimates`` in its record, from the registration); a preset of its own channel (``own``) is scored on
+ranks only.
 """
 
 from __future__ import annotations
@@ -18,44 +18,70 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
-CONSTANT_RTOL = 1e-9  # a landscape whose range is below this times its size is constant (round-off only)
+from empbench.maths.metrics import (
+    RANKS,
+    UNDEFINED,
+    Needs,
+    collapsed,
+    rank_correlation,
+    top_count,
+    top_overlap,
+    undefined_reason,
+)
 
-
-def is_constant(values: np.ndarray) -> bool:
-    values = np.asarray(values, dtype=np.float64)
-    return bool(np.ptp(values) <= CONSTANT_RTOL * max(1.0, float(np.max(np.abs(values)))))
-
-
-def spearman_or_none(estimate: np.ndarray, truth: np.ndarray) -> float | None:
-    """Spearman's rho, or None (undefined) when either landscape is constant or there are under 3 states."""
-    if len(estimate) < 3 or is_constant(estimate) or is_constant(truth):
-        return None
-    return float(stats.spearmanr(estimate, truth).statistic)
-
-
-def top10_iou(estimate: np.ndarray, truth: np.ndarray) -> float:
-    """IoU of the top-10% states of the estimate and of the truth (ties broken by state order)."""
-    n = max(1, int(round(0.1 * len(estimate))))
-    a = set(np.argsort(-np.asarray(estimate), kind="stable")[:n].tolist())
-    b = set(np.argsort(-np.asarray(truth), kind="stable")[:n].tolist())
-    return len(a & b) / len(a | b)
+ABSOLUTE = Needs(varying_estimate=False, varying_truth=False, absolute=True)
+#: what each suite score needs to be defined (see empbench.maths.metrics.Needs)
+NEEDS: dict[str, Needs] = {"error_nats": ABSOLUTE, "max_abs_error": ABSOLUTE, "log_ratio": ABSOLUTE,
+                           "spearman": RANKS, "top10_iou": Needs(top=top_count)}
+MIN_RANKED = 3  # states a rank correlation needs
 
 
-def score_task(*, flat: bool, estimate: np.ndarray, truth: np.ndarray, matched: bool) -> dict[str, Any]:
-    """The scores of one run (see module docstring); ``truth`` holds one value per scored state."""
+def _error_nats(estimate: np.ndarray, truth: np.ndarray) -> float:
+    return float(np.mean(estimate - truth))
+
+
+def _max_abs_error(estimate: np.ndarray, truth: np.ndarray) -> float:
+    return float(np.max(np.abs(estimate - truth)))
+
+
+def _log_ratio(estimate: np.ndarray, truth: np.ndarray) -> float | None:
+    mean_e, mean_t = float(np.mean(estimate)), float(np.mean(truth))
+    return math.log(mean_e / mean_t) if mean_e > 0 and mean_t > 0 else None
+
+
+def _spearman(estimate: np.ndarray, truth: np.ndarray) -> float | None:
+    return rank_correlation(estimate, truth) if len(estimate) >= MIN_RANKED else None
+
+
+SCORES = {"error_nats": _error_nats, "max_abs_error": _max_abs_error, "log_ratio": _log_ratio,
+          "spearman": _spearman, "top10_iou": top_overlap}
+
+
+def scores_for(flat: bool) -> tuple[str, ...]:
+    """The scores a flat or a landscape task reports."""
+    return ("error_nats", "max_abs_error", "log_ratio") if flat else ("spearman", "top10_iou", "error_nats")
+
+
+def score_task(*, flat: bool, estimate: np.ndarray, truth: np.ndarray, estimate_channel: str | None,
+               truth_channel: str) -> dict[str, Any]:
+    """The scores of one run (see module docstring); ``truth`` holds one value per scored state. An undefined score
+    is None with its reason under ``"undefined"``; ``collapsed`` whether the estimate collapsed (0 everywhere, or
+    constant where the truth is not)."""
     estimate = np.asarray(estimate, dtype=np.float64)
     truth = np.asarray(truth, dtype=np.float64)
     out: dict[str, Any] = {"states": int(len(estimate)), "estimate_mean": float(np.mean(estimate)),
-                           "truth_mean": float(np.mean(truth))}
-    if matched:
-        out["error_nats"] = float(np.mean(estimate - truth))
-        out["max_abs_error"] = float(np.max(np.abs(estimate - truth)))
-        if flat:
-            mean_e, mean_t = float(np.mean(estimate)), float(np.mean(truth))
-            out["log_ratio"] = math.log(mean_e / mean_t) if mean_e > 0 and mean_t > 0 else None
-    if not flat:
-        out["spearman"] = spearman_or_none(estimate, truth)
-        out["top10_iou"] = top10_iou(estimate, truth)
+                           "truth_mean": float(np.mean(truth)), "collapsed": collapsed(estimate, truth)}
+    undefined: dict[str, str] = {}
+    for name in scores_for(flat):
+        why = undefined_reason(NEEDS[name], estimate=estimate, truth=truth, estimate_channel=estimate_channel,
+                               truth_channel=truth_channel)
+        value = None if why is not None else SCORES[name](estimate, truth)
+        if value is None and why is None:
+            why = (f"fewer than {MIN_RANKED} states" if name == "spearman" else
+                   "a mean estimate or truth of 0 nats has no log-ratio")
+        out[name] = value
+        if why is not None:
+            undefined[name] = why
+    out[UNDEFINED] = undefined
     return out

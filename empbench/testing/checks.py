@@ -542,15 +542,16 @@ class _Checker:
 class Score:
     """The shared metrics of one ``empbench run``, as attributes: ``score.spearman``, ``score.top10_iou`` ...
 
-    ``metrics`` holds every metric by name, ``cost`` the cost figures (fit seconds, env transitions ...),
-    ``run_dir`` the run folder (metrics.json, landscape.png, run.rrd).
+    ``metrics`` holds every metric by name (None where it is undefined, e.g. Spearman on a constant landscape) and,
+    under ``"undefined"``, the reason for each undefined one (``score.undefined``); ``cost`` the cost figures (fit
+    seconds, env transitions ...), ``run_dir`` the run folder (metrics.json, landscape.png, run.rrd).
     """
 
     estimator: str
     env: str
     preset: str
     seed: int
-    metrics: dict[str, float]
+    metrics: dict[str, Any]
     cost: dict[str, Any]
     run_dir: Path
 
@@ -561,7 +562,7 @@ class Score:
         return cls(m["estimator"], str(env), m["preset"], int(m["seed"]), dict(m["metrics"]), dict(m["cost"]),
                    Path(result.run_dir))
 
-    def __getattr__(self, name: str) -> float:
+    def __getattr__(self, name: str) -> Any:
         metrics = self.__dict__.get("metrics")
         if metrics is not None and name in metrics:
             return metrics[name]
@@ -570,7 +571,7 @@ class Score:
         raise AttributeError(f"no metric {name!r} in this score; metrics: {', '.join(sorted(metrics))} "
                              "(add one with the register_metrics hook)")
 
-    def __getitem__(self, name: str) -> float:
+    def __getitem__(self, name: str) -> Any:
         return self.metrics[name]
 
 

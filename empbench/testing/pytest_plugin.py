@@ -362,12 +362,20 @@ class ScoreItem(_SuiteItem):
     """Runs the estimator as ``empbench run`` does; fails on non-finite metrics or Spearman below the floor."""
 
     def runtest(self) -> None:
+        from empbench.maths.metrics import UNDEFINED, metric_values
+
         p = self.parent
         got = _store(self.config).score(p.estimator, p.env, p.preset, p.seed)
-        bad = [k for k, v in got.metrics.items() if not math.isfinite(v)]
+        values = metric_values(got.metrics)
+        bad = [k for k, v in values.items() if v is not None and not math.isfinite(v)]
         if bad:
             raise RuleBroken(f"non-finite metrics {bad} for {p.estimator!r} on {p.env!r}")
         floor = self.config.option.empbench_min_spearman
+        if floor is not None and got.spearman is None:
+            why = got.metrics.get(UNDEFINED, {}).get("spearman", "undefined")
+            raise RuleBroken(f"{p.estimator!r} on {p.env!r}: Spearman with the reference is undefined ({why}), so "
+                             f"--empbench-min-spearman {floor} cannot be met; the landscape is in "
+                             f"{got.run_dir}/landscape.png")
         if floor is not None and got.spearman < floor:
             raise RuleBroken(f"{p.estimator!r} on {p.env!r}: Spearman {got.spearman:.3f} with the reference is below "
                              f"--empbench-min-spearman {floor}; the landscape is in {got.run_dir}/landscape.png")
@@ -385,6 +393,7 @@ def _fmt(value: Any) -> str:
 def summary_lines(rows: list[_Row]) -> list[str]:
     """The summary table as text lines: one row per estimator x env x preset x seed seen in the session."""
     from empbench.contract.registry import get_plugins
+    from empbench.maths.metrics import UNDEFINED
 
     shown = [m.name for m in get_plugins().headline(directed=True)]
     head = ["estimator", "env", "preset", "seed", "conformance", *shown, "fit_s", "wall_s"]
@@ -393,7 +402,8 @@ def summary_lines(rows: list[_Row]) -> list[str]:
         s = r.score
         cells = [r.estimator, r.env, r.preset, str(r.seed), r.conformance or "-"]
         if s is not None:
-            cells += [_fmt(s.metrics.get(m)) for m in shown]
+            why = s.metrics.get(UNDEFINED, {})
+            cells += ["undefined" if m in why else _fmt(s.metrics.get(m)) for m in shown]
             cells += [_fmt(s.cost.get("fit_seconds")), _fmt(s.cost.get("wall_seconds"))]
         else:
             cells += ["-"] * (len(shown) + 2)
