@@ -31,7 +31,7 @@ def test_committed_figures_regenerate_byte_for_byte():
     for slug, results in by_env.items():
         accuracy, gallery = figure_names(slug)
         env = results[0].env
-        for name, figure in ((accuracy, accuracy_figure(env, results)),
+        for name, figure in ((accuracy, accuracy_figure(env, results, "reference")),
                              (gallery, gallery_figure(env, results, "reference"))):
             for fmt, data in figure.items():
                 path = (root / name).with_suffix(f".{fmt}")

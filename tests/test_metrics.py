@@ -109,3 +109,31 @@ def test_resolved_concordance_counts_only_the_pairs_the_reference_resolves():
     shuffled = ref.copy()
     shuffled[:20] = rng.permutation(shuffled[:20]) * -1.0 + 4.0  # reorders (and reverses) only inside the plateau
     assert resolved_concordance(shuffled, ref, 1e-2)[0] == 1.0
+
+
+def test_a_flat_reference_leaves_every_shape_metric_undefined_with_its_reason(pendulum, pgrid):
+    est = landscape(pgrid, lambda t, v: np.cos(t))
+    flat = np.full_like(est, 1.2) + 1.6e-6 * np.sin(np.arange(est.size))  # end-point merging noise, not a landscape
+    m = score(est, flat, pgrid, pendulum, estimate_channel="gaussian", truth_channel="alphabet")
+    for name in ("spearman", "pearson", "nrmse_affine", "argmax_error", "top10_iou", "argmax_error_hinge.pos"):
+        assert m[name] is None and name in m["undefined"], name
+    assert "truth is constant" in m["undefined"]["spearman"]
+    assert m["mean_signed_error"] is None and "another channel" in m["undefined"]["mean_signed_error"]
+    same = score(est, flat, pgrid, pendulum, estimate_channel="alphabet", truth_channel="alphabet")
+    assert same["mean_signed_error"] == pytest.approx(float(np.mean((est - flat)[pgrid.mask.ravel()])))
+
+
+def test_ties_at_the_top_leave_argmax_undefined_but_ranks_defined(pendulum, pgrid):
+    ref = landscape(pgrid, lambda t, v: np.cos(t) - 0.01 * v**2)
+    est = np.minimum(ref, np.quantile(ref, 0.99))  # a plateau of ~1% of the states at the top
+    m = score(est, ref, pgrid, pendulum)
+    assert m["argmax_error"] is None and "tie at the top" in m["undefined"]["argmax_error"]
+    assert m["top10_iou"] is not None and m["spearman"] > 0.9  # fewer ties than the top 10% holds
+
+
+def test_collapsed_means_zero_everywhere_or_constant_against_a_varying_truth():
+    from empbench.maths.metrics import collapsed
+
+    ramp = np.arange(5.0)
+    assert collapsed(np.zeros(5), np.full(5, 1.0)) and collapsed(np.full(5, 2.0), ramp)
+    assert not collapsed(np.full(5, 2.0), np.full(5, 1.6)) and not collapsed(ramp, ramp)

@@ -8,6 +8,7 @@ capacity by the estimators' water-filling (not the suite's bisection); every bad
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
@@ -236,6 +237,14 @@ def test_a_run_on_a_suite_task_scores_at_round_off_and_regenerates_identically(t
     t = task("suite/linear-1dof-k1")
     result = run(RunConfig("analytic", t.name, out=tmp_path / "runs", progress=False))
     assert result.metrics["env_slug"] == "suite-linear-1dof-k1"
+    # the run's truth (the alphabet reference) is flat: no rank or shape metric exists there, and the Gaussian
+    # estimate has no absolute error against an alphabet truth; each is null with its reason, never 0
+    scores = json.loads((result.run_dir / "metrics.json").read_text())["metrics"]
+    for name in ("spearman", "pearson", "nrmse_affine", "argmax_error", "top10_iou", "mean_signed_error"):
+        assert scores[name] is None and scores["undefined"][name], name
+    assert "truth is constant" in scores["undefined"]["spearman"]
+    assert "another channel" in scores["undefined"]["mean_signed_error"]
+    assert result.metrics["reference"]["channel"] == "alphabet" and not result.metrics["collapsed"]
     suite_result = build_result(t, result.run_dir, command=["empbench", "suite", "analytic"])
     assert suite_result.same_channel and abs(suite_result.scores["error_nats"]) < 1e-9
     assert abs(suite_result.scores["log_ratio"]) < 1e-9
@@ -259,7 +268,7 @@ def test_committed_suite_table_and_figure_regenerate_unchanged():
         pytest.skip("no committed suite results yet")
     assert render_table(results, reference_name="reference") == (root / "suite.md").read_text(), \
         "suite.md is stale: run `empbench leaderboard`"
-    figure = render_figure(results)
+    figure = render_figure(results, "reference")
     assert figure["png"] == (root / "suite.png").read_bytes(), "suite.png is stale"
     assert figure["pdf"] == (root / "suite.pdf").read_bytes(), "suite.pdf is stale"
 

@@ -116,14 +116,18 @@ FIRST_RUN = re.compile(r"<!-- first-run:begin empbench run (\S+) (\S+) -->\n(.*?
 
 
 def first_run_block(records: list[RunRecord], estimator: str, env: str) -> str | None:
-    """What ``empbench run ESTIMATOR ENV`` prints of its scores, from the committed default seed-0 row (None
-    without one)."""
+    """What ``empbench run ESTIMATOR ENV`` prints of its scores, from the committed default seed-0 row read with the
+    rules of :mod:`empbench.maths.metrics` (None without one)."""
     from empbench.running.runner import score_lines
+
+    from empbench.contract.registry import get_plugins
 
     row = next((r for r in records if r.estimator == estimator and r.env == env and r.seed == 0), None)
     if row is None:
         return None
-    return "\n".join(["```", "run folder: empbench-runs/<run-id>", *score_lines(row.to_json()), "```"])
+    truth = truth_of([r for r in records if r.env_slug == row.env_slug], get_plugins().reference().name)
+    shown = {**row.to_json(), "metrics": judged_metrics(row, truth)}  # read with today's rules, as a run scores
+    return "\n".join(["```", "run folder: empbench-runs/<run-id>", *score_lines(shown), "```"])
 
 
 def write_blocks(readme: Path, root: Path) -> Path | None:

@@ -41,9 +41,13 @@ def truth_of(records: list[RunRecord], reference_name: str) -> Truth:
 
 
 def row_estimate(record: RunRecord) -> np.ndarray | None:
-    """The row's estimate over the scored states (its thumbnail), or None where the file keeps none."""
+    """The row's estimate over the scored states (its thumbnail), or None where the file keeps none. A file without
+    a thumbnail whose Spearman and Pearson are both exactly 0 was scored by the rule before this one, which wrote
+    exactly 0 for both only where a landscape was constant: its estimate is known to be constant (one value stands
+    for it), not what it was."""
     if not record.landscape:
-        return None
+        legacy_constant = record.metrics.get("spearman") == 0.0 and record.metrics.get("pearson") == 0.0
+        return np.zeros(1) if legacy_constant else None
     values = record.estimate.ravel()
     return values[np.isfinite(values)]
 

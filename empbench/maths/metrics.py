@@ -100,8 +100,8 @@ def undefined_reason(needs: Needs, *, estimate: np.ndarray | None = None, truth:
     """Why a metric with these needs is undefined here, or None where it is defined. A landscape that is not known
     (None) is not judged; channels are compared as given (two unknown channels are the caller's own comparison)."""
     if needs.absolute and estimate_channel != truth_channel:
-        return (f"{OTHER_CHANNEL}: the estimate is of {channel_words(estimate_channel)}, the truth of "
-                f"{channel_words(truth_channel)}; absolute errors compare within one channel")
+        return (f"{OTHER_CHANNEL}: estimate of {channel_words(estimate_channel)}, "
+                f"truth of {channel_words(truth_channel)}")
     for what, values, needed in (("truth", truth, needs.varying_truth),
                                  ("estimate", estimate, needs.varying_estimate)):  # the truth's hold for every row
         if values is None:
