@@ -118,9 +118,8 @@ FIRST_RUN = re.compile(r"<!-- first-run:begin empbench run (\S+) (\S+) -->\n(.*?
 def first_run_block(records: list[RunRecord], estimator: str, env: str) -> str | None:
     """What ``empbench run ESTIMATOR ENV`` prints of its scores, from the committed default seed-0 row read with the
     rules of :mod:`empbench.maths.metrics` (None without one)."""
-    from empbench.running.runner import score_lines
-
     from empbench.contract.registry import get_plugins
+    from empbench.running.runner import score_lines
 
     row = next((r for r in records if r.estimator == estimator and r.env == env and r.seed == 0), None)
     if row is None:
