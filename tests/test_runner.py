@@ -38,8 +38,10 @@ def test_run_writes_every_file(analytic_run):
     assert {"metrics.json", "landscape.npz", "landscape.png", "run.rrd"} <= names
     assert not any(p.name.endswith(".partial") for p in out.iterdir())
     metrics = json.loads((result.run_dir / "metrics.json").read_text())
-    for key in ("spearman", "pearson", "nrmse_affine", "argmax_error", "top10_iou", "mean_signed_error"):
+    for key in ("spearman", "pearson", "argmax_error", "top10_iou"):
         assert np.isfinite(metrics["metrics"][key])
+    for key in ("nrmse_affine", "mean_signed_error"):  # a Gaussian-channel estimate against the alphabet reference
+        assert metrics["metrics"][key] is None and "another channel" in metrics["metrics"]["undefined"][key]
     assert metrics["metrics"]["spearman"] > 0.5  # the linearisation ranks pendulum states well
     assert metrics["units"] == "nats" and metrics["seed"] == 0 and metrics["preset"] == "default"
     prov = metrics["provenance"]
@@ -80,7 +82,8 @@ def test_leaderboard_result_and_table(analytic_run):
     path = board / "results" / "pendulum_9x9" / "analytic" / "default-seed0.json"
     assert path.exists()
     written, *figures = regenerate(board)  # <env>.md, then its figures
-    assert [f.name for f in figures] == ["pendulum_9x9.png", "pendulum_9x9-landscapes.png"]
+    assert [f.name for f in figures] == ["pendulum_9x9.png", "pendulum_9x9.pdf", "pendulum_9x9-landscapes.png",
+                                         "pendulum_9x9-landscapes.pdf"]
     table = written.read_text()
     assert "| analytic | default | 0 |" in table and "## Provenance" in table
     assert f"{result.metrics['metrics']['spearman']:.3f}" in table
