@@ -55,3 +55,14 @@ def test_the_first_run_block_is_what_the_main_job_prints(tmp_path, monkeypatch):
     assert result.exit_code == 0, result.output
     printed = [line for line in result.stdout.splitlines() if line.startswith("  ")]
     assert printed[: len(shown)] == shown
+
+
+def test_every_user_doc_is_short_and_speaks_of_what_was_run():
+    """docs/ is user documentation (the research record lives in research/): each page at most about 10 KB, none in
+    the first person."""
+    pages = sorted((REPO / "docs").glob("*.md"))
+    assert pages
+    long = {p.name: p.stat().st_size for p in pages if p.stat().st_size > 10 * 1024}
+    assert not long, f"user docs over 10 KB (move the record to research/): {long}"
+    first_person = [p.name for p in pages if re.search(r"\b(I|we) (ran|did|tried)\b", p.read_text())]
+    assert not first_person, first_person
