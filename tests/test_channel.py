@@ -575,8 +575,10 @@ def test_public_names() -> None:
     assert sorted(channel.__all__) == sorted(
         [
             "BlahutArimotoResult",
+            "BracketSummary",
             "GaussianMixtureCapacity",
             "blahut_arimoto",
+            "bracket_summary",
             "gaussian_capacity",
             "gaussian_mixture_capacity",
             "waterfill",

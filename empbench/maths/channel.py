@@ -25,8 +25,10 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "BlahutArimotoResult",
+    "BracketSummary",
     "GaussianMixtureCapacity",
     "blahut_arimoto",
+    "bracket_summary",
     "gaussian_capacity",
     "gaussian_mixture_capacity",
     "waterfill",
@@ -70,6 +72,19 @@ _FLUSH = 1e-300
 _SOLVE_FLUSH = 1e-100
 #: Below this, a matrix-vector mixture sum is recomputed with an exact log-sum-exp.
 _UNDERFLOW_GUARD = 1e-250
+#: First step size of the lower-bound ascent (:func:`_maximise_lower`), and its growth and shrink factors.
+_LOWER_STEP0 = 4.0
+_LOWER_GROW = 1.5
+_LOWER_SHRINK = 0.3
+#: Largest and smallest step sizes of the lower-bound ascent (below the smallest a row stops).
+_LOWER_MAX_STEP = 1e4
+_LOWER_MIN_STEP = 1e-8
+#: Iterations over which the lower-bound ascent must gain ``lower_tol`` nats to go on.
+_LOWER_WINDOW = 10
+#: The lower-bound ascent drops inputs whose mass falls below this fraction of the largest one.
+_LOWER_DROP = 1e-9
+#: The ascent's working arrays are compacted once the support or the live rows fall to this fraction.
+_LOWER_COMPACT = 0.8
 
 
 # ----------------------------------------------------------------------------------------------
@@ -353,12 +368,16 @@ def blahut_arimoto(
 class GaussianMixtureCapacity:
     """Result of :func:`gaussian_mixture_capacity`, all in nats.
 
-    ``lower`` (...,) is the best certified lower bound ``max_t I_lo(q_t)`` and ``upper`` (...,) the
-    best certified upper bound ``min_t max_a U_a(q_t)`` on the capacity, over every distribution
-    ``q_t`` the optimisation evaluated; ``value`` (...,) is a Monte Carlo estimate of ``I(q)`` at the
-    final ``q`` (..., M), clipped into ``[lower, upper]``; ``iterations`` is the number of iterations
-    run (the most over the batch) and ``converged`` (...,) says where the final ``q`` has
-    ``max_a U_a - sum_a q_a U_a < tol``.
+    ``lower`` (...,) is the best certified lower bound ``I_lo(q)`` and ``upper`` (...,) the best
+    certified upper bound ``max_a U_a(q)`` on the capacity over every distribution ``q`` evaluated:
+    the Blahut-Arimoto-style iterates of the upper bound and, unless ``maximise_lower=False``, the
+    distribution ``q_lower`` (..., M) found by maximising ``I_lo`` itself, so that
+    ``lower = max(I_lo(q_lower), max_t I_lo(q_t))`` (in practice ``I_lo(q_lower)``). ``q`` (..., M) is
+    the final iterate of the upper bound's optimisation; ``value`` (...,) is a Monte Carlo estimate of
+    ``I(q)`` at that ``q``, clipped into ``[lower, upper]``. ``iterations`` is the number of
+    iterations run (the most over the batch) and ``converged`` (...,) says where the final ``q`` has
+    ``max_a U_a - sum_a q_a U_a < tol``. ``lower_iterations`` counts the iterations of the lower
+    bound's ascent (the most over the batch; 0 without it). ``width = upper - lower`` (nats).
     """
 
     value: FloatArray
@@ -367,6 +386,13 @@ class GaussianMixtureCapacity:
     q: FloatArray
     iterations: int
     converged: BoolArray
+    q_lower: FloatArray
+    lower_iterations: int = 0
+
+    @property
+    def width(self) -> FloatArray:
+        """The certified bracket's width ``upper - lower`` in nats, shape (...,)."""
+        return np.asarray(self.upper - self.lower, dtype=np.float64)
 
 
 def _squared_distances(mu: FloatArray) -> FloatArray:
@@ -658,6 +684,124 @@ def _mixture_bounds(
     return q_all, lower_all, upper_all, conv_all, iterations
 
 
+def _kt_lower_terms(qs: FloatArray, k8_sub: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(I_lo(q), s)`` per row of ``qs`` (b, S): ``s_i = sum_j q_j K_ij`` and, in nats,
+    ``I_lo(q) = -sum_i q_i ln s_i`` with ``K_ij = exp(-D_ij / (8 sigma^2))`` given on the support as
+    ``k8_sub`` (b, S, S) (flushed below 1e-300). Zero masses contribute 0; each ``s_i`` holds its own
+    term ``q_i K_ii = q_i``, so ``s_i`` is floored at ``q_i`` against rounding (which can only lower the
+    bound) and is positive wherever ``q_i > 0``.
+    """
+    tiny = np.finfo(np.float64).tiny
+    s8 = np.maximum((qs[:, None, :] @ k8_sub)[:, 0, :], qs)
+    terms = np.where(qs > 0, qs * np.log(np.maximum(s8, tiny)), 0.0)
+    return np.asarray(-np.sum(terms, axis=-1), dtype=np.float64), s8
+
+
+def _normalised(logq: FloatArray, mask: BoolArray) -> FloatArray:
+    """``exp(logq)`` where ``mask`` (0 elsewhere), each row renormalised to sum 1; ``logq`` (b, S)."""
+    lq = np.where(mask, logq, -np.inf)
+    q = _exp_normal(lq - np.max(lq, axis=-1, keepdims=True))
+    q /= np.sum(q, axis=-1, keepdims=True)
+    return q
+
+
+def _maximise_lower(
+    dist: FloatArray, inv8s2: float, gain_tol: float, max_iter: int
+) -> tuple[FloatArray, FloatArray, int]:
+    """Maximise the Kolchinsky-Tracey lower bound ``I_lo(q)`` over ``q`` for one chunk ``dist`` (b, M, M).
+
+    ``I_lo(q) = -sum_i q_i ln sum_j q_j K_ij`` in nats, with ``K_ij = exp(-D_ij inv8s2)`` and
+    ``inv8s2 = 1 / (8 sigma^2)``: ``D_ij / (8 sigma^2)`` is the Bhattacharyya distance between two
+    Gaussians of common covariance ``sigma^2 I``, the Chernoff alpha-divergence
+    ``alpha (1 - alpha) D_ij / (2 sigma^2)`` at its largest (``alpha = 1/2``), so this is the tightest
+    lower bound of the pairwise family here. Its gradient is ``g_k = -ln s_k - sum_i K_ik q_i / s_i``,
+    ``s = K q``. From the uniform ``q``, each iteration proposes the exponentiated-gradient (mirror
+    ascent) step ``ln q <- ln q + eta (g - max g) - ln Z`` and keeps it only if ``I_lo`` does not fall;
+    ``eta`` grows by ``_LOWER_GROW`` after a kept step and shrinks by ``_LOWER_SHRINK`` after a refused
+    one. ``I_lo`` is not concave in ``q``, so this finds a local maximum, which costs tightness only:
+    every distribution gives a certified lower bound on the capacity.
+
+    The support only shrinks: every ``_SUPPORT_EVERY`` iterations the inputs with less than
+    ``_LOWER_DROP`` times the largest mass are dropped and the rest renormalised (a genuine
+    distribution, whose bound is evaluated afresh), so an iteration costs ``O(S^2)`` on a support of
+    ``S`` inputs, and the bound returned for the final ``q`` is recomputed from ``dist`` on exactly
+    its support. A row stops when
+    ``I_lo`` gained less than ``gain_tol`` nats over the last ``_LOWER_WINDOW`` iterations, when
+    ``eta`` falls below ``_LOWER_MIN_STEP``, or after ``max_iter`` iterations.
+
+    Returns ``(q, lower, iterations)``: ``q`` (b, M), the final distributions (zero off their
+    support); ``lower`` (b,), ``I_lo(q)`` in nats evaluated at exactly that ``q``; and the number of
+    iterations run (the most over the chunk).
+    """
+    nb, m, _ = dist.shape
+    q_all = np.full((nb, m), 1.0 / m)
+    lower_all = np.zeros(nb)
+    if m == 1 or nb == 0:
+        return q_all, lower_all, 0
+    tiny = np.finfo(np.float64).tiny
+    idx = np.arange(nb)  # batch element of each working row
+    live = np.ones(nb, dtype=bool)
+    sel: IntArray = np.broadcast_to(np.arange(m), (nb, m))  # each row's support, padded
+    mask = np.ones((nb, m), dtype=bool)
+    k_sub = _exp_normal(dist * -inv8s2)  # (b, S, S) on the support
+    logq = np.full((nb, m), -np.log(m))  # on the support, -inf off each row's mask
+    eta = np.full(nb, _LOWER_STEP0)
+    qs = _normalised(logq, mask)
+    f, s = _kt_lower_terms(qs, k_sub)
+    mark = np.full(nb, -np.inf)  # I_lo at the start of the current window
+    iterations = 0
+    while True:
+        iterations += 1
+        r = np.where(qs > 0, qs / np.maximum(s, tiny), 0.0)
+        g = -np.log(np.maximum(s, tiny)) - (r[:, None, :] @ k_sub)[:, 0, :]
+        g = np.where(mask, g, -np.inf)
+        cand = logq + eta[:, None] * (g - np.max(g, axis=-1, keepdims=True))
+        q_c = _normalised(cand, mask)
+        f_c, s_c = _kt_lower_terms(q_c, k_sub)
+        ok = f_c >= f
+        logq = np.where(ok[:, None] & mask, np.log(np.maximum(q_c, tiny)), logq)
+        qs = np.where(ok[:, None], q_c, qs)
+        s = np.where(ok[:, None], s_c, s)
+        f = np.where(ok, f_c, f)
+        eta = np.where(ok, np.minimum(eta * _LOWER_GROW, _LOWER_MAX_STEP), eta * _LOWER_SHRINK)
+        stop = (eta < _LOWER_MIN_STEP) | (iterations >= max_iter)
+        if iterations % _LOWER_WINDOW == 0:
+            stop |= f - mark < gain_tol
+            mark = f.copy()
+        stop &= live
+        if np.any(stop):
+            rows = np.nonzero(stop)[0]
+            q_full = np.zeros((rows.size, m))
+            np.put_along_axis(q_full, sel[rows], np.where(mask[rows], qs[rows], 0.0), axis=-1)
+            q_all[idx[rows]] = q_full
+            # the certificate: I_lo in float64 at exactly this q, on its support
+            s_rows = sel[rows]
+            d_rows = np.take_along_axis(dist[idx[rows][:, None], s_rows], s_rows[:, None, :], axis=2)
+            lower_all[idx[rows]] = _kt_lower_terms(qs[rows], _exp_normal(d_rows * -inv8s2))[0]
+            live &= ~stop
+        n_live = int(np.count_nonzero(live))
+        if n_live == 0:
+            break
+        if iterations % _SUPPORT_EVERY == 0:  # drop each row's tail; compact when worth it
+            mask &= qs >= _LOWER_DROP * np.max(qs, axis=-1, keepdims=True)
+            n_keep = np.sum(mask, axis=-1)
+            logq = np.where(mask, logq, -np.inf)
+            width = int(np.max(n_keep[live]))
+            if width <= _LOWER_COMPACT * mask.shape[1] or n_live <= _LOWER_COMPACT * live.size:
+                keep = np.nonzero(live)[0]
+                pos = np.argsort(~mask[keep], axis=-1, kind="stable")[:, :width]  # support first
+                rows_k = np.arange(keep.size)[:, None]
+                sel = np.take_along_axis(sel[keep], pos, axis=-1)
+                k_sub = np.take_along_axis(k_sub[keep][rows_k, pos], pos[:, None, :], axis=2)
+                logq = np.take_along_axis(logq[keep], pos, axis=-1)
+                mask = np.take_along_axis(mask[keep], pos, axis=-1)
+                idx, eta, mark = idx[keep], eta[keep], mark[keep]
+                live = np.ones(keep.size, dtype=bool)
+            qs = _normalised(logq, mask)
+            f, s = _kt_lower_terms(qs, k_sub)
+    return q_all, lower_all, iterations
+
+
 def _mixture_mc(
     mu: FloatArray, dist: FloatArray, q: FloatArray, sigma: float, eps: FloatArray
 ) -> FloatArray:
@@ -717,6 +861,9 @@ def gaussian_mixture_capacity(
     max_iter: int = 2_000,
     mc_samples: int | None = 16,
     seed: int = 0,
+    maximise_lower: bool = True,
+    lower_tol: float = 3e-5,
+    lower_iter: int = 1_000,
 ) -> GaussianMixtureCapacity:
     """Capacity in nats of ``a -> y = mu_a + sigma eps``, ``eps ~ N(0, I_d)``, ``means`` (..., M, d).
 
@@ -727,7 +874,14 @@ def gaussian_mixture_capacity(
     uniform and follows the Blahut-Arimoto-style update ``q <- q exp(U(q)) / Z`` (log space, with an
     adaptive step and a periodic exact active-set solve of its fixed point, see ``_mixture_bounds``)
     until ``max_a U_a - sum_a q_a U_a < tol`` or ``max_iter``; ``lower``/``upper`` are the best bounds
-    over all distributions evaluated. ``value`` is a Monte Carlo estimate of ``I(q)`` at the final
+    over all distributions evaluated. With ``maximise_lower`` (the default) the lower bound is then
+    maximised over ``q`` directly (``_maximise_lower``: mirror ascent from the uniform ``q``, stopped
+    once it gains less than ``lower_tol`` nats over 10 iterations, or after ``lower_iter``); its
+    distribution is returned as ``q_lower`` and ``I_lo(q_lower)``, evaluated at exactly that ``q``,
+    enters ``lower``. ``I_lo`` uses the Bhattacharyya distance ``D_ij / (8 sigma^2)``, the largest
+    Chernoff alpha-divergence between these Gaussians (``alpha = 1/2``), so the tightest lower bound of
+    the pairwise family; ``U`` uses the Kullback-Leibler divergence ``D_ij / (2 sigma^2)``, which the
+    upper bound needs. ``value`` is a Monte Carlo estimate of ``I(q)`` at the final
     ``q`` with common random numbers (``default_rng(seed)`` draws ``eps`` of shape
     (M, mc_samples, d), shared by all batch elements; a sorted tail of inputs of mass < 1e-9 is
     skipped), CLIPPED into ``[lower, upper]`` so it never leaves the certified bracket; with the
@@ -748,6 +902,10 @@ def gaussian_mixture_capacity(
         raise ValueError(f"tol must be a finite positive number; got {tol!r}")
     if max_iter < 1:
         raise ValueError(f"max_iter must be at least 1; got {max_iter!r}")
+    if not np.isfinite(lower_tol) or lower_tol <= 0:
+        raise ValueError(f"lower_tol must be a finite positive number; got {lower_tol!r}")
+    if lower_iter < 1:
+        raise ValueError(f"lower_iter must be at least 1; got {lower_iter!r}")
     if mc_samples is not None and mc_samples < 1:
         raise ValueError(f"mc_samples must be at least 1 (or None for no estimate); got {mc_samples!r}")
     s_val = float(sig)
@@ -761,8 +919,9 @@ def gaussian_mixture_capacity(
     lower = np.zeros(nb)
     upper = np.zeros(nb)
     q_out = np.zeros((nb, m))
+    q_low = np.zeros((nb, m))
     conv = np.zeros(nb, dtype=bool)
-    iterations = 0
+    iterations = lower_iterations = 0
     # D, the two kernels and a temporary: about 4 M^2 doubles per batch element
     step = max(1, _MIXTURE_CHUNK_BYTES // (4 * m * m * 8))
     for start in range(0, nb, step):  # memory chunks, each vectorised over its batch elements
@@ -770,11 +929,17 @@ def gaussian_mixture_capacity(
         dist = _squared_distances(flat[sl])
         qq, lo, up, cv, it = _mixture_bounds(dist, 0.5 / s_val**2, tol, max_iter)
         iterations = max(iterations, it)
+        if maximise_lower:
+            q_lo, lo_asc, it_lo = _maximise_lower(dist, 0.125 / s_val**2, lower_tol, lower_iter)
+            lower_iterations = max(lower_iterations, it_lo)
+            lo = np.maximum(lo, lo_asc)
+        else:
+            q_lo = qq
         est = np.full(len(qq), np.nan) if eps is None else _mixture_mc(flat[sl], dist, qq, s_val, eps)
         lo = np.maximum(lo, 0.0)  # I >= 0 always
         up = np.maximum(up, lo)  # only rounding can order them otherwise
         value[sl] = np.clip(est, lo, up)
-        lower[sl], upper[sl], q_out[sl], conv[sl] = lo, up, qq, cv
+        lower[sl], upper[sl], q_out[sl], q_low[sl], conv[sl] = lo, up, qq, q_lo, cv
     return GaussianMixtureCapacity(
         value=value.reshape(batch),
         lower=lower.reshape(batch),
@@ -782,4 +947,77 @@ def gaussian_mixture_capacity(
         q=q_out.reshape(*batch, m),
         iterations=iterations,
         converged=conv.reshape(batch),
+        q_lower=q_low.reshape(*batch, m),
+        lower_iterations=lower_iterations,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# summaries of certified brackets
+# ----------------------------------------------------------------------------------------------
+
+#: Both bounds within this many nats of ``ln M``: the bracket is saturated by the alphabet.
+SATURATION_TOL = 1e-3
+
+
+@dataclass(frozen=True)
+class BracketSummary:
+    """How tight the certified brackets ``[lower, upper]`` of a landscape are (all in nats).
+
+    ``states`` counts the finite brackets; ``mean_width`` and ``max_width`` are the mean and largest
+    ``upper - lower`` over them (NaN when there are none); ``ln_m`` is ``ln M`` for ``M`` action
+    sequences per state, the most any input alphabet of that size can carry; ``saturated`` counts the
+    states whose bounds are both within ``SATURATION_TOL`` of ``ln M``. ``message`` is None unless some
+    state is saturated; it then says that the alphabet, not the channel, limits those states.
+    """
+
+    states: int
+    mean_width: float
+    max_width: float
+    ln_m: float
+    saturated: int
+    message: str | None
+
+    def to_json(self) -> dict[str, float | int | str | None]:
+        """The summary as a JSON-ready dict (widths and ``ln_m`` in nats)."""
+        return {"states": self.states, "mean_width": self.mean_width, "max_width": self.max_width,
+                "ln_m": self.ln_m, "saturated": self.saturated, "message": self.message}
+
+
+def bracket_summary(
+    lower: ArrayLike, upper: ArrayLike, sequences: int, *, tol: float = SATURATION_TOL
+) -> BracketSummary:
+    """Summarise certified brackets ``lower <= C <= upper`` (nats, any shape; NaN entries are skipped)
+    of a channel whose input alphabet has ``sequences`` action sequences per state.
+
+    A bracket with both bounds within ``tol`` nats of ``ln(sequences)`` is saturated: every sequence is
+    told apart from every other, so the capacity is ``ln M`` whatever the channel does beyond that and
+    the landscape there measures the alphabet. Returns a :class:`BracketSummary`.
+    """
+    lo = np.asarray(lower, dtype=np.float64).ravel()
+    hi = np.asarray(upper, dtype=np.float64).ravel()
+    if lo.shape != hi.shape:
+        raise ValueError(f"lower and upper must have the same size; got {lo.size} and {hi.size}")
+    if sequences < 1:
+        raise ValueError(f"sequences must be at least 1; got {sequences!r}")
+    ok = np.isfinite(lo) & np.isfinite(hi)
+    lo, hi = lo[ok], hi[ok]
+    ln_m = float(np.log(sequences))
+    width = hi - lo
+    saturated = int(np.count_nonzero((lo >= ln_m - tol) & (hi >= ln_m - tol))) if lo.size else 0
+    message = None
+    if saturated:
+        message = (
+            f"{saturated} of {lo.size} states have both bounds at ln M = {ln_m:.4f} nats (M = {sequences} "
+            "sequences): the alphabet, not the channel, is the limit there, so the landscape cannot rank "
+            "them; declare more levels (empbench:alphabet_levels), held over several steps "
+            "(empbench:alphabet_hold) to keep the sequence count within the cap"
+        )
+    return BracketSummary(
+        states=int(lo.size),
+        mean_width=float(np.mean(width)) if lo.size else float("nan"),
+        max_width=float(np.max(width)) if lo.size else float("nan"),
+        ln_m=ln_m,
+        saturated=saturated,
+        message=message,
     )
