@@ -190,6 +190,9 @@ def run(estimator: str, env: str, seed: int, preset: str | None, out: Path, devi
             click.echo(f"  {key:<18} {flat[key]:.4g}")
     if no_reference:
         click.echo("  no scores (--no-reference); the estimate is in landscape.npz and landscape.png")
+    saturation = (result.metrics.get("reference", {}).get("bracket") or {}).get("message")
+    if saturation:
+        click.echo(f"  reference: {saturation}", err=True)
     click.echo("  (empowerment in nats)")
     if result.metrics.get("tier") == "smoke-test":
         click.echo(f"  note: preset {result.metrics['preset']!r} is a smoke test: it checks that the pipeline runs, "
@@ -210,6 +213,7 @@ def reference(env: str, levels: int | None, refine: bool, no_progress: bool) -> 
     """Compute (or show from the cache) the Blahut–Arimoto reference landscape of ENV."""
     import numpy as np
 
+    from empbench.maths.channel import bracket_summary
     from empbench.running.runner import reference_estimator
     from empbench.sim.scenes import load_scene
 
@@ -225,8 +229,13 @@ def reference(env: str, levels: int | None, refine: bool, no_progress: bool) -> 
     click.echo(f"reference of {scene.name}: {int(m.sum())} grid states, {land.sequences} action sequences per state "
                f"({levels} levels), {'from cache' if land.cached else f'computed in {land.seconds:.1f} s'}")
     click.echo(f"  value  min {v.min():.3f}  mean {v.mean():.3f}  max {v.max():.3f} nats")
+    bracket = bracket_summary(land.lower[m], land.upper[m], int(land.sequences))
     click.echo(f"  bounds mean lower {np.nanmean(land.lower):.3f}  mean upper {np.nanmean(land.upper):.3f} nats "
                "(Kolchinsky-Tracey, certified)")
+    click.echo(f"  bracket width mean {bracket.mean_width:.3f}  max {bracket.max_width:.3f} nats; "
+               f"{bracket.saturated} of {bracket.states} states saturated at ln M = {bracket.ln_m:.3f}")
+    if bracket.message:
+        click.echo(f"  note: {bracket.message}")
     i = int(np.nanargmax(land.value))
     click.echo(f"  argmax at {dict(zip(grid.labels, np.round(grid.points[i], 3).tolist()))}")
     if refine:

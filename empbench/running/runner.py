@@ -31,6 +31,7 @@ from empbench.contract.estimator import (
 )
 from empbench.contract.registry import get_plugins
 from empbench.contract.scene import Grid, Scene
+from empbench.maths.channel import bracket_summary
 from empbench.maths.metrics import affine_fit, region_means, score
 from empbench.running import names, provenance, runs
 from empbench.running.encoders import EncoderService, parse_encoder
@@ -420,6 +421,7 @@ def _reference_block(preset: str, land: GridLandscape | None) -> dict[str, Any]:
     return {"preset": preset, "levels": int(land.levels), "sequences_per_state": int(land.sequences),
             "cached": bool(land.cached), "seconds": float(land.seconds),
             "mean_bound_gap": float(np.nanmean(land.upper - land.lower)),
+            "bracket": bracket_summary(land.lower, land.upper, int(land.sequences)).to_json(),
             "value_range": [float(np.nanmin(land.value)), float(np.nanmax(land.value))]}
 
 

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from empbench.maths.channel import bracket_summary
 from empbench.running.records import RunRecord, SuiteRecord
 from empbench.suite.score import score_task
 from empbench.suite.tasks import Task
@@ -38,7 +39,8 @@ def build_result(task: Task, run_dir: Path, *, command: list[str] | None = None)
     scores = score_task(flat=task.flat, estimate=estimate, truth=truth, matched=matched)
     reference = {"levels": run.reference["levels"], "sequences": run.reference["sequences_per_state"],
                  "lower": ref_lower.tolist(), "upper": ref_upper.tolist(),
-                 "mean_gap": float(np.mean(ref_upper - ref_lower))}
+                 "mean_gap": float(np.mean(ref_upper - ref_lower)),
+                 "bracket": bracket_summary(ref_lower, ref_upper, int(run.reference["sequences_per_state"])).to_json()}
     truth_block: dict[str, Any] = {"kind": task.truth_kind, "source": task.truth_source, "flat": task.flat}
     if task.flat:
         truth_block["value"] = float(truth[0])

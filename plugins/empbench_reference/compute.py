@@ -20,7 +20,7 @@ from empbench.maths.channel import gaussian_mixture_capacity
 from empbench_reference.rollouts import enumerated_finals, tree_finals
 
 MAX_ALPHABET = 16_384  # sequences per state at most: Blahut-Arimoto holds M x M matrices (2 GiB each at this M)
-ALGORITHM = "kt-ba-gh/3"  # bump when the computation changes: it is part of the cache key
+ALGORITHM = "kt-ba-gh/4"  # bump when the computation changes: it is part of the cache key
 TOL = 1e-4
 QUADRATURE_NODES = 256  # Gauss-Hermite nodes per input for I(q): n per output dimension, n**d <= this
 SUPPORT_MASS = 1e-9  # inputs with less optimised probability than this are left out of the I(q) sum
@@ -172,7 +172,11 @@ def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None 
                         f"reference levels {levels}: a state of {scene.name} reaches {width} distinct end points, "
                         f"over the {max_distinct} allowed; pass fewer levels")
                 res = gaussian_mixture_capacity(means, sigma, tol=TOL, mc_samples=None)
-                info = np.clip(mixture_information(means, sigma, res.q), res.lower, res.upper)
+                # I(q) <= C at both distributions (the upper bound's and the lower bound's): the larger is
+                # the better estimate; I(q_lower) >= lower by the bound, so the clip only absorbs quadrature error
+                info = np.maximum(mixture_information(means, sigma, res.q),
+                                  mixture_information(means, sigma, res.q_lower))
+                info = np.clip(info, res.lower, res.upper)
                 idx = top + lo + np.flatnonzero(ok)
                 value[idx], lower[idx], upper[idx] = info, res.lower, res.upper
             bar.update(len(finals))
