@@ -6,10 +6,11 @@ each out exactly in MuJoCo (a prefix tree: level by level, forking each prefix's
 the means
 of a Gaussian mixture with the scene's declared noise std, and optimise the input distribution twice on the
 Kolchinsky–Tracey pairwise-distance bounds: a Blahut–Arimoto-style iteration for the upper bound (KL distances)
-and a mirror ascent of the lower bound itself (Bhattacharyya distances). The landscape value is the larger of
-the mutual informations I(q) at the two distributions, integrated over the Gaussian noise by Gauss–Hermite
-quadrature (a lower bound on the capacity up to quadrature error), with the certified lower and upper bounds on
-the capacity reported beside it. Where both bounds reach ln M the alphabet, not the channel, is the limit
+and a mirror ascent of the lower bound itself (Bhattacharyya distances). The landscape value is the mutual
+information I(q) at the upper bound's q, integrated over the Gaussian noise by Gauss–Hermite quadrature (a lower
+bound on the capacity up to quadrature error) and clipped into the certified bracket (so raised to the lower bound
+where that is higher), with the certified lower and upper bounds on the capacity reported beside it.
+Where both bounds reach ln M the alphabet, not the channel, is the limit
 (:func:`empbench.maths.channel.bracket_summary` says so). Deterministic (no seed); grid landscapes are cached on disk.
 
 Angles are not wrapped when distances between end points are measured (all end points of one start lie within

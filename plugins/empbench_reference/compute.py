@@ -172,11 +172,10 @@ def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None 
                         f"reference levels {levels}: a state of {scene.name} reaches {width} distinct end points, "
                         f"over the {max_distinct} allowed; pass fewer levels")
                 res = gaussian_mixture_capacity(means, sigma, tol=TOL, mc_samples=None)
-                # I(q) <= C at both distributions (the upper bound's and the lower bound's): the larger is
-                # the better estimate; I(q_lower) >= lower by the bound, so the clip only absorbs quadrature error
-                info = np.maximum(mixture_information(means, sigma, res.q),
-                                  mixture_information(means, sigma, res.q_lower))
-                info = np.clip(info, res.lower, res.upper)
+                # I(q) at the upper bound's q (compact support: its quadrature is cheap; at the lower bound's
+                # broader q_lower it cost 10x more), clipped into the bracket: where it falls below the maximised
+                # lower bound, the value is that bound
+                info = np.clip(mixture_information(means, sigma, res.q), res.lower, res.upper)
                 idx = top + lo + np.flatnonzero(ok)
                 value[idx], lower[idx], upper[idx] = info, res.lower, res.upper
             bar.update(len(finals))
