@@ -74,8 +74,12 @@ _SOLVE_FLUSH = 1e-100
 _UNDERFLOW_GUARD = 1e-250
 #: First step size of the lower-bound ascent (:func:`_maximise_lower`), and its growth and shrink factors.
 _LOWER_STEP0 = 4.0
-_LOWER_GROW = 1.5
-_LOWER_SHRINK = 0.3
+_LOWER_GROW = 1.2
+_LOWER_SHRINK = 0.5
+#: Momentum (heavy ball, in log space) of the lower-bound ascent: measured on the pendulum's default grid it
+#: cut the iterations from ~160 to ~85 at a slightly higher bound (plain mirror ascent crawls along the
+#: ill-conditioned directions of ``I_lo``).
+_LOWER_MOMENTUM = 0.9
 #: Largest and smallest step sizes of the lower-bound ascent (below the smallest a row stops).
 _LOWER_MAX_STEP = 1e4
 _LOWER_MIN_STEP = 1e-8
@@ -716,10 +720,11 @@ def _maximise_lower(
     ``alpha (1 - alpha) D_ij / (2 sigma^2)`` at its largest (``alpha = 1/2``), so this is the tightest
     lower bound of the pairwise family here. Its gradient is ``g_k = -ln s_k - sum_i K_ik q_i / s_i``,
     ``s = K q``. From the uniform ``q``, each iteration proposes the exponentiated-gradient (mirror
-    ascent) step ``ln q <- ln q + eta (g - max g) - ln Z`` and keeps it only if ``I_lo`` does not fall;
-    ``eta`` grows by ``_LOWER_GROW`` after a kept step and shrinks by ``_LOWER_SHRINK`` after a refused
-    one. ``I_lo`` is not concave in ``q``, so this finds a local maximum, which costs tightness only:
-    every distribution gives a certified lower bound on the capacity.
+    ascent) step with heavy-ball momentum, ``v <- (g - max g) + _LOWER_MOMENTUM v`` and
+    ``ln q <- ln q + eta v - ln Z``, and keeps it only if ``I_lo`` does not fall; ``eta`` grows by
+    ``_LOWER_GROW`` after a kept step and shrinks by ``_LOWER_SHRINK`` after a refused one, which also
+    resets ``v`` to 0. ``I_lo`` is not concave in ``q``, so this finds a local maximum, which costs
+    tightness only: every distribution gives a certified lower bound on the capacity.
 
     The support only shrinks: every ``_SUPPORT_EVERY`` iterations the inputs with less than
     ``_LOWER_DROP`` times the largest mass are dropped and the rest renormalised (a genuine
@@ -745,6 +750,7 @@ def _maximise_lower(
     mask = np.ones((nb, m), dtype=bool)
     k_sub = _exp_normal(dist * -inv8s2)  # (b, S, S) on the support
     logq = np.full((nb, m), -np.log(m))  # on the support, -inf off each row's mask
+    vel = np.zeros((nb, m))  # the momentum, 0 off each row's mask
     eta = np.full(nb, _LOWER_STEP0)
     qs = _normalised(logq, mask)
     f, s = _kt_lower_terms(qs, k_sub)
@@ -753,13 +759,13 @@ def _maximise_lower(
     while True:
         iterations += 1
         r = np.where(qs > 0, qs / np.maximum(s, tiny), 0.0)
-        g = -np.log(np.maximum(s, tiny)) - (r[:, None, :] @ k_sub)[:, 0, :]
-        g = np.where(mask, g, -np.inf)
-        cand = logq + eta[:, None] * (g - np.max(g, axis=-1, keepdims=True))
-        q_c = _normalised(cand, mask)
+        g = np.where(mask, -np.log(np.maximum(s, tiny)) - (r[:, None, :] @ k_sub)[:, 0, :], -np.inf)
+        v_c = np.where(mask, g - np.max(g, axis=-1, keepdims=True) + _LOWER_MOMENTUM * vel, 0.0)
+        q_c = _normalised(logq + eta[:, None] * v_c, mask)
         f_c, s_c = _kt_lower_terms(q_c, k_sub)
         ok = f_c >= f
         logq = np.where(ok[:, None] & mask, np.log(np.maximum(q_c, tiny)), logq)
+        vel = np.where(ok[:, None], v_c, 0.0)
         qs = np.where(ok[:, None], q_c, qs)
         s = np.where(ok[:, None], s_c, s)
         f = np.where(ok, f_c, f)
@@ -786,6 +792,7 @@ def _maximise_lower(
             mask &= qs >= _LOWER_DROP * np.max(qs, axis=-1, keepdims=True)
             n_keep = np.sum(mask, axis=-1)
             logq = np.where(mask, logq, -np.inf)
+            vel = np.where(mask, vel, 0.0)
             width = int(np.max(n_keep[live]))
             if width <= _LOWER_COMPACT * mask.shape[1] or n_live <= _LOWER_COMPACT * live.size:
                 keep = np.nonzero(live)[0]
@@ -794,6 +801,7 @@ def _maximise_lower(
                 sel = np.take_along_axis(sel[keep], pos, axis=-1)
                 k_sub = np.take_along_axis(k_sub[keep][rows_k, pos], pos[:, None, :], axis=2)
                 logq = np.take_along_axis(logq[keep], pos, axis=-1)
+                vel = np.take_along_axis(vel[keep], pos, axis=-1)
                 mask = np.take_along_axis(mask[keep], pos, axis=-1)
                 idx, eta, mark = idx[keep], eta[keep], mark[keep]
                 live = np.ones(keep.size, dtype=bool)
@@ -875,7 +883,7 @@ def gaussian_mixture_capacity(
     adaptive step and a periodic exact active-set solve of its fixed point, see ``_mixture_bounds``)
     until ``max_a U_a - sum_a q_a U_a < tol`` or ``max_iter``; ``lower``/``upper`` are the best bounds
     over all distributions evaluated. With ``maximise_lower`` (the default) the lower bound is then
-    maximised over ``q`` directly (``_maximise_lower``: mirror ascent from the uniform ``q``, stopped
+    maximised over ``q`` directly (``_maximise_lower``: mirror ascent with momentum from the uniform ``q``, stopped
     once it gains less than ``lower_tol`` nats over 10 iterations, or after ``lower_iter``); its
     distribution is returned as ``q_lower`` and ``I_lo(q_lower)``, evaluated at exactly that ``q``,
     enters ``lower``. ``I_lo`` uses the Bhattacharyya distance ``D_ij / (8 sigma^2)``, the largest
