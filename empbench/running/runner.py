@@ -31,6 +31,7 @@ from empbench.contract.estimator import (
 )
 from empbench.contract.registry import get_plugins
 from empbench.contract.scene import Grid, Scene
+from empbench.maths.channel import bracket_summary
 from empbench.maths.metrics import (
     RESOLUTION,
     UNDEFINED,
@@ -440,6 +441,7 @@ def _reference_block(preset: str, land: GridLandscape | None, channel: str) -> d
             "sequences_per_state": int(land.sequences),
             "cached": bool(land.cached), "seconds": float(land.seconds),
             "mean_bound_gap": float(np.nanmean(land.upper - land.lower)),
+            "bracket": bracket_summary(land.lower, land.upper, int(land.sequences)).to_json(),
             "value_range": [float(np.nanmin(land.value)), float(np.nanmax(land.value))]}
 
 
