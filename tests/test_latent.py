@@ -81,7 +81,7 @@ def test_plugin_is_registered_with_tiers_and_the_learned_encoder():
     # the fixed embedding from pixels, the seed's form from the state
     assert info.default_preset == "rollout" and PRESETS[info.default_preset].encoder == "pca"
     assert info.channel("rollout") == "alphabet"  # read out over a held alphabet: scored against that truth
-    assert info.preset("tiny").tier == "smoke-test" and info.channel("learned-alphabet-18000") == "alphabet"
+    assert info.preset("tiny").tier == "smoke-test" and info.channel("cpu-pca") == "gaussian"
     assert sum(p.tier == "recommended" for p in info.preset_info) <= 4
     state = plugins.estimator("latent-state")
     assert state.observation == "state" and state.default_preset == "cpu" and set(state.presets) == set(STATE_PRESETS)

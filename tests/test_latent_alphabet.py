@@ -156,16 +156,6 @@ def test_bad_readouts_are_named_before_anything_is_fitted(pendulum, tunnel):
         plain.alphabet_bounds(np.zeros((1, 64, 64, 3), dtype=np.uint8))
 
 
-def test_the_learned_alphabet_preset_is_learned_with_the_readout():
-    from dataclasses import asdict
-
-    from empbench_latent.presets import PRESETS
-
-    mine, theirs = asdict(PRESETS["learned-alphabet-18000"]), asdict(PRESETS["learned"])
-    assert {k for k in mine if mine[k] != theirs[k]} == {"name", "readout", "head_steps"}
-    assert mine["head_steps"] == 18_000 and mine["readout"] == "alphabet"
-
-
 def test_a_fit_cut_short_by_its_seconds_cap_still_trains_the_head(pendulum, grid_pixels):
     est = LatentEstimator(pendulum, preset="tiny", seconds=1e-9, **HEAD)
     est.fit(FitContext(scene=pendulum, seed=0, progress=False))

@@ -120,8 +120,6 @@ PRESETS: dict[str, Preset] = {
                                                n_trajectories=6400),
     "learned-smooth-6400-g128": dataclasses.replace(_LEARNED, name="learned-smooth-6400-g128",
                                                     gram_smooth_weight=0.25, n_trajectories=6400, gram_batch=128),
-    "learned-alphabet-18000": dataclasses.replace(_LEARNED, name="learned-alphabet-18000", readout="alphabet",
-                                                  head_steps=18_000),
     "paper": Preset(
         name="paper", pool=1, conv=(32, 64, 128, 256), seed_conv=True, d_z=1024, d_b=32, act_enc=(512, 512, 512),
         act_dec=(512, 512), a_net=(1024, 4096, 8192), offset=False, stop_grad_target=False, power="scene",
@@ -138,16 +136,14 @@ _WATER = "gaussian"  # water-filling estimates a Gaussian channel (in the latent
 INFO: dict[str, PresetInfo] = {p.name: p for p in (
     PresetInfo("rollout", "recommended", "the default from pixels: a one-step model of fixed PCA codes, composed over "
                "the horizon and read out by Blahut-Arimoto over a held action alphabet (at most 64 sequences)",
-               "not measured yet", "alphabet"),
+               "834-1,298 s pendulum and tunnel beside 3-5 other jobs, about 580 CPU s (1 thread, AMD EPYC)",
+               "alphabet"),
     PresetInfo("cpu-pca", "recommended", "the paper's water-filling on a fixed PCA embedding of blurred frames (no "
                "learned metric to warp): the Gaussian channel from pixels, fast and steady on both scenes",
                "450 s pendulum, 478 s tunnel (1 thread, Intel Xeon)", _WATER),
-    PresetInfo("learned-smooth-6400", "recommended", "the best pendulum ranking from pixels: a learned, "
+    PresetInfo("learned-smooth-6400", "recommended", "water-filling's best pendulum ranking from pixels: a learned, "
                "isometry-pinned encoder, twice the data and a smoothness term on the channel",
                "929 s pendulum, 1,022 s tunnel (1 thread, Intel Xeon)", _WATER),
-    PresetInfo("learned-alphabet-18000", "recommended", "the best tunnel ranking from pixels: the learned encoder read "
-               "out over the action alphabet by a head nonlinear in the actions (slow to evaluate)",
-               "1,363 s pendulum, 1,485 s tunnel (1 thread, AMD EPYC)", "alphabet"),
     PresetInfo("learned", "experimental", "a learned pixel encoder started at the PCA solution, its metric pinned by "
                "a decoder isometry term; the base of the learned-* presets",
                "1,133 s pendulum, 1,532 s tunnel (1 thread, Intel Xeon)", _WATER),
