@@ -83,9 +83,9 @@ def test_regeneration_reads_the_results_inside_the_lock(tmp_path, warm_cache, mo
     render = leaderboard.render_env_table
     delay = {}
 
-    def slow_render(slug, results):  # the thread that read first writes last
+    def slow_render(slug, results, **kwargs):  # the thread that read first writes last
         time.sleep(delay[threading.get_ident()])
-        return render(slug, results)
+        return render(slug, results, **kwargs)
 
     monkeypatch.setattr(leaderboard, "render_env_table", slow_render)
     board = tmp_path / "board"

@@ -61,7 +61,10 @@ def test_runs_drop_unstable_states_and_count_them(tmp_path, data_dir, estimator)
     assert np.all(x[dropped] > 1.0)
     assert np.all(np.isfinite(land["reference"][land["scored"]]))
     assert np.all(np.isnan(land["reference"][dropped]) | np.isnan(land["estimate"][dropped]))
-    assert all(np.isfinite(v) for v in metrics["metrics"].values())
+    scores = {k: v for k, v in metrics["metrics"].items() if k != "undefined"}
+    undefined = metrics["metrics"].get("undefined", {})
+    # every score is a finite number, or null with its reason: the dropped states leave no NaN behind
+    assert all(np.isfinite(v) if v is not None else k in undefined for k, v in scores.items()), (scores, undefined)
 
 
 def test_collection_drops_trajectories_that_went_unstable(wall):

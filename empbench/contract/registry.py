@@ -29,6 +29,7 @@ from empbench.base.errors import EmpbenchError, UnknownNameError
 from empbench.contract import hookspecs
 from empbench.contract.encoder import EncoderInfo
 from empbench.contract.estimator import CAPABILITIES, OBSERVATIONS, EstimatorInfo
+from empbench.contract.needs import Needs
 from empbench.contract.presets import preset_infos
 
 GROUP = "empbench"
@@ -72,7 +73,7 @@ class MetricInfo:
     description: str
     higher_is_better: bool | None
     plugin: str = "?"
-    needs: Any = None  # an empbench.maths.metrics.Needs: when the metric is defined (both landscapes varying if None)
+    needs: Any = None  # an empbench.contract.needs.Needs: when the metric is defined (both landscapes varying if None)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -223,14 +224,12 @@ class PluginSystem:
 
     def _add_metric(self, name: str, fn: Callable[..., Any], *, plugin_name: str, description: str = "",
                     higher_is_better: bool | None = None, needs: Any = None) -> None:
-        from empbench.maths.metrics import RANKS, Needs
-
         self._check_free(self.metrics, "metric", name, plugin_name)
         if needs is not None and not isinstance(needs, Needs):
-            raise EmpbenchError(f"metric {name!r} of plugin {plugin_name!r}: needs= must be an "
-                                f"empbench.maths.metrics.Needs, got {type(needs).__name__}")
+            raise EmpbenchError(f"metric {name!r} of plugin {plugin_name!r}: needs= must be an empbench.maths.metrics."
+                                f"Needs (empbench.contract.needs), got {type(needs).__name__}")
         self.metrics[name] = MetricInfo(name, fn, description, higher_is_better, plugin_name,
-                                        RANKS if needs is None else needs)
+                                        Needs() if needs is None else needs)
 
     @staticmethod
     def _check_free(table: dict[str, Any], kind: str, name: str, plugin_name: str) -> None:

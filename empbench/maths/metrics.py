@@ -33,33 +33,12 @@ from typing import Any
 import numpy as np
 
 from empbench.contract.hookspecs import hookimpl
+from empbench.contract.needs import RESOLUTION, Needs
 from empbench.contract.scene import Grid
 
-RESOLUTION = 1e-3  # nats: a landscape whose range is below this is constant; states this close to the top tie
 TOP_FRACTION = 0.1  # the top10_iou region: this fraction of the scored states
 UNDEFINED = "undefined"  # the key of a metrics block that maps each undefined metric to its reason
 OTHER_CHANNEL = "another channel"  # how the reason of an absolute error across channels begins
-
-
-@dataclasses.dataclass(frozen=True)
-class Needs:
-    """When a metric is defined (see module docstring): which landscapes must vary, how many top states it picks
-    (they must not tie), and whether it is an absolute error (defined only within one channel)."""
-
-    varying_estimate: bool = True
-    varying_truth: bool = True
-    top: Callable[[int], int] | None = None  # states picked at the top, given the number of states
-    absolute: bool = False
-
-    def describe(self) -> str:
-        """The metric's undefined cases, in words (``empbench metrics`` prints them)."""
-        cases = [f"the {what} is constant (range < {RESOLUTION:g} nats)" for what, needed in
-                 (("estimate", self.varying_estimate), ("truth", self.varying_truth)) if needed]
-        if self.top is not None:
-            cases.append(f"more states than it picks tie at the top (within {RESOLUTION:g} nats of the maximum)")
-        if self.absolute:
-            cases.append("the estimate is of another channel than the truth")
-        return "undefined where " + "; or ".join(cases) if cases else "always defined"
 
 
 def top_count(states: int) -> int:

@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from empbench.contract.needs import RESOLUTION
+
 ESTIMATE = "#0072B2"  # blue: an estimator's values
 REFERENCE = "#000000"  # black: the reference (truth) and its bracket
 BRACKET = "#BBBBBB"  # the reference's certified [lower, upper] band
@@ -136,8 +138,8 @@ def colour_limits(values: Any, *, signed: bool = False) -> dict[str, float]:
     v = v[np.isfinite(v)]
     if not v.size:
         return {"vmin": -1.0, "vmax": 1.0} if signed else {"vmin": 0.0, "vmax": 1.0}
-    if signed:
-        lim = max(float(np.abs(v).max()), 1e-9)
+    if signed:  # errors below the scores' resolution are none: they get a scale of +-RESOLUTION, not round-off
+        lim = max(float(np.abs(v).max()), RESOLUTION)
         return {"vmin": -lim, "vmax": lim}
     lo, hi = float(v.min()), float(v.max())
     if hi - lo <= 1e-9 * max(1.0, abs(hi)):
@@ -405,15 +407,25 @@ def _data(ax: Any) -> tuple[np.ndarray, np.ndarray]:
     return pts, (shown[0] if shown else np.zeros((0, 2)))
 
 
+def _is_number(text: str) -> bool:
+    try:
+        float(text.replace("\u2212", "-"))
+    except ValueError:
+        return False
+    return True
+
+
 def check(fig: Any) -> list[str]:
     """What is wrong with a laid-out figure (empty: nothing): pairs of visible texts whose boxes overlap (titles,
     labels, tick labels, legend entries, annotations); texts smaller than :data:`MIN_PT` once the figure is scaled
     to :data:`COLUMN_IN` wide, or reaching outside the figure; labelled lines and scatter points outside their axes'
     limits; data under a legend; data that spans less than :data:`MIN_FILL` of an axis it varies along (axes that
-    show an image fit the image instead)."""
+    show an image fit the image instead, and categorical axes are spaced by their rows)."""
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     texts = _texts(fig, renderer)
+    from matplotlib.ticker import FixedLocator
+
     # a hair's slack: touching is not overlapping
     boxes = [(name, box.shrunk(0.96, 0.9)) for name, box, _ in texts]
     problems = [f"text {a!r} overlaps {b!r}" for i, (a, box_a) in enumerate(boxes)
@@ -444,6 +456,10 @@ def check(fig: Any) -> list[str]:
                 problems.append(f"a legend covers data of the axes {title!r}")
         frac = (ax.transData + ax.transAxes.inverted()).transform(pts) if pts.size else pts
         for k, axis in enumerate("xy"):
+            names = [t.get_text() for t in (ax.get_xticklabels, ax.get_yticklabels)[k]() if t.get_text()]
+            if isinstance((ax.xaxis, ax.yaxis)[k].get_major_locator(), FixedLocator) and names and not any(
+                    map(_is_number, names)):
+                continue  # a categorical axis (a named tick a row): its rows are spaced, not fitted
             if pts.size and not ax.images and np.ptp(pts[:, k]) > 1e-9 * max(1.0, float(np.abs(pts[:, k]).max())):
                 fill = float(np.ptp(frac[:, k]))
                 if fill < MIN_FILL:
