@@ -3,8 +3,9 @@
 ``leaderboards/<env>.png``: (left) each estimator's Spearman rank correlation with the reference, mean with the
 seeds' sample std as error bars; (right) that accuracy against the estimator's own compute, fit plus grid evaluation
 seconds, on a log axis. ``leaderboards/<env>-landscapes.png``: the reference landscape, then one thumbnail per
-estimator/preset for its best seed (highest Spearman), from the ``landscape`` block a run writes into its result
-file (:func:`landscape_block`). Rows written before runs stored it have no landscape: their tile says so. Re-running
+estimator/preset for its best seed (highest Spearman) among those that stored one, from the ``landscape`` block a run
+writes into its result file (:func:`landscape_block`). Rows written before runs stored it have no landscape: a tile
+whose rows all lack one says so. Re-running
 such a row (same command, same seed) gives it one; :func:`attach_landscape` instead copies the landscape of such a
 re-run into the original row, keeping that row's cost and provenance, only when every metric and region mean of the
 re-run equals the row's exactly (a seed fixes every result on CPU), and records which run it came from
@@ -228,11 +229,12 @@ def draw_gallery(env: str, results: list[RunRecord], reference: str | None = Non
     tiles: list[tuple[Group, str, dict[str, Any] | None]] = []
     ordered = ([truth] if truth else []) + [g for g in groups if g is not truth]
     for g in ordered:
-        best = max(g.results, key=lambda r: (np.nan_to_num(spearman(r), nan=-2.0), -r.seed))
+        drawn = [r for r in g.results if r.landscape] or g.results  # the best seed that stored its landscape
+        best = max(drawn, key=lambda r: (np.nan_to_num(spearman(r), nan=-2.0), -r.seed))
         rho = spearman(best)
         told = f"Spearman {rho:.3f}" if math.isfinite(rho) else "Spearman undefined"
         note = ("reference (Blahut–Arimoto): the truth" if g is truth
-                else f"best seed {best.seed}: {told}" + (", collapsed" if row_collapsed(best) else ""))
+                else f"seed {best.seed}: {told}" + (", collapsed" if row_collapsed(best) else ""))
         tiles.append((g, f"{g.estimator}\n{g.preset}\n{note}", best.landscape))
     cols = min(3, max(1, len(tiles)))
     rows = math.ceil(len(tiles) / cols)
@@ -277,8 +279,8 @@ def draw_gallery(env: str, results: list[RunRecord], reference: str | None = Non
                 ax.set_xlabel(xl)
             else:
                 ax.tick_params(labelbottom=False)
-        fig.suptitle(style.wrap(f"{env}: landscapes (nats), each on its own colour scale; grey: masked",
-                                0.95 * width, style.size("title")))
+        title = f"{env}: landscapes (nats), each row's best seed with a stored landscape, on its own colour scale"
+        fig.suptitle(style.wrap(title + "; grey: masked", 0.95 * width, style.size("title")))
         return fig
 
 
