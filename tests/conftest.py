@@ -93,3 +93,18 @@ def refusing():
 def stub_figures(monkeypatch):
     """Every run and leaderboard figure a stub PNG (matplotlib takes seconds a figure)."""
     HOOKS.stub_figures(monkeypatch.setattr)
+
+
+@pytest.fixture(scope="session")
+def warm_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A cache holding the tests/data/pendulum_9x9.xml reference, computed once for the session (tests that run
+    the CLI on that scene point EMPBENCH_CACHE here)."""
+    from empbench.running.runner import reference_for
+    from empbench.sim.scenes import load_scene
+
+    cache = tmp_path_factory.mktemp("warm-cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("EMPBENCH_CACHE", str(cache))
+        scene = load_scene(str(Path(__file__).parent / "data" / "pendulum_9x9.xml"))
+        reference_for(scene, scene.grid())
+    return cache

@@ -26,19 +26,6 @@ EMPBENCH = [sys.executable, "-c", "from empbench.cli import main; main()"]
 HOOKS = DATA / "sitecustomize_hooks"
 
 
-@pytest.fixture(scope="module")
-def warm_cache(tmp_path_factory):
-    from empbench.running.runner import reference_for
-    from empbench.sim.scenes import load_scene
-
-    cache = tmp_path_factory.mktemp("lock-cache")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("EMPBENCH_CACHE", str(cache))
-        scene = load_scene(PENDULUM_9)
-        reference_for(scene, scene.grid())
-    return cache
-
-
 def _table_seeds(table: str, estimator: str) -> set[int]:
     """The seeds a table lists for ``estimator``: its accuracy row's seeds, and its provenance rows' (one each)."""
     found = re.findall(rf"^\| {estimator} \| default \| ([\d,]+) \|", table, re.M)

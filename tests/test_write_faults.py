@@ -55,20 +55,6 @@ class Writer:
         return np.abs(batch.states).sum(axis=1)
 
 
-@pytest.fixture(scope="module")
-def warm_cache(tmp_path_factory):
-    """The pendulum_9x9 reference, computed once for the module."""
-    from empbench.running.runner import reference_for
-    from empbench.sim.scenes import load_scene
-
-    cache = tmp_path_factory.mktemp("write-faults-cache")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("EMPBENCH_CACHE", str(cache))
-        scene = load_scene(PENDULUM_9)
-        reference_for(scene, scene.grid())
-    return cache
-
-
 @pytest.fixture()
 def writer(monkeypatch, warm_cache, stub_figures):
     """The writer estimator registered, the warm cache, and figures stubbed (matplotlib is not what is tested)."""

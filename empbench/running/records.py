@@ -351,6 +351,19 @@ def conflict_message(path: Path, difference: list[str]) -> str:
             "that file to record this row there, or pass --leaderboard another folder")
 
 
+def replacement_lines(replaced: list[str], refused: list[str]) -> list[str]:
+    """The lines a sweep or suite prints after its table: every result file whose row was replaced, and every result
+    not recorded because its file holds a row of other settings."""
+    lines = []
+    if replaced:
+        lines.append(f"replaced {len(replaced)} result file(s), each by a row of the same preset, seed and settings:")
+        lines += [f"  {line}" for line in replaced]
+    if refused:
+        lines.append(f"not recorded: {len(refused)} result(s), whose files hold rows of other settings:")
+        lines += [f"  {line}" for line in refused]
+    return lines
+
+
 def check_replaceable(root: Path, path: Path, planned: dict[str, Any], kind: str) -> None:
     """Refuse now, before any work, a row whose result file holds one of other settings (``planned``: the settings
     known before the run)."""

@@ -11,7 +11,7 @@ from typing import Any
 from empbench.base.errors import writing
 from empbench.base.locks import folder_lock
 from empbench.maths.metrics import UNDEFINED, across_channels
-from empbench.running.records import RowConflict, SuiteRecord, record_into
+from empbench.running.records import RowConflict, SuiteRecord, record_into, replacement_lines
 from empbench.suite.tasks import Task, select
 
 
@@ -41,14 +41,7 @@ class SuiteReport:
 
     def table(self) -> str:
         lines = [result_table(self.results, failed=self.failed, written=self.written, manifest=self.manifest)]
-        if self.replaced:
-            lines.append(f"replaced {len(self.replaced)} result file(s), each by a row of the same preset, seed and "
-                         "settings:")
-            lines += [f"  {line}" for line in self.replaced]
-        if self.refused:
-            lines.append(f"not recorded: {len(self.refused)} result(s), whose files hold rows of other settings:")
-            lines += [f"  {line}" for line in self.refused]
-        return "\n".join(lines)
+        return "\n".join([*lines, *replacement_lines(self.replaced, self.refused)])
 
 
 def _fmt(x: Any, digits: int = 6) -> str:

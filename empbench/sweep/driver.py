@@ -74,6 +74,8 @@ class SweepSummary:
 
     def table(self) -> str:
         """The printed summary table, then every replaced and every refused result file."""
+        from empbench.running.records import replacement_lines
+
         extra: dict[str, Any] = {"manifest": self.manifest}
         if self.tables:
             extra["leaderboard tables"] = ", ".join(str(t) for t in self.tables)
@@ -83,14 +85,7 @@ class SweepSummary:
             extra["failed cells"] = f"see their errors in the manifest and logs; redo them with --resume --out " \
                                     f"{self.out}"
         lines = [summary_table(self.rows, wall_seconds=self.wall_seconds, extra=extra)]
-        if self.replaced:
-            lines.append(f"replaced {len(self.replaced)} result file(s), each by a row of the same preset, seed and "
-                         "settings:")
-            lines += [f"  {line}" for line in self.replaced]
-        if self.refused:
-            lines.append(f"not recorded: {len(self.refused)} result(s), whose files hold rows of other settings:")
-            lines += [f"  {line}" for line in self.refused]
-        return "\n".join(lines)
+        return "\n".join([*lines, *replacement_lines(self.replaced, self.refused)])
 
 
 class _Stop:
