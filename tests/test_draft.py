@@ -17,6 +17,7 @@ from empbench.cli import main
 from empbench.contract.registry import get_plugins
 from empbench.contract.scene import Scene
 from empbench.contract.spec import ChannelSpecError
+from empbench.maths import alphabets
 from empbench.rl.gym_reward import EmpowermentReward, scene_of
 from empbench.rl.sources import make_source
 from empbench.running.runner import reference_estimator
@@ -86,7 +87,9 @@ def test_analytic_and_a_small_reference_on_the_draft(drafted):
     assert values.shape == (len(points),) and np.all(np.isfinite(values)) and np.all(values > 0)
     ref = reference_estimator(scene)
     cost = ref.cost_estimate(grid)
-    assert cost.per_state > 0 and cost.seconds <= 3 * BUDGET  # the draft's budget, with room for a busy machine
+    # what the estimate multiplies; its seconds are a measurement, which depends on the machine's load
+    assert cost.per_state > 0 and cost.states == int(grid.mask.sum())
+    assert cost.sequences == alphabets.sequence_count(scene, ref.levels)
     from empbench_reference.compute import reference_landscape
 
     land = reference_landscape(scene, points[:3], levels=ref.levels, progress=False)

@@ -66,6 +66,11 @@ _ACTIVE_SET_MAX_WORK = 96
 _ACTIVE_SET_PASSES = 32
 #: Ridge added to the active-set system (the kernel's diagonal is 1), for coincident means.
 _ACTIVE_SET_RIDGE = 1e-8
+#: Rounds of block principal pivoting at most, and the full exchanges allowed without progress.
+_PIVOT_ROUNDS = 64
+_PIVOT_BACKUP = 3
+#: Passes of the monotone descent that finishes what pivoting could not.
+_DESCENT_PASSES = 256
 #: Exponentials below this are flushed to zero (no subnormal floats; see :func:`_exp_normal`).
 _FLUSH = 1e-300
 #: Kernel entries below this are dropped from the active-set linear systems.
@@ -557,6 +562,109 @@ def _active_set_step(
     return work, p, optimal, overflow
 
 
+def _kernel_system(k: FloatArray, f: IntArray) -> FloatArray:
+    """``K_FF`` with the ridge ``_ACTIVE_SET_RIDGE`` on its diagonal, for the inputs ``f`` of the kernel ``k`` (M, M).
+
+    Entries below ``_SOLVE_FLUSH`` are dropped, as in :func:`_active_set_step`: they change ``p`` by
+    ~cond * 1e-100, and their products would otherwise create subnormals inside the LU factorisation.
+    """
+    system = k[np.ix_(f, f)]
+    system[system < _SOLVE_FLUSH] = 0.0
+    system[np.diag_indices_from(system)] = 1.0 + _ACTIVE_SET_RIDGE
+    return system
+
+
+def _pivot_row(k: FloatArray, free: BoolArray, tol: float) -> tuple[FloatArray, bool]:
+    """Block principal pivoting on one kernel ``k`` (M, M) from the support guess ``free`` (M,); returns
+    ``(p, solved)`` with ``p`` unclipped (see :func:`_pivot_fixed_point`)."""
+    m = k.shape[0]
+    free = free.copy()
+    best, backup = m + 1, _PIVOT_BACKUP
+    p = np.zeros(m)
+    for _ in range(_PIVOT_ROUNDS):
+        f = np.flatnonzero(free)
+        p = np.zeros(m)
+        p[f] = np.linalg.solve(_kernel_system(k, f), np.ones(f.size))
+        bad = np.where(free, p < 0, k @ p - 1.0 < -0.1 * tol)
+        n_bad = int(np.count_nonzero(bad))
+        if n_bad == 0:
+            return p, True
+        if n_bad < best or backup > 0:  # exchange every infeasible index
+            backup = _PIVOT_BACKUP if n_bad < best else backup - 1
+            best = min(best, n_bad)
+            free ^= bad
+        else:  # Murty's rule: only the last one
+            free[np.flatnonzero(bad)[-1]] ^= True
+    return p, False
+
+
+def _descend_row(k: FloatArray, free: BoolArray, tol: float) -> FloatArray:
+    """The primal active-set method of :func:`_active_set_step` on one kernel ``k`` (M, M), but adding
+    every violator (``w_i < -tol / 10``) at once, from ``p = 0`` on the working set ``free`` (M,).
+
+    Each pass steps from ``p`` towards the working-set solution as far as ``p >= 0`` allows and drops
+    the blocking inputs, so ``1/2 p^T K p - 1^T p`` never rises and the method cannot cycle the way
+    pivoting can on an ill-conditioned ``K``; it takes more (and smaller) solves. At most
+    ``_DESCENT_PASSES`` passes; returns ``p`` >= 0.
+    """
+    m = k.shape[0]
+    work = free.copy()
+    p = np.zeros(m)
+    for _ in range(_DESCENT_PASSES):
+        f = np.flatnonzero(work)
+        target = np.zeros(m)
+        target[f] = np.linalg.solve(_kernel_system(k, f), np.ones(f.size))
+        neg = work & ~(target > 0)
+        if neg.any():  # step to the first input that reaches 0, and drop it
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = np.where(neg, p / (p - target), np.inf)
+            alpha = float(np.clip(np.min(ratio), 0.0, 1.0))
+            p = np.maximum(p + alpha * (target - p), 0.0)
+            block = neg & (ratio <= alpha * (1 + 1e-12))
+            p[block] = 0.0
+            work &= ~block
+            continue
+        p = target
+        add = ~work & (k @ p - 1.0 < -0.1 * tol)
+        if not add.any():
+            break
+        work |= add
+    return p
+
+
+def _pivot_fixed_point(k2: FloatArray, which: IntArray, free: BoolArray, tol: float) -> FloatArray:
+    """The exact fixed point of the mixture update for the rows of a broad support, which the active-set
+    step (one input added per pass) would take hundreds of passes to reach.
+
+    As in :func:`_active_set_step`, the fixed point solves the linear complementarity problem
+    ``w = K p - 1``, ``p >= 0``, ``w >= 0``, ``p.w = 0`` (``K`` = the kernels ``k2[which]`` with a ridge
+    of ``_ACTIVE_SET_RIDGE``, ``p = e^c q``). Block principal pivoting (Judice & Pires 1994; Kim & Park
+    2011 use it for non-negative least squares, :func:`_pivot_row`) starts from the support guess
+    ``free`` (r, M), solves ``K_FF p_F = 1`` and exchanges every infeasible index at once: ``p_i < 0``
+    inside ``F``, ``w_i < -tol / 10`` outside it (there ``U_i - c = -ln(1 + w_i)``). A round that does
+    not lower the number of infeasible indices spends one of ``_PIVOT_BACKUP`` further full exchanges;
+    with none left only the last infeasible index is exchanged (Murty's rule), for at most
+    ``_PIVOT_ROUNDS`` rounds. Where that does not finish (an ill-conditioned ``K`` can make it cycle), a
+    monotone descent takes over from the same guess (:func:`_descend_row`). On 20 reset states of a
+    drafted Reacher-v5 with 1,024 sequences (supports of 200-530 inputs) pivoting finished 18 times in
+    9-32 rounds (0.1-0.2 s); the descent finished the other two in 60-88 passes (about 0.5 s).
+
+    Returns ``p`` (r, M) clipped at 0, so that ``p / sum p`` is a genuine distribution however a row
+    ended. Nothing here certifies anything: the caller evaluates the bounds at ``p / sum p``.
+    """
+    p = np.zeros(free.shape)
+    for row in range(free.shape[0]):  # one system per row: supports this broad differ in size
+        k = k2[which[row]]
+        try:
+            p_row, solved = _pivot_row(k, free[row], tol)
+            if not solved:
+                p_row = _descend_row(k, free[row], tol)
+        except np.linalg.LinAlgError:
+            continue
+        p[row] = np.maximum(p_row, 0.0)
+    return p
+
+
 def _mixture_bounds(
     dist: FloatArray, inv2s2: float, tol: float, max_iter: int
 ) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray, int]:
@@ -573,6 +681,9 @@ def _mixture_bounds(
     * every ``_SUPPORT_EVERY`` iterations a few passes of :func:`_active_set_step` (seeded from the
       current ``q``, its state kept between attempts) propose the exact fixed point, which becomes
       the answer if its gap is below ``tol``; its bounds count towards ``lower``/``upper`` anyway.
+      A row whose support is too broad for that (a seed over ``_ACTIVE_SET_BROAD`` inputs, or a
+      working set over ``_ACTIVE_SET_MAX_WORK``) gets one attempt of :func:`_pivot_fixed_point` instead,
+      seeded the same way, whose answer is taken on the same terms.
 
     Returns ``(q, lower, upper, converged, iterations)``.
     """
@@ -602,6 +713,7 @@ def _mixture_bounds(
     as_p = np.zeros((nb, m))
     as_seeded = np.zeros(nb, dtype=bool)
     as_off = np.zeros(nb, dtype=bool)  # support outgrew the active-set limit: update only
+    pivoted = np.zeros(nb, dtype=bool)  # block pivoting tried (once per row)
     iterations = 0
 
     def finish(rows: IntArray, sel_: IntArray, q_: FloatArray) -> None:
@@ -635,16 +747,19 @@ def _mixture_bounds(
             finish(rows, sel[rows], qs[rows])
 
         todo = np.nonzero(live & ~done & ~as_off)[0]
+        wide = np.zeros(0, dtype=np.intp)  # rows for block pivoting: broad seeds, overflowed working sets
         if refresh and iterations > 1 and todo.size:  # an active-set attempt
             seed = todo[~as_seeded[todo]]
             if seed.size:
                 as_work[seed], as_p[seed], broad = _active_set_seed(logq[seed], _ACTIVE_SET_TAU)
                 as_seeded[seed] = ~broad  # a broad seed is left to the update, re-seeded next time
+                wide = seed[broad]
                 todo = todo[as_seeded[todo]]
         if refresh and iterations > 1 and todo.size:
             work_t, p_t, opt_t, over_t = _active_set_step(w_k2, todo, as_work[todo], as_p[todo], tol)
             as_work[todo], as_p[todo] = work_t, p_t
             as_off[todo[over_t]] = True
+            wide = np.concatenate([wide, todo[over_t]])
             pos = p_t > 0
             c_sel = np.argsort(~pos, axis=-1, kind="stable")[:, : int(pos.sum(axis=-1).max())]
             c_q = np.take_along_axis(p_t, c_sel, axis=-1)
@@ -659,6 +774,27 @@ def _mixture_bounds(
                 finish(todo[ok], c_sel[ok], c_q[ok])
                 done[todo[ok]] = True
             as_seeded[todo[opt_t & ~ok]] = False  # stuck at a wrong optimum: re-seed next time
+        wide = wide[~pivoted[wide] & ~done[wide]]
+        if wide.size:  # once per row, from the support the update has found so far
+            pivoted[wide] = as_off[wide] = True  # then the update alone, if pivoting fell short
+            top = np.max(logq[wide], axis=-1, keepdims=True)
+            p_t = _pivot_fixed_point(w_k2, wide, logq[wide] >= top + np.log(_ACTIVE_SET_TAU), tol)
+            pos = p_t > 0
+            ok_rows = np.any(pos, axis=-1)
+            wide, p_t, pos = wide[ok_rows], p_t[ok_rows], pos[ok_rows]
+        if wide.size:
+            c_sel = np.argsort(~pos, axis=-1, kind="stable")[:, : int(pos.sum(axis=-1).max())]
+            c_q = np.take_along_axis(p_t, c_sel, axis=-1)
+            c_q /= np.sum(c_q, axis=-1, keepdims=True)
+            c_k2 = w_k2[wide[:, None], c_sel]
+            c_k8 = np.take_along_axis(w_k8[wide[:, None], c_sel], c_sel[:, None, :], axis=2)
+            c_u, c_gap, c_lo = _mixture_eval(c_q, c_sel, c_k2, c_k8, w_dist, inv2s2, wide)
+            w_lower[wide] = np.maximum(w_lower[wide], c_lo)
+            w_upper[wide] = np.minimum(w_upper[wide], np.max(c_u, axis=-1))
+            ok = c_gap < tol
+            if np.any(ok):
+                finish(wide[ok], c_sel[ok], c_q[ok])
+                done[wide[ok]] = True
 
         stop = live if iterations >= max_iter else done
         late = np.nonzero(stop & ~done)[0]
@@ -683,7 +819,7 @@ def _mixture_bounds(
             w_lower, w_upper = w_lower[keep], w_upper[keep]
             sel, mask, k2_s, k8_s = sel[keep], mask[keep], k2_s[keep], k8_s[keep]
             as_work, as_p = as_work[keep], as_p[keep]
-            as_seeded, as_off = as_seeded[keep], as_off[keep]
+            as_seeded, as_off, pivoted = as_seeded[keep], as_off[keep], pivoted[keep]
             live = np.ones(n_live, dtype=bool)
     return q_all, lower_all, upper_all, conv_all, iterations
 

@@ -20,10 +20,11 @@ from empbench.maths.channel import gaussian_mixture_capacity
 from empbench_reference.rollouts import enumerated_finals, tree_finals
 
 MAX_ALPHABET = 16_384  # sequences per state at most: Blahut-Arimoto holds M x M matrices (2 GiB each at this M)
-ALGORITHM = "kt-ba-gh/4"  # bump when the computation changes: it is part of the cache key
+ALGORITHM = "kt-ba-gh/5"  # bump when the computation changes: it is part of the cache key
 TOL = 1e-4
 QUADRATURE_NODES = 256  # Gauss-Hermite nodes per input for I(q): n per output dimension, n**d <= this
 SUPPORT_MASS = 1e-9  # inputs with less optimised probability than this are left out of the I(q) sum
+QUADRATURE_BLOCK = 2**21  # doubles of the largest temporary of I(q)'s quadrature (16 MiB)
 # End points on one lattice cell of this fraction of sigma are merged into one output. Moving a mean by
 # delta changes each output law by KL <= delta^2 / (2 sigma^2) (here <= 1.25e-3 nats), so bounds and values move
 # by about that much; in exchange Blahut-Arimoto sees tens instead of hundreds of near-identical inputs.
@@ -98,31 +99,44 @@ def mixture_information(means: np.ndarray, sigma: float, q: np.ndarray, *,
     distributions q (b, M), by tensor-product Gauss-Hermite quadrature over eps (deterministic, and the value of
     one state never depends on the other states in the batch).
 
-    I(q) = sum_a q_a E_eps[-ln sum_j q_j exp(-(2 sigma eps.(mu_a - mu_j) + |mu_a - mu_j|^2) / (2 sigma^2))].
+    I(q) = sum_a q_a E_eps[-ln sum_j q_j exp(-|delta_aj|^2 / 2 - eps.delta_aj)], delta_aj = (mu_a - mu_j) / sigma.
+
+    The quadrature's nodes form a grid, eps = (x_i1, ..., x_id), so each term factors over the dimensions:
+    exp(-eps.delta) = prod_k exp(-x_ik delta_k). The n**d node values of a pair (a, j) are products of d x n
+    exponentials, and the sums over j are one matrix product per input: d x n + 1 exponentials per pair instead
+    of n**d (17 instead of 256 at d = 4). Each factor is scaled by exp(-x_max |delta_k|), its largest value over
+    the nodes, so no product overflows; the scale comes back in the log-sum-exp's shift.
     """
     b, m, d = means.shape
     per_dim = max(2, int(np.floor(nodes ** (1.0 / d) + 1e-9)))
     x, w = np.polynomial.hermite_e.hermegauss(per_dim)  # weight exp(-x^2 / 2)
     w = w / np.sqrt(2 * np.pi)
-    grids = np.meshgrid(*([x] * d), indexing="ij")
-    eps = np.stack([g.ravel() for g in grids], axis=-1)  # (N, d)
-    weights = np.prod(np.meshgrid(*([w] * d), indexing="ij"), axis=0).ravel()  # (N,), sums to 1
+    weights = np.prod(np.meshgrid(*([w] * d), indexing="ij"), axis=0).ravel()  # (n**d,), sums to 1
+    x_max = float(np.max(np.abs(x)))
     out = np.zeros(b)
-    c1 = 1.0 / sigma  # (2 sigma eps.delta + |delta|^2) / (2 sigma^2) = eps.delta / sigma + |delta|^2 / (2 sigma^2)
-    c2 = 0.5 / sigma**2
     for i in range(b):
         # only inputs with q_j > 0 enter the mixture sum (the others add exact zeros), only those with
         # q_a > SUPPORT_MASS the outer sum
         cols = np.flatnonzero(q[i] > 0)
         rows = cols[q[i, cols] > SUPPORT_MASS]
-        mu = means[i, cols]
-        delta = means[i, rows, None, :] - mu[None, :, :]  # (K, J, d)
-        sq = np.sum(delta**2, axis=-1)  # (K, J)
-        cross = eps @ np.swapaxes(delta, 1, 2)  # (K, N, J)
-        expo = (np.log(q[i, cols]) - c2 * sq)[:, None, :] - c1 * cross
-        top = np.max(expo, axis=-1, keepdims=True)
-        lse = top[..., 0] + np.log(np.sum(np.exp(expo - top), axis=-1))  # (K, N)
-        out[i] = float(np.sum(q[i, rows] * (-(lse @ weights))))
+        log_q = np.log(q[i, cols])
+        per = max(1, QUADRATURE_BLOCK // (len(cols) * per_dim ** (d - 1)))  # inputs a per block
+        for lo in range(0, len(rows), per):
+            r = rows[lo: lo + per]
+            delta = (means[i, r][:, None, :] - means[i, cols][None, :, :]) / sigma  # (A, J, d)
+            size = np.abs(delta)
+            shift = log_q - 0.5 * np.sum(delta * delta, axis=-1) + x_max * np.sum(size, axis=-1)  # (A, J)
+            top = np.max(shift, axis=-1, keepdims=True)
+            # (A, J, n**h) products over the first h = d // 2 dimensions (with the shift), (A, J, n**(d-h)) over
+            # the others; the sum over j of their outer products is one batched matrix product
+            halves = [np.exp(shift - top)[:, :, None], np.ones((len(r), len(cols), 1))]
+            for k in range(d):
+                factor = np.exp(-x * delta[:, :, k, None] - x_max * size[:, :, k, None])  # (A, J, n), <= 1
+                half = halves[k >= d // 2]
+                halves[k >= d // 2] = (half[:, :, :, None] * factor[:, :, None, :]).reshape(len(r), len(cols), -1)
+            sums = np.matmul(np.swapaxes(halves[0], 1, 2), halves[1]).reshape(len(r), -1)  # (A, n**d)
+            lse = top + np.log(sums)
+            out[i] += float(np.sum(q[i, r] * -(lse @ weights)))
     return out
 
 
