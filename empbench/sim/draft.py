@@ -42,6 +42,9 @@ NOISE_STD = 0.05
 GRID_SIDE = 21  # points per varying coordinate at most (the built-in scenes' resolution)
 PREFERRED_SIDE = 11  # a larger alphabet is chosen only while the grid keeps at least this many points a side
 DEFAULT_BUDGET = 60.0  # seconds of reference computation a drafted channel may cost
+# The draft plans for this fraction of the budget: one state is measured once, and on a loaded 2-core machine the
+# same landscape then ran up to 3x slower (a drafted Reacher-v5 measured at 0.36 s a state ran at 1.07 s)
+PLANNED_FRACTION = 0.5
 MAX_SEQUENCES = 4096  # sequences per state a drafted alphabet may hold
 ROLLOUTS, ROLLOUT_STEPS = 64, 40
 CAMERA = "empbench_view"
@@ -345,6 +348,8 @@ def _fit_budget(ch: dict[str, Any], notes: dict[str, str], varying: list[int], w
                      key=lambda o: (o[0], -o[2]))  # smallest alphabet first; on a tie the finer hold
     options = [o for i, o in enumerate(options) if all(o[0] != p[0] for p in options[:i])]
     measure = reference_cost or _measured_reference_cost
+    told = budget
+    budget *= PLANNED_FRACTION
     chosen = None
     refused = ""
     previous: tuple[int, float] | None = None
@@ -373,8 +378,8 @@ def _fit_budget(ch: dict[str, Any], notes: dict[str, str], varying: list[int], w
             why = f"the reference refuses this scene ({refused})"
         else:
             per_state = previous[1] if previous is not None else math.inf
-            why = (f"about {25 * per_state:.0f} s of reference even at the smallest alphabet, over the budget of "
-                   f"{budget:g} s, so the reference refuses it (pass a larger --reference-budget)")
+            why = (f"about {25 * per_state:.0f} s of reference even at the smallest alphabet, over half the "
+                   f"budget of {told:g} s, so the reference refuses it (pass a larger --reference-budget)")
         notes["alphabet_levels"] = (f"{levels} levels per actuator, each action held {hold} steps: {sequences} "
                                     "sequences per state, the smallest alphabet")
         notes["grid_shape"] = f"5 x 5 over {why_grid}: {why}"
@@ -390,7 +395,7 @@ def _fit_budget(ch: dict[str, Any], notes: dict[str, str], varying: list[int], w
                                 f"alphabet that leaves {PREFERRED_SIDE} grid points a side within the budget "
                                 f"({per_state:.2g} s a state, measured now)")
     notes["grid_shape"] = (f"{side} x {side} over {why_grid}: about {side * side * per_state:.0f} s of reference, "
-                           f"within the budget of {budget:g} s")
+                           f"within half the budget of {told:g} s (room for a busy machine)")
 
 
 def _measured_reference_cost(scene: Scene) -> float:
@@ -409,7 +414,7 @@ def _measured_reference_cost(scene: Scene) -> float:
     return time.perf_counter() - start
 
 
-DRAFT_VERSION = 2  # bump when drafting changes: it is part of the cache key
+DRAFT_VERSION = 3  # bump when drafting changes: it is part of the cache key
 
 
 def drafted_scene(source: str, *, budget: float = DEFAULT_BUDGET, seed: int = 0) -> Scene:
