@@ -97,7 +97,7 @@ def test_suite_records_rescored_score_nothing_on_a_constant_landscape_nor_across
         if not r.truth["flat"] and (constant(estimate) or constant(truth)):
             assert scores["spearman"] is None and scores["top10_iou"] is None, r.source
         if not r.same_channel:
-            for name in ("error_nats", "max_abs_error", "log_ratio"):
+            for name in ("error_nats", "max_abs_error", "log_ratio", "inside_bracket"):
                 assert scores.get(name) is None, (r.source, name)
                 if name in scores:
                     assert "another channel" in scores[UNDEFINED][name]
@@ -117,14 +117,17 @@ def test_suite_table_shows_no_number_where_a_score_does_not_exist():
             seen += 1
     for line in landscape.splitlines():
         cells = [c.strip() for c in line.strip("|").split("|")]
-        key = (cells[0], cells[1].split(" (")[0], cells[2]) if len(cells) == 10 else None
+        key = (cells[0], cells[1].split(" (")[0], cells[2]) if len(cells) == 11 else None
         if key not in by_key:
             continue
         r = by_key[key]
         if r.estimator == REFERENCE:
-            assert cells[4:7] == ["truth", "truth", "truth"], line  # not scored against itself
-        elif constant(np.asarray(r.estimate)) or constant(truth_values(r)):
-            assert cells[4] == "undefined" and cells[5] == "undefined", line
+            assert cells[4:8] == ["truth"] * 4, line  # not scored against itself
+            continue
+        if not r.same_channel:  # spearman | inside bracket | IoU | error: the bracket and the error are absolute
+            assert cells[5] == "·" and cells[7] == "·", line
+        if constant(np.asarray(r.estimate)) or constant(truth_values(r)):
+            assert cells[4] == "undefined" and cells[6] == "undefined", line
             seen += 1
     assert seen > 0
     assert "(collapsed)" in table.split("suite/pixels-1dof-k5 | variational")[1].splitlines()[0] or \

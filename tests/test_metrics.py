@@ -123,6 +123,18 @@ def test_a_flat_reference_leaves_every_shape_metric_undefined_with_its_reason(pe
     assert same["mean_signed_error"] == pytest.approx(float(np.mean((est - flat)[pgrid.mask.ravel()])))
 
 
+def test_inside_bracket_scores_a_run_against_the_references_bracket_within_its_channel(pendulum, pgrid):
+    ref = landscape(pgrid, lambda t, v: 1.5 + np.cos(t) - 0.01 * v**2)
+    bracket = (ref - 0.05, ref + 0.1)
+    same = {"estimate_channel": "alphabet", "truth_channel": "alphabet", "bracket": bracket}
+    assert score(ref, ref, pgrid, pendulum, **same)["inside_bracket"] == 1.0
+    assert score(ref + 0.2, ref, pgrid, pendulum, **same)["inside_bracket"] == 0.0
+    other = score(ref, ref, pgrid, pendulum, estimate_channel="gaussian", truth_channel="alphabet", bracket=bracket)
+    assert other["inside_bracket"] is None and "another channel" in other["undefined"]["inside_bracket"]
+    unknown = score(ref, ref, pgrid, pendulum, estimate_channel="alphabet", truth_channel="alphabet")
+    assert unknown["inside_bracket"] is None and "no certified bracket" in unknown["undefined"]["inside_bracket"]
+
+
 def test_ties_at_the_top_leave_argmax_undefined_but_ranks_defined(pendulum, pgrid):
     ref = landscape(pgrid, lambda t, v: np.cos(t) - 0.01 * v**2)
     est = np.minimum(ref, np.quantile(ref, 0.99))  # a plateau of ~1% of the states at the top

@@ -40,7 +40,7 @@ def test_run_writes_every_file(analytic_run):
     metrics = json.loads((result.run_dir / "metrics.json").read_text())
     for key in ("spearman", "pearson", "argmax_error", "top10_iou"):
         assert np.isfinite(metrics["metrics"][key])
-    for key in ("nrmse_affine", "mean_signed_error"):  # a Gaussian-channel estimate against the alphabet reference
+    for key in ("nrmse_affine", "mean_signed_error", "inside_bracket"):  # Gaussian estimate, alphabet reference
         assert metrics["metrics"][key] is None and "another channel" in metrics["metrics"]["undefined"][key]
     assert metrics["metrics"]["spearman"] > 0.5  # the linearisation ranks pendulum states well
     assert metrics["units"] == "nats" and metrics["seed"] == 0 and metrics["preset"] == "default"
@@ -149,3 +149,4 @@ def test_the_reference_scores_perfectly_against_itself(tmp_path, data_dir):
     result = run(RunConfig("reference", str(data_dir / "pendulum_9x9.xml"), out=tmp_path, progress=False))
     assert result.metrics["metrics"]["spearman"] == pytest.approx(1.0)
     assert result.metrics["metrics"]["mean_signed_error"] == 0.0
+    assert result.metrics["metrics"]["inside_bracket"] == 1.0  # its point values lie in its own certified bracket

@@ -220,6 +220,48 @@ def test_an_estimate_of_zero_everywhere_is_collapsed_even_on_a_flat_truth():
     assert s["collapsed"] and s["error_nats"] is None
 
 
+def test_inside_bracket_is_the_fraction_of_states_in_the_certified_bracket_of_the_same_channel():
+    truth = np.linspace(1.0, 2.0, 12)
+    lower, upper = truth - 0.05, truth + 0.1
+    bracket = (lower, upper)
+    at_truth = score_task(flat=False, estimate=truth, truth=truth, estimate_channel="alphabet",
+                          truth_channel="alphabet", bracket=bracket)
+    assert at_truth["inside_bracket"] == 1.0 and "inside_bracket" not in at_truth["undefined"]
+    above = score_task(flat=False, estimate=upper + 0.01, truth=truth, estimate_channel="alphabet",
+                       truth_channel="alphabet", bracket=bracket)
+    assert above["inside_bracket"] == 0.0 and above["spearman"] == pytest.approx(1.0)  # ranked right, all outside
+    half = np.where(np.arange(12) < 3, upper + 0.01, truth)
+    assert score_task(flat=False, estimate=half, truth=truth, estimate_channel="alphabet", truth_channel="alphabet",
+                      bracket=bracket)["inside_bracket"] == pytest.approx(0.75)
+    # the same channel's rule as every absolute figure: a Gaussian-channel estimate has no place in an alphabet's
+    # bracket, however close it lies
+    gaussian = score_task(flat=False, estimate=truth, truth=truth, estimate_channel="gaussian",
+                          truth_channel="alphabet", bracket=bracket)
+    assert gaussian["inside_bracket"] is None and "another channel" in gaussian["undefined"]["inside_bracket"]
+    unbracketed = score_task(flat=False, estimate=truth, truth=truth, estimate_channel="alphabet",
+                             truth_channel="alphabet")
+    assert unbracketed["inside_bracket"] is None and "bracket" in unbracketed["undefined"]["inside_bracket"]
+    flat = score_task(flat=True, estimate=truth, truth=truth, estimate_channel="alphabet", truth_channel="alphabet",
+                      bracket=bracket)
+    assert "inside_bracket" not in flat  # a flat task's truth is its closed form, not the reference's bracket
+
+
+def test_the_family_summary_is_the_median_over_tasks_that_one_task_far_off_does_not_set():
+    from empbench.running.records import suite_records
+    from empbench.suite.board import render_table
+
+    results = [r for r in suite_records(REPO / "leaderboards") if r.family == "linear" and r.estimator == "analytic"]
+    if len(results) < 3:
+        pytest.skip("no committed linear suite results")
+    far = max(results, key=lambda r: r.task)
+    off = [dataclasses.replace(r, estimate=[v + 40.0 for v in r.estimate]) if r is far else r for r in results]
+    row = next(ln for ln in render_table(off).splitlines() if ln.startswith("| linear | analytic |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[4] != "—" and float(cells[4]) < 1e-6  # the mean would be 40 / 11 = 3.6 nats
+    assert cells[5] == str(len(results))
+    assert "median abs error (nats)" in render_table(off)
+
+
 def test_ties_at_the_top_leave_the_top10_iou_undefined():
     truth = np.arange(40.0)
     plateau = np.r_[np.zeros(30), np.full(10, 2.0)]  # 10 states tie at the top; the IoU picks 4

@@ -13,12 +13,14 @@ RESOLUTION = 1e-3  # nats: a landscape whose range is below this is constant; st
 @dataclasses.dataclass(frozen=True)
 class Needs:
     """When a metric is defined (see module docstring): which landscapes must vary, how many top states it picks
-    (they must not tie), and whether it is an absolute error (defined only within one channel)."""
+    (they must not tie), whether it is an absolute error (defined only within one channel), and whether it reads
+    the truth's certified bracket (defined only where one is known)."""
 
     varying_estimate: bool = True
     varying_truth: bool = True
     top: Callable[[int], int] | None = None  # states picked at the top, given the number of states
     absolute: bool = False
+    bracket: bool = False  # reads the certified bounds [lower, upper] of the truth on every scored state
 
     def describe(self) -> str:
         """The metric's undefined cases, in words (``empbench metrics`` prints them)."""
@@ -28,4 +30,6 @@ class Needs:
             cases.append(f"more states than it picks tie at the top (within {RESOLUTION:g} nats of the maximum)")
         if self.absolute:
             cases.append("the estimate is of another channel than the truth")
+        if self.bracket:
+            cases.append("no certified bracket of the truth is known")
         return "undefined where " + "; or ".join(cases) if cases else "always defined"

@@ -2,8 +2,9 @@
 
 Latent units are arbitrary, so the headline metrics are invariant to an affine change of the estimate:
 Spearman rank correlation, Pearson after an affine fit, normalised RMSE after that fit, the argmax location
-error and the IoU of the top-10% regions. ``mean_signed_error`` (nats) is reported too. All metrics are computed
-over the grid's mask. Metrics are ordinary plugins: this module registers the built-ins through ``register_metrics``.
+error and the IoU of the top-10% regions. ``mean_signed_error`` (nats) and ``inside_bracket`` (the fraction of
+states whose estimate lies inside the reference's certified bracket) are reported too. All metrics are computed over
+the grid's mask. Metrics are ordinary plugins: this module registers the built-ins through ``register_metrics``.
 
 **Undefined, in one place.** Every metric declares what it needs (:class:`Needs`) and :func:`undefined_reason` is the
 one judge of it, used by runs, the leaderboards, the suite, the pytest plugin and the figures. A metric is undefined
@@ -14,7 +15,9 @@ one judge of it, used by runs, the leaderboards, the suite, the pytest plugin an
   (1 for the argmax, the top 10% for the IoU), so the state order, not the values, would pick them;
 * it is an absolute error (``absolute``) and the estimate is of another channel than the truth (``gaussian`` with
   power P, ``alphabet``, or an estimator's ``own``): absolute errors compare only within one channel, ranks against
-  either.
+  either;
+* it reads the truth's certified bracket (``bracket``) and none is known (the reference of a run computes one, a
+  closed-form truth has none).
 
 :data:`RESOLUTION` is one tolerance in nats. Empowerment is a capacity: a ratio of the signal's spread to the channel's
 noise, unchanged when both are scaled, so a tolerance in nats is already relative to the channel's noise scale and one
@@ -39,6 +42,7 @@ from empbench.contract.scene import Grid
 TOP_FRACTION = 0.1  # the top10_iou region: this fraction of the scored states
 UNDEFINED = "undefined"  # the key of a metrics block that maps each undefined metric to its reason
 OTHER_CHANNEL = "another channel"  # how the reason of an absolute error across channels begins
+NO_BRACKET = "no certified bracket of the truth is known"
 
 
 def top_count(states: int) -> int:
@@ -75,12 +79,16 @@ def tied_at_top(values: np.ndarray) -> int:
 
 
 def undefined_reason(needs: Needs, *, estimate: np.ndarray | None = None, truth: np.ndarray | None = None,
-                     estimate_channel: str | None = None, truth_channel: str | None = None) -> str | None:
+                     estimate_channel: str | None = None, truth_channel: str | None = None,
+                     bracketed: bool | None = None) -> str | None:
     """Why a metric with these needs is undefined here, or None where it is defined. A landscape that is not known
-    (None) is not judged; channels are compared as given (two unknown channels are the caller's own comparison)."""
+    (None) is not judged, nor is a bracket (``bracketed``: whether the truth's certified bracket is known; None: not
+    said); channels are compared as given (two unknown channels are the caller's own comparison)."""
     if needs.absolute and estimate_channel != truth_channel:
         return (f"{OTHER_CHANNEL}: estimate of {channel_words(estimate_channel)}, "
                 f"truth of {channel_words(truth_channel)}")
+    if needs.bracket and bracketed is False:
+        return NO_BRACKET
     for what, values, needed in (("truth", truth, needs.varying_truth),
                                  ("estimate", estimate, needs.varying_estimate)):  # the truth's hold for every row
         if values is None:
@@ -113,7 +121,8 @@ def across_channels(reason: str | None) -> bool:
 @dataclasses.dataclass(frozen=True)
 class MetricInputs:
     """What a metric sees: estimate and reference over the masked grid states (flat), the states themselves
-    (raw and normalised), the grid, and the channels of the estimate and of the truth (None: not said)."""
+    (raw and normalised), the grid, the channels of the estimate and of the truth (None: not said), and the
+    reference's certified bounds on the same states (None: not known)."""
 
     estimate: np.ndarray
     reference: np.ndarray
@@ -123,20 +132,27 @@ class MetricInputs:
     wrap: np.ndarray  # per component: 1 where the normalised coordinate is periodic on [-1, 1)
     estimate_channel: str | None = None
     truth_channel: str | None = None
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
 
     @classmethod
     def from_landscapes(cls, estimate: np.ndarray, reference: np.ndarray, grid: Grid, scene, *,
-                        estimate_channel: str | None = None, truth_channel: str | None = None) -> MetricInputs:
+                        estimate_channel: str | None = None, truth_channel: str | None = None,
+                        bracket: tuple[np.ndarray, np.ndarray] | None = None) -> MetricInputs:
         mask = grid.mask.ravel()
         points = grid.points[mask]
-        return cls(np.asarray(estimate, dtype=np.float64).ravel()[mask],
-                   np.asarray(reference, dtype=np.float64).ravel()[mask], points, scene.normalise(points), grid,
-                   scene.spec.state_wrap, estimate_channel, truth_channel)
+
+        def scored(values: np.ndarray) -> np.ndarray:
+            return np.asarray(values, dtype=np.float64).ravel()[mask]
+        lower, upper = (scored(bracket[0]), scored(bracket[1])) if bracket is not None else (None, None)
+        return cls(scored(estimate), scored(reference), points, scene.normalise(points), grid, scene.spec.state_wrap,
+                   estimate_channel, truth_channel, lower, upper)
 
     def undefined(self, needs: Needs) -> str | None:
         """Why a metric with ``needs`` is undefined on these inputs (None: it is defined)."""
         return undefined_reason(needs, estimate=self.estimate, truth=self.reference,
-                                estimate_channel=self.estimate_channel, truth_channel=self.truth_channel)
+                                estimate_channel=self.estimate_channel, truth_channel=self.truth_channel,
+                                bracketed=self.lower is not None and self.upper is not None)
 
 
 def affine_fit(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -256,8 +272,22 @@ def mean_signed_error(m: MetricInputs) -> float:
     return float(np.mean(m.estimate - m.reference))
 
 
+def fraction_inside(estimate: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
+    """The fraction of states whose estimate lies inside the certified bracket [lower, upper] (bounds included)."""
+    e = np.asarray(estimate, dtype=np.float64)
+    return float(np.mean((e >= np.asarray(lower, dtype=np.float64)) & (e <= np.asarray(upper, dtype=np.float64))))
+
+
+def inside_bracket(m: MetricInputs) -> float:
+    """The fraction of states whose estimate lies inside the reference's certified bracket (the caller has checked
+    that the bracket is known and that the estimate is of the reference's channel)."""
+    assert m.lower is not None and m.upper is not None
+    return fraction_inside(m.estimate, m.lower, m.upper)
+
+
 MetricFn = Callable[[MetricInputs], float | dict[str, float]]
 RANKS = Needs()  # scale-free comparisons: both landscapes must vary; any channel
+BRACKET = Needs(varying_estimate=False, varying_truth=False, absolute=True, bracket=True)  # within the channel
 BUILTIN: dict[str, tuple[MetricFn, str, bool | None, Needs]] = {
     "spearman": (spearman, "Spearman rank correlation with the reference", True, RANKS),
     "pearson": (pearson, "Pearson correlation (affine-invariant)", True, RANKS),
@@ -268,6 +298,8 @@ BUILTIN: dict[str, tuple[MetricFn, str, bool | None, Needs]] = {
     "top10_iou": (top10_iou, "IoU of the top-10% regions", True, Needs(top=top_count)),
     "mean_signed_error": (mean_signed_error, "mean estimate - reference (nats)", None,
                           Needs(varying_estimate=False, varying_truth=False, absolute=True)),
+    "inside_bracket": (inside_bracket, "fraction of states whose estimate lies inside the reference's certified "
+                       "bracket [lower, upper]", True, BRACKET),
 }
 
 
@@ -279,16 +311,18 @@ def register_metrics(register: Callable[..., None]) -> None:
 
 def score(estimate: np.ndarray, reference: np.ndarray, grid: Grid, scene,
           metrics: Mapping[str, MetricFn | tuple[MetricFn, Needs]] | None = None, *,
-          estimate_channel: str | None = None, truth_channel: str | None = None) -> dict[str, Any]:
+          estimate_channel: str | None = None, truth_channel: str | None = None,
+          bracket: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
     """All registered metrics (or the given ones: a function, or a function and its :class:`Needs`) of an estimated
-    landscape against the reference. An undefined metric is None, with its reason under ``out["undefined"]`` (a
-    metric returning several values: each of them)."""
+    landscape against the reference (``bracket``: its certified lower and upper bounds on the grid, where known). An
+    undefined metric is None, with its reason under ``out["undefined"]`` (a metric returning several values: each of
+    them)."""
     if metrics is None:
         from empbench.contract.registry import get_plugins
 
         metrics = {name: (info.fn, info.needs) for name, info in get_plugins().metrics.items()}
     inputs = MetricInputs.from_landscapes(estimate, reference, grid, scene, estimate_channel=estimate_channel,
-                                          truth_channel=truth_channel)
+                                          truth_channel=truth_channel, bracket=bracket)
     out: dict[str, Any] = {}
     undefined: dict[str, str] = {}
     for name, entry in metrics.items():

@@ -366,7 +366,8 @@ def _run_stages(config: RunConfig, info: EstimatorInfo, preset: str, scene: Scen
     scored_grid = dataclasses.replace(grid, mask=valid)
     truth_channel = reference_channel(config.reference_preset)
     scores = (score(estimate, reference, scored_grid, scene, estimate_channel=info.channel(preset),
-                    truth_channel=truth_channel) if reference is not None else {})
+                    truth_channel=truth_channel, bracket=(land.lower, land.upper))
+              if land is not None and reference is not None else {})
     report = report_of(estimator)
     transitions = context.transitions + int(report.pop("eval_transitions", 0))
     metrics: dict[str, Any] = {

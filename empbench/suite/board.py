@@ -95,6 +95,17 @@ def _absolute_cell(rs: list[SuiteRecord], scores: dict[int, dict[str, Any]], nam
     return _shown([b.get(name) for b in blocks], digits)
 
 
+def median_abs_error(rs: list[SuiteRecord], scores: dict[int, dict[str, Any]]) -> float | None:
+    """The median over the flat tasks of ``rs`` of each task's mean |error_nats| over its seeds, of the tasks where it
+    is defined (None where none is): a family's summary that one task far off does not set."""
+    per_task: dict[str, list[Any]] = defaultdict(list)
+    for r in rs:
+        if r.truth["flat"]:
+            per_task[r.task].append(None if (v := scores[id(r)].get("error_nats")) is None else abs(v))
+    means = [m for values in per_task.values() if (m := _mean(values)) is not None]
+    return float(np.median(means)) if means else None
+
+
 def render_table(results: list[SuiteRecord], *, reference_name: str = "") -> str:
     """The Markdown of ``suite.md`` (``reference_name``: the reference provider, whose row gives each task's bracket
     first and, on landscape tasks, is the truth itself). Every score is computed again from the files with the rules
@@ -117,8 +128,9 @@ def render_table(results: list[SuiteRecord], *, reference_name: str = "") -> str
         "(input power P, closed-form water-filling on the exact k-step matrix) or `alphabet` (the declared discrete "
         "action alphabet: Blahut-Arimoto in numpy on closed-form means for flat tasks; on landscape tasks the "
         "reference, of which only the bracket is certified: its point values are what ranks are scored against, "
-        "and its own rows are the truth, not scored). Errors and log-ratios are shown only where the estimator "
-        "estimates the truth's channel (analytic and latent: gaussian; reference: alphabet; `·` elsewhere); ranks "
+        "and its own rows are the truth, not scored). Errors, log-ratios and the fraction inside the reference's "
+        "bracket are shown only where the estimator estimates the truth's channel (analytic and latent: gaussian; "
+        "reference: alphabet; `·` elsewhere); ranks "
         "(Spearman, top-10% IoU) are scored against either. A score is `undefined` where it does not exist (a "
         "constant landscape, more states tied at the top than it picks: `empbench metrics`), never 0, and a mean "
         "leaves it out, with the count kept. An estimate that is the same everywhere is flagged `(collapsed)`. "
@@ -181,19 +193,21 @@ def render_table(results: list[SuiteRecord], *, reference_name: str = "") -> str
                      f"{_num(_mean([(r.cost or {}).get('wall_seconds') for r in rs]), 2)} |")
 
     lines += ["", "## Landscape tasks: ranks", "",
-              "Scored against the reference's point values; the reference's own rows are that truth.", "",
-              "| task | estimator | preset | seeds | spearman | top-10% IoU | error (nats) | estimate range | "
-              "fit s | wall s |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "Scored against the reference's point values; the reference's own rows are that truth. Inside "
+              "bracket: the fraction of states whose estimate lies inside the reference's certified bracket "
+              "[lower, upper].", "",
+              "| task | estimator | preset | seeds | spearman | inside bracket | top-10% IoU | error (nats) | "
+              "estimate range | fit s | wall s |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in keys:
         rs = groups[k]
         if rs[0].truth["flat"]:
             continue
         s = [scores[id(r)] for r in rs]
         est = [v for r in rs for v in r.estimate]
-        ranks = (["truth"] * 3 if is_truth(k[0], k[1]) else
-                 [_shown([x.get("spearman") for x in s]), _shown([x.get("top10_iou") for x in s]),
-                  _absolute_cell(rs, scores, "error_nats", 3)])
+        ranks = (["truth"] * 4 if is_truth(k[0], k[1]) else
+                 [_shown([x.get("spearman") for x in s]), _absolute_cell(rs, scores, "inside_bracket", 3),
+                  _shown([x.get("top10_iou") for x in s]), _absolute_cell(rs, scores, "error_nats", 3)])
         lines.append(f"| {k[0]} | {k[1]}{_collapsed(rs, scores)} | {k[2]} | {_seeds(rs)} | " + " | ".join(ranks) +
                      f" | {_num(min(est))}–{_num(max(est))} | "
                      f"{_num(_mean([(r.cost or {}).get('fit_seconds') for r in rs]), 2)} | "
@@ -203,9 +217,10 @@ def render_table(results: list[SuiteRecord], *, reference_name: str = "") -> str
         lines += ["", "Undefined scores (left out of every mean):", "", *undefined]
 
     lines += ["", "## Family ranks", "",
-              "Mean Spearman over a family's landscape tasks (undefined ones left out, with the count kept) and mean "
-              "|error| in nats over its flat tasks where the channels agree.", "",
-              "| family | estimator | preset | mean spearman | mean abs error (nats) | tasks |",
+              "Mean Spearman over a family's landscape tasks (undefined ones left out, with the count kept) and the "
+              "median over its flat tasks of |error| in nats (each task's mean over seeds) where the channels agree: "
+              "one task far off moves a median little, where it would set a mean.", "",
+              "| family | estimator | preset | mean spearman | median abs error (nats) | tasks |",
               "|---|---|---|---|---|---|"]
     fam: dict[tuple[str, str, str], list[SuiteRecord]] = defaultdict(list)
     for r in results:
@@ -217,8 +232,8 @@ def render_table(results: list[SuiteRecord], *, reference_name: str = "") -> str
             family_rho = "truth"
         else:
             family_rho = _shown([scores[id(r)].get("spearman") for r in landscape], unit="runs") if landscape else "—"
-        errs = [abs(v) for r in rs if r.truth["flat"] and (v := scores[id(r)].get("error_nats")) is not None]
-        lines.append(f"| {f} | {e} | {p} | {family_rho} | {_num(_mean(errs), 6)} | {len({r.task for r in rs})} |")
+        lines.append(f"| {f} | {e} | {p} | {family_rho} | {_num(median_abs_error(rs, scores), 6)} | "
+                     f"{len({r.task for r in rs})} |")
 
     lines += ["", "## The reference's certified bounds", "",
               "Every run also computes the reference on its task (the declared alphabet; KT bounds). Where the task's "

@@ -37,7 +37,7 @@ def build_result(task: Task, run_dir: Path, *, command: list[str] | None = None)
         truth = ref_value  # the certified reference of the task's declared alphabet is this task's truth
     matched = run.estimates == task.truth_kind
     scores = score_task(flat=task.flat, estimate=estimate, truth=truth, estimate_channel=run.estimates,
-                        truth_channel=task.truth_kind)
+                        truth_channel=task.truth_kind, bracket=(ref_lower, ref_upper))
     reference = {"levels": run.reference["levels"], "sequences": run.reference["sequences_per_state"],
                  "lower": ref_lower.tolist(), "upper": ref_upper.tolist(),
                  "mean_gap": float(np.mean(ref_upper - ref_lower)),
@@ -81,8 +81,17 @@ def truth_values(record: SuiteRecord) -> np.ndarray:
     return np.asarray(record.truth["values"], dtype=float)
 
 
+def reference_bracket(record: SuiteRecord) -> tuple[np.ndarray, np.ndarray] | None:
+    """The reference's certified (lower, upper) on each scored state of a suite record (None where not recorded)."""
+    ref = record.reference
+    if "lower" not in ref or "upper" not in ref:
+        return None
+    return np.asarray(ref["lower"], dtype=float), np.asarray(ref["upper"], dtype=float)
+
+
 def rescore(record: SuiteRecord) -> dict[str, Any]:
-    """A suite record's scores computed again from what it holds (its estimate and truth), with today's rules."""
+    """A suite record's scores computed again from what it holds (its estimate, truth and the reference's bracket),
+    with today's rules."""
     return score_task(flat=bool(record.truth["flat"]), estimate=np.asarray(record.estimate, dtype=float),
                       truth=truth_values(record), estimate_channel=estimate_channel(record),
-                      truth_channel=str(record.truth["kind"]))
+                      truth_channel=str(record.truth["kind"]), bracket=reference_bracket(record))

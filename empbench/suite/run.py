@@ -63,7 +63,8 @@ def result_table(results: list[SuiteRecord], *, failed: tuple[str, ...] | list[s
                  written: tuple[Path, ...] | list[Path] = (),
                  manifest: Path | None = None) -> str:
     """The printed table: one row per run (nats; errors only where the estimator estimates the truth's channel)."""
-    head = ["task", "estimator", "seed", "truth", "estimate", "error", "log-ratio", "spearman", "top10-iou", "fit s"]
+    head = ["task", "estimator", "seed", "truth", "estimate", "error", "log-ratio", "spearman", "in-bracket",
+            "top10-iou", "fit s"]
     rows = [head]
     for r in results:
         s = r.scores
@@ -71,12 +72,14 @@ def result_table(results: list[SuiteRecord], *, failed: tuple[str, ...] | list[s
         rows.append([r.task, r.estimator + (" (collapsed)" if s.get("collapsed") else ""), str(r.seed), _fmt(truth),
                      _fmt(s["estimate_mean"]), _score(s, "error_nats"), _score(s, "log_ratio"),
                      _score(s, "spearman", 3) if not r.truth["flat"] else "",
+                     _score(s, "inside_bracket", 3) if not r.truth["flat"] else "",
                      _score(s, "top10_iou", 3) if not r.truth["flat"] else "",
                      _fmt((r.cost or {}).get("fit_seconds"), 2)])
     widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in rows]
-    lines.append("(empowerment in nats; error = estimate - truth, shown only where the estimator estimates the "
-                 "truth's channel, '·' elsewhere; 'undefined' where a score does not exist: `empbench metrics`)")
+    lines.append("(empowerment in nats; error = estimate - truth and in-bracket = the fraction of states inside the "
+                 "reference's certified bracket, shown only where the estimator estimates the truth's channel, '·' "
+                 "elsewhere; 'undefined' where a score does not exist: `empbench metrics`)")
     for key in failed:
         lines.append(f"FAILED: {key} (see the manifest and its log)")
     if manifest is not None:
