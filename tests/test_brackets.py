@@ -3,8 +3,10 @@ distribution itself.
 
 Checked here, in nats throughout:
 
-* the new lower bound is at least the committed one (computed by the previous code and stored in
-  ``leaderboards/suite/results/*/reference/``) on every committed alphabet-channel task, at the committed states;
+* the new lower bound is at least the previous code's (``maximise_lower=False``: the best bound over the
+  Blahut-Arimoto iterates, computed here on the same inputs) on every committed alphabet-channel task, with a real
+  gain wherever the alphabet does not saturate the bracket, and the committed suite rows of the reference
+  (``leaderboards/suite/results/*/reference/``, re-run since) hold what the current code computes;
 * it is certified: recomputed independently at the returned ``q_lower`` it gives the reported value, and it stays
   below an independent Blahut-Arimoto capacity of the channel with its output discretised finely (written here,
   sharing no code with :mod:`empbench.maths.channel`), on 5 small tasks with 1-D and 2-D means, while the upper
@@ -14,6 +16,7 @@ Checked here, in nats throughout:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -22,17 +25,23 @@ import pytest
 from scipy.special import logsumexp
 from scipy.stats import norm
 
+from empbench.contract.scene import Scene
 from empbench.maths.channel import bracket_summary, gaussian_mixture_capacity
 from empbench.sim.scenes import load_scene
 from empbench.suite.tasks import all_tasks, alphabet_means
 from empbench_reference import reference_landscape
+from empbench_reference.compute import ROLLOUTS, TOL, distinct_means
 
 RESULTS = Path(__file__).resolve().parent.parent / "leaderboards" / "suite" / "results"
 
 
+def _row(task: str) -> dict:
+    """The committed suite row of the reference on ``task``."""
+    return json.loads((RESULTS / task.replace("/", "-") / "reference" / "default-seed0.json").read_text())
+
+
 def _committed(task: str) -> dict:
-    path = RESULTS / task.replace("/", "-") / "reference" / "default-seed0.json"
-    return json.loads(path.read_text())["reference"]
+    return _row(task)["reference"]
 
 
 def _kt_lower(means: np.ndarray, sigma: float, q: np.ndarray) -> float:
@@ -90,30 +99,62 @@ def test_every_committed_alphabet_task_is_checked() -> None:
 
 
 @pytest.mark.parametrize("name", FLAT_TASKS)
-def test_lower_bound_improves_on_committed_flat_tasks(name: str) -> None:
-    # linear dynamics: every state has the same end points up to a shift, so one state stands for all
-    old = _committed(name)
+def test_lower_bound_improves_on_the_previous_code_on_flat_tasks(name: str) -> None:
+    """The committed rows hold the new brackets, and a replaced row's ``history`` keeps its provenance, not its
+    bounds, so the previous code's lower bound is computed here (``maximise_lower=False``) on the alphabet's
+    closed-form end points (:func:`alphabet_means`, no simulator), beside the current one on the same means. The
+    reference, rolling the simulator out at one grid state (linear dynamics: every state has the same end points up
+    to a shift), must give the current bracket, and so must the committed row on every state."""
+    committed = _committed(name)
+    p = all_tasks()[name].linear
+    assert p is not None
+    means = alphabet_means(dataclasses.replace(p, levels=int(committed["levels"])))
+    assert len(means) == committed["sequences"]
+    new = gaussian_mixture_capacity(means, p.noise_std, tol=TOL, mc_samples=None)
+    old = gaussian_mixture_capacity(means, p.noise_std, tol=TOL, mc_samples=None, maximise_lower=False)
+    assert float(new.lower) >= float(old.lower) - 1e-9
+    if len(means) > 2 and float(old.lower) < np.log(len(means)) - 1e-3:
+        # not saturated at ln M, nor two inputs (uniform q is optimal by symmetry): a real gain, not a tie
+        assert float(new.lower) - float(old.lower) > 0.01
+    assert float(new.upper) == pytest.approx(float(old.upper), abs=1e-12)  # the upper bound's computation is unchanged
     scene = load_scene(name)
     grid = scene.grid()
-    state = grid.points[grid.mask.ravel()][:1]
-    land = reference_landscape(scene, state, levels=int(old["levels"]), progress=False)
-    assert land.sequences == old["sequences"]
-    assert land.lower[0] >= max(old["lower"]) - 1e-9
-    assert land.lower[0] <= land.value[0] <= land.upper[0]
-    assert land.upper[0] <= min(old["upper"]) + 1e-6  # the upper bound's computation is unchanged
-    assert land.upper[0] <= np.log(land.sequences) + 1e-12
+    land = reference_landscape(scene, grid.points[grid.mask.ravel()][:1], levels=int(committed["levels"]),
+                               progress=False)
+    assert land.sequences == committed["sequences"]
+    assert land.lower[0] == pytest.approx(float(new.lower), abs=1e-9)
+    assert land.upper[0] == pytest.approx(float(new.upper), abs=1e-9)
+    np.testing.assert_allclose(committed["lower"], float(new.lower), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(committed["upper"], float(new.upper), rtol=0, atol=1e-9)
+    assert land.lower[0] <= land.value[0] <= land.upper[0] <= np.log(land.sequences) + 1e-12
+
+
+def test_flat_tasks_gain_on_average() -> None:
+    # the flat tasks' mean gain of the lower bound over the previous code's, saturated and two-input tasks included
+    gains = []
+    for name in FLAT_TASKS:
+        p = all_tasks()[name].linear
+        assert p is not None
+        means = alphabet_means(dataclasses.replace(p, levels=int(_committed(name)["levels"])))
+        new, old = (gaussian_mixture_capacity(means, p.noise_std, tol=TOL, mc_samples=None, maximise_lower=flag)
+                    for flag in (True, False))
+        gains.append(float(new.lower) - float(old.lower))
+    assert min(gains) >= -1e-9 and np.mean(gains) > 0.02
 
 
 def test_alphabet_1dof_k1_lower_bound_is_0552() -> None:
-    # the issue's example: the committed bracket's lower bound 0.4645, the ascent's 0.5521 (truth 0.6386)
-    old = _committed("suite/alphabet-1dof-k1")
-    assert min(old["lower"]) == pytest.approx(0.4645, abs=1e-4)
+    # the issue's example: the previous code's lower bound 0.4645, the ascent's 0.5521 (truth 0.6386); the
+    # committed row, re-run, holds the ascent's
+    committed = _committed("suite/alphabet-1dof-k1")
+    assert min(committed["lower"]) == pytest.approx(0.552, abs=5e-4)
+    assert max(committed["lower"]) == pytest.approx(0.552, abs=5e-4)
     p = all_tasks()["suite/alphabet-1dof-k1"].linear
     assert p is not None
     res = gaussian_mixture_capacity(alphabet_means(p), p.noise_std, mc_samples=None)
     old_way = gaussian_mixture_capacity(alphabet_means(p), p.noise_std, mc_samples=None, maximise_lower=False)
     assert float(old_way.lower) == pytest.approx(0.4645, abs=1e-4)
     assert float(res.lower) == pytest.approx(0.5521, abs=2e-4)
+    np.testing.assert_allclose(committed["lower"], float(res.lower), rtol=0, atol=1e-9)
     lo, hi = all_tasks()["suite/alphabet-1dof-k1"].truth_bounds()  # type: ignore[misc]
     assert float(res.lower) <= lo and hi <= float(res.upper)
     assert float(res.width) < float(old_way.width) - 0.08
@@ -130,24 +171,65 @@ def test_linear_1dof_k1_bracket() -> None:
     assert float(res.lower) == pytest.approx(_kt_lower(means, p.noise_std, np.full(2, 0.5)), abs=1e-9)
 
 
+CHUNK = 16  # states the reference solves as one batch (reference_landscape's default chunk)
+
+
+def _reference_inputs(scene: Scene, states: np.ndarray, levels: int) -> np.ndarray:
+    """The means the reference solves for ``states`` (at most one batch of :data:`CHUNK`, all finite), rebuilt as
+    :func:`empbench_reference.compute.reference_landscape` builds them: its rollouts (the prefix tree, or every
+    sequence where actions are held), the scene's scaling, identical end points merged and each state padded to the
+    batch's width."""
+    assert len(states) <= CHUNK
+    finals = scene.scaled(ROLLOUTS["tree" if scene.spec.alphabet_hold == 1 else "enumerate"](scene, states, levels))
+    assert np.all(np.isfinite(finals))
+    return distinct_means(finals, scene.spec.noise_std)[0]
+
+
 @pytest.mark.parametrize("name", sorted(LANDSCAPE_TASKS))
-def test_lower_bound_improves_on_committed_landscapes(name: str) -> None:
-    old = _committed(name)
+def test_lower_bound_improves_on_the_previous_code_on_landscapes(name: str) -> None:
+    """``reference_landscape`` has no switch for the previous code's bound, and a replaced row's ``history`` keeps
+    its provenance, not its bounds; so the test rebuilds the reference's inputs at states spread over the committed
+    grid (one batch, so padded alike), checks the rebuild against the reference itself (the same bracket to
+    round-off), and calls :func:`gaussian_mixture_capacity` on them twice: as the reference does, and with
+    ``maximise_lower=False`` (the previous code)."""
+    committed = _committed(name)
     scene = load_scene(name)
     grid = scene.grid()
     states = grid.points[grid.mask.ravel()]
-    assert len(states) == len(old["lower"])  # the committed bounds are on the grid's states, in order
+    assert len(states) == len(committed["lower"])  # the committed bounds are on the grid's states, in order
+    levels = int(committed["levels"])
     pick = np.arange(0, len(states), LANDSCAPE_TASKS[name])
-    land = reference_landscape(scene, states[pick], levels=int(old["levels"]), progress=False)
-    old_lower = np.asarray(old["lower"])[pick]
-    ok = np.isfinite(land.lower)
-    assert ok.all()
-    assert np.all(land.lower >= old_lower - 1e-9)
-    assert np.mean(land.lower - old_lower) > 0.02  # a real gain, not a tie
-    # the upper bound's computation is unchanged, but its path depends on which states share its batch (here a
-    # subset of the grid) and it is not converged everywhere, so it is not compared with the committed one here
-    assert np.all(land.upper >= old_lower)
+    means, sigma = _reference_inputs(scene, states[pick], levels), scene.spec.noise_std
+    new = gaussian_mixture_capacity(means, sigma, tol=TOL, mc_samples=None)
+    old = gaussian_mixture_capacity(means, sigma, tol=TOL, mc_samples=None, maximise_lower=False)
+    land = reference_landscape(scene, states[pick], levels=levels, progress=False)
+    np.testing.assert_allclose(land.lower, new.lower, rtol=0, atol=1e-12)  # the rebuild is the reference's
+    np.testing.assert_allclose(land.upper, new.upper, rtol=0, atol=1e-12)
+    assert np.all(new.lower >= old.lower - 1e-9)
+    assert np.mean(new.lower - old.lower) > 0.02  # a real gain, not a tie
+    np.testing.assert_allclose(new.upper, old.upper, rtol=0, atol=1e-12)  # the upper bound's computation is unchanged
     assert np.all(land.lower <= land.value) and np.all(land.value <= land.upper)
+
+
+@pytest.mark.parametrize("name", sorted(LANDSCAPE_TASKS))
+def test_committed_landscape_brackets_are_the_current_codes(name: str) -> None:
+    """The committed reference row holds what the current code computes: the grid's first :data:`CHUNK` states,
+    which the committed run solved as one batch, give its bounds and point values to round-off (states batched
+    otherwise move by the ascent's and Blahut-Arimoto's tolerances, so only a whole batch is compared exactly), and
+    its lower bounds there are above the previous code's."""
+    committed = _committed(name)
+    scene = load_scene(name)
+    grid = scene.grid()
+    block = grid.points[grid.mask.ravel()][:CHUNK]
+    levels = int(committed["levels"])
+    land = reference_landscape(scene, block, levels=levels, progress=False)
+    np.testing.assert_allclose(committed["lower"][:CHUNK], land.lower, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(committed["upper"][:CHUNK], land.upper, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(_row(name)["truth"]["values"][:CHUNK], land.value, rtol=0, atol=1e-9)
+    old = gaussian_mixture_capacity(_reference_inputs(scene, block, levels), scene.spec.noise_std, tol=TOL,
+                                    mc_samples=None, maximise_lower=False)
+    assert np.all(np.asarray(committed["lower"][:CHUNK]) >= old.lower - 1e-9)
+    assert np.mean(np.asarray(committed["lower"][:CHUNK]) - old.lower) > 0.02
 
 
 # --- certification against an independent capacity -------------------------------------------------------

@@ -116,6 +116,10 @@ def render_table(results: list[SuiteRecord], *, reference_name: str = "") -> str
     estimators = sorted({(k[1], k[2]) for k in keys})
     tasks = sorted({k[0] for k in keys}, key=_order)
     first = {t: groups[next(k for k in keys if k[0] == t)][0] for t in tasks}
+    # the row whose reference block gives a task's bracket: the reference's own where it has one (every run computes
+    # the reference, but a row recorded before the reference's last re-run holds that run's bracket)
+    bracketed = {t: sorted((r for (tt, _, _), rs in groups.items() if tt == t for r in rs),
+                           key=lambda r: (r.estimator != reference_name, r.estimator, r.seed))[0] for t in tasks}
     names = ", ".join(sorted({e for e, _ in estimators}))
 
     def is_truth(task: str, estimator: str) -> bool:  # the reference's own rows on a landscape task
@@ -149,7 +153,7 @@ def render_table(results: list[SuiteRecord], *, reference_name: str = "") -> str
         r = first[t]
         d = r.dims or {}
         lines.append(f"| {t} | {r.family} | {d['state']} | {d['horizon']} | {d['actuators']} | {r.truth['kind']} | "
-                     f"{truth_label(r)} | {r.truth['source']} |")
+                     f"{truth_label(bracketed[t])} | {r.truth['source']} |")
 
     lines += ["", "## Summary (task x estimator)", "",
               "Flat tasks: error in nats (estimate − truth; `·` where the channels differ, with the estimate in "
@@ -241,8 +245,7 @@ def render_table(results: list[SuiteRecord], *, reference_name: str = "") -> str
               "| task | sequences/state | mean bound gap (nats) | bracket [lower, upper] | truth [lower, upper] | "
               "contains truth |", "|---|---|---|---|---|---|"]
     for t in tasks:
-        ref_runs = [r for (tt, e, _), rs in groups.items() if tt == t for r in rs]
-        r = sorted(ref_runs, key=lambda r: (r.estimator != reference_name, r.estimator, r.seed))[0]
+        r = bracketed[t]
         ref, tr = r.reference, r.truth
         truth = f"[{_num(tr['bounds'][0], 6)}, {_num(tr['bounds'][1], 6)}]" if "bounds" in tr else "—"
         contains = {True: "yes", False: "NO", None: "—"}[ref.get("contains_truth")]

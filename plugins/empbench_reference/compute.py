@@ -79,7 +79,7 @@ def action_alphabet(scene: Scene, levels: int) -> np.ndarray:
 
 
 
-def _distinct_means(finals: np.ndarray, sigma: float) -> tuple[np.ndarray, int]:
+def distinct_means(finals: np.ndarray, sigma: float) -> tuple[np.ndarray, int]:
     """Merge identical end points (inputs with the same output are one input for the capacity); pad every
     state's list to the same length with copies of its first mean (copies change no bound or value)."""
     keys = np.round(finals / (sigma * MERGE_FRACTION))
@@ -180,7 +180,7 @@ def reference_landscape(scene: Scene, states: np.ndarray, *, levels: int | None 
             # a state with any unstable rollout (NaN, see Scene.rollout) has no trustworthy channel: NaN
             ok = np.all(np.isfinite(finals), axis=(1, 2))
             if ok.any():
-                means, width = _distinct_means(finals[ok], sigma)
+                means, width = distinct_means(finals[ok], sigma)
                 if max_distinct is not None and width > max_distinct:
                     raise EmpbenchError(
                         f"reference levels {levels}: a state of {scene.name} reaches {width} distinct end points, "
