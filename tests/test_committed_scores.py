@@ -132,3 +132,20 @@ def test_suite_table_shows_no_number_where_a_score_does_not_exist():
     assert seen > 0
     assert "(collapsed)" in table.split("suite/pixels-1dof-k5 | variational")[1].splitlines()[0] or \
         "collapsed" in next(ln for ln in flat.splitlines() if "pixels-1dof-k5 | variational" in ln)
+
+
+def test_suite_bounds_table_says_where_the_alphabet_is_the_limit():
+    # a bracket with both bounds at ln M measures the alphabet, not the channel: the table must say so, and only there
+    table = (ROOT / "suite.md").read_text().split("## The reference's certified bounds")[1].split("## Provenance")[0]
+    rows = {c[0]: c for c in ([x.strip() for x in ln.strip("|").split("|")] for ln in table.splitlines()
+                              if ln.startswith("| suite/"))}
+    refs = {r.task: r for r in SUITE if r.estimator == REFERENCE}
+    assert rows and set(rows) == set(refs)
+    saturated = 0
+    for task, cells in rows.items():
+        ref = refs[task].reference
+        at_ln_m = min(ref["lower"]) >= np.log(ref["sequences"]) - 1e-3
+        assert cells[6].startswith("alphabet (ln M") == at_ln_m, (task, cells)
+        assert cells[6] == "channel" or at_ln_m, (task, cells)
+        saturated += at_ln_m
+    assert 0 < saturated < len(rows)

@@ -70,6 +70,17 @@ def _bracket(r: SuiteRecord) -> str:
     return f"[{_num(min(ref['lower']))}, {_num(max(ref['upper']))}]"
 
 
+def _limit(ref: dict) -> str:
+    """What bounds a reference row's bracket: ``alphabet (ln M, n/N states)`` where states saturate at ln M
+    (:func:`empbench.maths.channel.bracket_summary`), else ``channel``; ``—`` for a row recorded without it."""
+    b = ref.get("bracket")
+    if not b:
+        return "—"
+    if not b["saturated"]:
+        return "channel"
+    return f"alphabet (ln M = {_num(b['ln_m'])}, {b['saturated']}/{b['states']} states)"
+
+
 def truth_label(r: SuiteRecord) -> str:
     """How a task's truth is named: its value (flat), or the reference with its certified bracket (landscape: only
     the bracket is certified; the point values inside it are what ranks are scored against)."""
@@ -241,15 +252,20 @@ def render_table(results: list[SuiteRecord], *, reference_name: str = "") -> str
 
     lines += ["", "## The reference's certified bounds", "",
               "Every run also computes the reference on its task (the declared alphabet; KT bounds). Where the task's "
-              "truth is that same channel and flat, the bracket must contain the independent truth.", "",
+              "truth is that same channel and flat, the bracket must contain the independent truth. *Limit* says "
+              "what bounds the bracket: the channel, or the alphabet where both bounds sit at ln M (every sequence "
+              "told apart, so the capacity there measures the alphabet: declare more levels, "
+              "`empbench:alphabet_levels`, held over several steps, `empbench:alphabet_hold`, to keep the sequence "
+              "count within the cap).", "",
               "| task | sequences/state | mean bound gap (nats) | bracket [lower, upper] | truth [lower, upper] | "
-              "contains truth |", "|---|---|---|---|---|---|"]
+              "contains truth | limit |", "|---|---|---|---|---|---|---|"]
     for t in tasks:
         r = bracketed[t]
         ref, tr = r.reference, r.truth
         truth = f"[{_num(tr['bounds'][0], 6)}, {_num(tr['bounds'][1], 6)}]" if "bounds" in tr else "—"
         contains = {True: "yes", False: "NO", None: "—"}[ref.get("contains_truth")]
-        lines.append(f"| {t} | {ref['sequences']} | {_num(ref['mean_gap'])} | {_bracket(r)} | {truth} | {contains} |")
+        lines.append(f"| {t} | {ref['sequences']} | {_num(ref['mean_gap'])} | {_bracket(r)} | {truth} | {contains} | "
+                     f"{_limit(ref)} |")
 
     lines += ["", "## Provenance", "",
               "| task | estimator | preset | seed | command | git commit | versions | hardware |",
