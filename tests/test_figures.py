@@ -35,7 +35,7 @@ def board(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def drawn(board: Path) -> dict:
-    """Regenerate the copied leaderboards twice, recording what the check said about every figure drawn."""
+    """Regenerate the copied leaderboards, recording what the check said about every figure drawn."""
     mp = pytest.MonkeyPatch()
     mp.setenv(style.CHECK_ENV, "1")
     seen: list[dict] = []
@@ -49,14 +49,10 @@ def drawn(board: Path) -> dict:
 
     mp.setattr(style, "check", recording)
     try:
-        first = _regenerate(board)
-        before = {p: p.read_bytes() for p in first}
-        checked = len(seen)
-        second = _regenerate(board)
-        after = {p: p.read_bytes() for p in second}
+        written = _regenerate(board)
     finally:
         mp.undo()
-    return {"written": first, "before": before, "after": after, "seen": seen[:checked], "again": second}
+    return {"written": written, "seen": seen}
 
 
 def test_every_generated_figure_passes_the_check(drawn):
@@ -80,10 +76,14 @@ def test_the_committed_figures_each_have_a_pdf():
     assert [p.name for p in pngs if not p.with_suffix(".pdf").is_file()] == []
 
 
-def test_a_second_regenerate_leaves_every_file_byte_identical(drawn):
-    assert drawn["again"] == drawn["written"]
-    changed = [p.name for p, data in drawn["before"].items() if drawn["after"][p] != data]
-    assert changed == []
+def test_a_regenerate_gives_the_committed_files_byte_for_byte(drawn, board):
+    # every table and figure (PNG and PDF) drawn from the committed results is the committed file: none is stale,
+    # and drawing is deterministic (a different byte anywhere, a date or a random id, fails here)
+    written = drawn["written"]
+    assert {p.suffix for p in written} >= {".md", ".png", ".pdf"}
+    stale = [str(p.relative_to(board)) for p in written
+             if p.read_bytes() != (REPO / "leaderboards" / p.relative_to(board)).read_bytes()]
+    assert stale == [], "stale or non-deterministic: run `empbench leaderboard` and commit"
 
 
 def test_each_estimator_has_one_colour_in_every_figure(drawn):

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from empbench.boards.figures import accuracy_figure, figure_names, gallery_figure
+from empbench.boards.figures import accuracy_figure, gallery_figure
 from empbench.boards.leaderboard import regenerate
 from empbench.running.records import RunRecord, run_records, thumbnail
 from empbench.running.runner import RunConfig, run
@@ -21,22 +21,6 @@ def _by_env(root: Path) -> dict[str, list[RunRecord]]:
     for r in run_records(root):
         by.setdefault(r.env_slug, []).append(r)
     return by
-
-
-def test_committed_figures_regenerate_byte_for_byte():
-    root = REPO / "leaderboards"
-    by_env = _by_env(root)
-    if not by_env:
-        pytest.skip("no committed results yet")
-    for slug, results in by_env.items():
-        accuracy, gallery = figure_names(slug)
-        env = results[0].env
-        for name, figure in ((accuracy, accuracy_figure(env, results, "reference")),
-                             (gallery, gallery_figure(env, results, "reference"))):
-            for fmt, data in figure.items():
-                path = (root / name).with_suffix(f".{fmt}")
-                assert data == path.read_bytes(), f"leaderboards/{path.name} is stale: run `empbench leaderboard`"
-        assert f"]({accuracy})" in (root / f"{slug}.md").read_text()
 
 
 def _pixels(png: bytes) -> np.ndarray:

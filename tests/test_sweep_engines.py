@@ -211,20 +211,6 @@ def test_a_failed_cell_is_recorded_the_sweep_goes_on_and_sigterm_cancels_cleanly
 
 # ----------------------------------------------------------------------------------------------- Ray
 @needs_ray
-def test_ray_engine_gives_identical_results(local_sweep, tmp_path_factory, data_dir):
-    _, local_root = local_sweep
-    root = tmp_path_factory.mktemp("r")  # short: Ray's socket paths live under its temp dir
-    out = root / "sw"
-    summary = run_sweep(SweepConfig(grid=_grid(data_dir / "pendulum_9x9.xml"), out=out, engine="ray", workers=2,
-                                    leaderboard=root / "board", progress=False))
-    assert [r.status for r in summary.rows] == ["done", "done"]
-    engine = _sweep_event(out)["engine"]
-    assert engine["engine"] == "ray" and engine["temp_dir"]
-    _assert_same(_content(out, root / "board"), _content(local_root / "sw", local_root / "board"))
-    _assert_none_left(engine["temp_dir"])
-
-
-@needs_ray
 def test_a_two_node_ray_cluster_gives_identical_results(local_sweep, tmp_path_factory, data_dir, monkeypatch):
     from ray.cluster_utils import Cluster
 
@@ -249,6 +235,8 @@ def test_a_two_node_ray_cluster_gives_identical_results(local_sweep, tmp_path_fa
 
 @needs_ray
 def test_sigkill_of_the_driver_then_resume_loses_nothing(local_sweep, tmp_path_factory, data_dir):
+    """The Ray engine on a local instance of its own: killed mid-sweep, resumed, and every cell the same as the
+    local engine's (so this is also the single-machine Ray engine's equality test), with no Ray process left."""
     _, local_root = local_sweep
     root = tmp_path_factory.mktemp("k")
     out, board = root / "sw", root / "board"
@@ -263,7 +251,9 @@ def test_sigkill_of_the_driver_then_resume_loses_nothing(local_sweep, tmp_path_f
     events = read_events(out / "manifest.jsonl")
     states = cell_states(events)
     assert states[CELLS[0]]["event"] == "done" and states[CELLS[1]]["event"] == "running"
-    temp = _sweep_event(out)["engine"]["temp_dir"]
+    engine = _sweep_event(out)["engine"]
+    assert engine["engine"] == "ray" and engine["temp_dir"]  # a local Ray instance of the sweep's own
+    temp = engine["temp_dir"]
     _assert_none_left(temp, str(out))  # a killed driver takes its Ray instance with it
 
     resumed = subprocess.run(_cli("--resume", "--engine", "ray", "--workers", "1", "--out", str(out),
