@@ -36,25 +36,30 @@ def waterfill_capacity(matrix: np.ndarray, power: float, noise_std: float) -> fl
     return float(0.5 * np.sum(np.log1p(gains * alloc)))
 
 
-def _divergences(means: np.ndarray, sigma: float, q: np.ndarray, nodes: int) -> np.ndarray:
-    """D_a = KL(N(m_a, s^2 I) || sum_j q_j N(m_j, s^2 I)) for every a, by tensor Gauss-Hermite quadrature."""
-    m, d = means.shape
+def _quadrature(nodes: int, d: int) -> tuple[np.ndarray, np.ndarray]:
+    """Tensor Gauss-Hermite nodes ``eps`` (N, d) and weights (N,) summing to 1, for ``E f(eps)``, ``eps ~ N(0, I)``."""
     x, w = np.polynomial.hermite_e.hermegauss(nodes)
     w = w / w.sum()
-    eps = np.stack(np.meshgrid(*([x] * d), indexing="ij"), axis=-1).reshape(-1, d)  # (N, d)
+    eps = np.stack(np.meshgrid(*([x] * d), indexing="ij"), axis=-1).reshape(-1, d)
     weights = np.prod(np.stack(np.meshgrid(*([w] * d), indexing="ij"), axis=-1).reshape(-1, d), axis=-1)
+    return eps, weights
+
+
+def _log_kernel(means: np.ndarray, sigma: float, eps: np.ndarray) -> np.ndarray:
+    """``log N(y_an; m_j, s^2 I)`` up to a constant, (M, N, M), at the outputs ``y_an = m_a + s eps_n`` of each
+    input a at every quadrature node n: what does not change between Blahut-Arimoto iterations."""
+    y = means[:, None, :] + sigma * eps[None, :, :]  # (M, N, d)
+    return -np.sum((y[:, :, None, :] - means[None, None, :, :]) ** 2, axis=-1) / (2 * sigma**2)
+
+
+def _divergences(log_kernel: np.ndarray, own: np.ndarray, q: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """D_a = KL(N(m_a, s^2 I) || sum_j q_j N(m_j, s^2 I)) for every a, by quadrature on :func:`_log_kernel`'s
+    nodes; ``own`` (N,) is ``log N(y_an; m_a, s^2 I)`` with the same constant."""
     with np.errstate(divide="ignore"):
-        logq = np.log(q)
-    out = np.empty(m)
-    for a in range(m):
-        y = means[a] + sigma * eps  # (N, d)
-        sq = np.sum((y[:, None, :] - means[None, :, :]) ** 2, axis=-1)  # (N, M)
-        log_mix = logq[None, :] - sq / (2 * sigma**2)
-        top = log_mix.max(axis=1, keepdims=True)
-        lse = top[:, 0] + np.log(np.exp(log_mix - top).sum(axis=1))
-        own = -np.sum(eps**2, axis=1) / 2  # log N(y; m_a) up to the common constant
-        out[a] = float(weights @ (own - lse))
-    return np.maximum(out, 0.0)
+        log_mix = np.log(q)[None, None, :] + log_kernel
+    top = log_mix.max(axis=2, keepdims=True)
+    lse = top[..., 0] + np.log(np.exp(log_mix - top).sum(axis=2))  # (M, N)
+    return np.maximum((own[None, :] - lse) @ weights, 0.0)
 
 
 def alphabet_capacity(means: np.ndarray, sigma: float, *, nodes: int = 48, tol: float = 1e-7,
@@ -64,9 +69,11 @@ def alphabet_capacity(means: np.ndarray, sigma: float, *, nodes: int = 48, tol: 
     if means.ndim != 2 or means.shape[1] > 2:
         raise ValueError(f"alphabet_capacity needs means (M, d) with d <= 2, got {means.shape}")
     q = np.full(len(means), 1.0 / len(means))
+    eps, weights = _quadrature(nodes, means.shape[1])
+    log_kernel, own = _log_kernel(means, sigma, eps), -np.sum(eps**2, axis=1) / 2
     lower, upper = 0.0, np.inf
     for _ in range(max_iter):
-        dv = _divergences(means, sigma, q, nodes)
+        dv = _divergences(log_kernel, own, q, weights)
         lower, upper = max(lower, float(q @ dv)), min(upper, float(dv.max()))
         if upper - lower < tol:
             break
