@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -15,6 +16,7 @@ import pytest
 from empbench.base.errors import EmpbenchError
 from empbench.boards.leaderboard import regenerate, render_env_table
 from empbench.contract.registry import get_plugins
+from empbench.running.provenance import SIMD_FLAGS
 from empbench.running.records import run_records
 from empbench.running.runner import EstimatorOutputError, RunConfig, run
 from empbench.viewing.recording import read_recording, rerun_command
@@ -46,6 +48,11 @@ def test_run_writes_every_file(analytic_run):
     assert metrics["units"] == "nats" and metrics["seed"] == 0 and metrics["preset"] == "default"
     prov = metrics["provenance"]
     assert prov["versions"]["mujoco"] == "4.0.1" and prov["hardware"]["cpu_count"] >= 1 and prov["command"]
+    # the vector instruction sets, which tell apart two CPUs of one name (they decide how MKL and oneDNN round)
+    simd = prov["hardware"]["simd"]
+    assert isinstance(simd, list) and set(simd) <= set(SIMD_FLAGS)
+    if Path("/proc/cpuinfo").is_file() and platform.machine() == "x86_64":
+        assert "sse4_2" in simd  # every x86-64 CPU since 2008 has it
     cost = metrics["cost"]
     assert cost["env_transitions"] == 81 * 2 * 5 * 5 and cost["eval_states_per_s"] > 0 and cost["peak_rss_mb"] > 0
     with np.load(result.run_dir / "landscape.npz") as npz:

@@ -61,13 +61,21 @@ def git_commit() -> str | None:
     return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
 
 
+#: Vector instruction sets that decide how MKL and oneDNN round: two CPUs sold under one name (an "AMD EPYC" of two
+#: generations) can differ here, and a learned estimator's seed then gives another result.
+SIMD_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile")
+
+
 def hardware() -> dict[str, Any]:
+    """The machine a result ran on: the CPU's name, count and vector instruction sets (:data:`SIMD_FLAGS` it has,
+    Linux only: an empty list elsewhere), the GPU if any, and the platform."""
     cpu = platform.processor() or platform.machine()
+    simd: list[str] = []
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+        cpu = next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("model name")), cpu)
+        flags = set(next((ln.split(":", 1)[1].split() for ln in lines if ln.startswith("flags")), []))
+        simd = [f for f in SIMD_FLAGS if f in flags]
     except OSError:
         pass
     gpu = None
@@ -83,7 +91,7 @@ def hardware() -> dict[str, Any]:
                 break
     except Exception:  # noqa: BLE001 - provenance only
         pass
-    return {"cpu": cpu, "cpu_count": os.cpu_count(), "gpu": gpu, "platform": platform.platform()}
+    return {"cpu": cpu, "cpu_count": os.cpu_count(), "simd": simd, "gpu": gpu, "platform": platform.platform()}
 
 
 def provenance(command: list[str], **extra: Any) -> dict[str, Any]:
