@@ -722,6 +722,24 @@ def _mixture_bounds(
         np.put_along_axis(q_full, sel_, q_, axis=-1)
         q_all[idx[rows]] = q_full
 
+    def certify(rows: IntArray, p_rows: FloatArray) -> BoolArray:
+        """Evaluate the proposed distributions ``p_rows`` of the working ``rows`` on their supports, tighten
+        the rows' bounds with them and finish the rows whose gap is below ``tol``; returns which those are."""
+        pos = p_rows > 0
+        c_sel = np.argsort(~pos, axis=-1, kind="stable")[:, : int(pos.sum(axis=-1).max())]
+        c_q = np.take_along_axis(p_rows, c_sel, axis=-1)
+        c_q /= np.sum(c_q, axis=-1, keepdims=True)
+        c_k2 = w_k2[rows[:, None], c_sel]
+        c_k8 = np.take_along_axis(w_k8[rows[:, None], c_sel], c_sel[:, None, :], axis=2)
+        c_u, c_gap, c_lo = _mixture_eval(c_q, c_sel, c_k2, c_k8, w_dist, inv2s2, rows)
+        w_lower[rows] = np.maximum(w_lower[rows], c_lo)
+        w_upper[rows] = np.minimum(w_upper[rows], np.max(c_u, axis=-1))
+        ok = c_gap < tol
+        if np.any(ok):
+            finish(rows[ok], c_sel[ok], c_q[ok])
+            done[rows[ok]] = True
+        return ok
+
     while True:
         refresh = iterations % _SUPPORT_EVERY == 0
         if refresh:
@@ -760,41 +778,17 @@ def _mixture_bounds(
             as_work[todo], as_p[todo] = work_t, p_t
             as_off[todo[over_t]] = True
             wide = np.concatenate([wide, todo[over_t]])
-            pos = p_t > 0
-            c_sel = np.argsort(~pos, axis=-1, kind="stable")[:, : int(pos.sum(axis=-1).max())]
-            c_q = np.take_along_axis(p_t, c_sel, axis=-1)
-            c_q /= np.sum(c_q, axis=-1, keepdims=True)
-            c_k2 = w_k2[todo[:, None], c_sel]
-            c_k8 = np.take_along_axis(w_k8[todo[:, None], c_sel], c_sel[:, None, :], axis=2)
-            c_u, c_gap, c_lo = _mixture_eval(c_q, c_sel, c_k2, c_k8, w_dist, inv2s2, todo)
-            w_lower[todo] = np.maximum(w_lower[todo], c_lo)
-            w_upper[todo] = np.minimum(w_upper[todo], np.max(c_u, axis=-1))
-            ok = c_gap < tol
-            if np.any(ok):
-                finish(todo[ok], c_sel[ok], c_q[ok])
-                done[todo[ok]] = True
+            ok = certify(todo, p_t)
             as_seeded[todo[opt_t & ~ok]] = False  # stuck at a wrong optimum: re-seed next time
         wide = wide[~pivoted[wide] & ~done[wide]]
         if wide.size:  # once per row, from the support the update has found so far
             pivoted[wide] = as_off[wide] = True  # then the update alone, if pivoting fell short
             top = np.max(logq[wide], axis=-1, keepdims=True)
             p_t = _pivot_fixed_point(w_k2, wide, logq[wide] >= top + np.log(_ACTIVE_SET_TAU), tol)
-            pos = p_t > 0
-            ok_rows = np.any(pos, axis=-1)
-            wide, p_t, pos = wide[ok_rows], p_t[ok_rows], pos[ok_rows]
+            ok_rows = np.any(p_t > 0, axis=-1)
+            wide, p_t = wide[ok_rows], p_t[ok_rows]
         if wide.size:
-            c_sel = np.argsort(~pos, axis=-1, kind="stable")[:, : int(pos.sum(axis=-1).max())]
-            c_q = np.take_along_axis(p_t, c_sel, axis=-1)
-            c_q /= np.sum(c_q, axis=-1, keepdims=True)
-            c_k2 = w_k2[wide[:, None], c_sel]
-            c_k8 = np.take_along_axis(w_k8[wide[:, None], c_sel], c_sel[:, None, :], axis=2)
-            c_u, c_gap, c_lo = _mixture_eval(c_q, c_sel, c_k2, c_k8, w_dist, inv2s2, wide)
-            w_lower[wide] = np.maximum(w_lower[wide], c_lo)
-            w_upper[wide] = np.minimum(w_upper[wide], np.max(c_u, axis=-1))
-            ok = c_gap < tol
-            if np.any(ok):
-                finish(wide[ok], c_sel[ok], c_q[ok])
-                done[wide[ok]] = True
+            certify(wide, p_t)
 
         stop = live if iterations >= max_iter else done
         late = np.nonzero(stop & ~done)[0]
