@@ -17,7 +17,7 @@ import importlib.metadata
 import os
 import sys
 import traceback
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -338,6 +338,18 @@ def get_plugins() -> PluginSystem:
         system.load_entry_points()
         _SYSTEM = system
     return _SYSTEM
+
+
+def with_encoder(preset: Any, field: str, encoder: str | None, settings: Mapping[str, Any] | None,
+                 **also: Any) -> Any:
+    """A preset (a dataclass) with another representation under the same readout: its ``field`` set to the
+    registered encoder ``encoder`` (an unknown name gets the registry's error, with suggestions), its
+    ``encoder_settings`` to ``settings`` (the encoder's defaults are updated with them) and the fields ``also``;
+    ``preset`` itself where ``encoder`` is None, or is the preset's own with no settings."""
+    if encoder is None or (encoder == getattr(preset, field) and not settings):
+        return preset
+    return dataclasses.replace(preset, **{field: get_plugins().encoder(encoder).name},
+                               encoder_settings=dict(settings or {}), **also)
 
 
 def reset_plugins() -> None:

@@ -22,7 +22,6 @@ same starts (``heldout_bound_amortised``), and ``log_k``, the ceiling.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import time
@@ -33,6 +32,7 @@ import numpy as np
 import torch
 
 from empbench.contract.estimator import FitContext, NullRecorder, StateBatch
+from empbench.contract.registry import with_encoder
 from empbench.contract.scene import Scene
 from empbench.learning.checkpoints import CheckpointMixin
 from empbench.learning.training import StepLoop, device_for, seeded_build, use_threads
@@ -66,11 +66,7 @@ class ContrastiveEstimator(CheckpointMixin):
             raise ValueError(f"observation must be 'pixels' or 'state', got {observation!r}")
         self.scene = scene
         p = get_preset(preset, **overrides) if isinstance(preset, str) else preset
-        if encoder is not None and (encoder != p.pixel_encoder or encoder_settings):
-            # another representation: the encoder's defaults updated with these settings
-            p = dataclasses.replace(p, pixel_encoder=_known_encoder(encoder),
-                                    encoder_settings=dict(encoder_settings or {}))
-        self.preset = p
+        self.preset = p = with_encoder(p, "pixel_encoder", encoder, encoder_settings)
         self.seed = int(seed)
         self.device = device_for(device)
         self.observation = observation
@@ -287,10 +283,3 @@ class ContrastiveEstimator(CheckpointMixin):
     def _load_extra(self, tensors: dict[str, Any], meta: dict[str, str], **options: Any) -> None:
         if "generator" in tensors:
             self.generator.set_state(tensors["generator"])
-
-
-def _known_encoder(name: str) -> str:
-    """``name`` if an encoder of that name is registered; else the registry's error with suggestions."""
-    from empbench.contract.registry import get_plugins
-
-    return get_plugins().encoder(name).name

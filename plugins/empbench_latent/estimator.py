@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from empbench.contract.estimator import FitContext, NullRecorder, StateBatch
+from empbench.contract.registry import with_encoder
 from empbench.contract.scene import Scene
 from empbench.learning.checkpoints import CheckpointMixin
 from empbench.learning.training import StepLoop, check_schedule, device_for, seeded_build, use_threads
@@ -61,10 +62,8 @@ class LatentEstimator(CheckpointMixin):
         self.scene, self.seed, self.observation = scene, int(seed), observation
         p = preset if isinstance(preset, Preset) else get_preset(preset or DEFAULT_PRESETS[observation], observation,
                                                                   **overrides)
-        if encoder is not None and (encoder != p.encoder or encoder_settings):
-            # another representation under the same readout: the encoder's defaults updated with these settings
-            p = dataclasses.replace(p, encoder=_known_encoder(encoder), encoder_settings=dict(encoder_settings or {}),
-                                    warm_start=False, trunk="none" if p.trunk == "cnn" else p.trunk)
+        p = with_encoder(p, "encoder", encoder, encoder_settings, warm_start=False,
+                         trunk="none" if p.trunk == "cnn" else p.trunk)
         if p.action_code == "identity" and p.d_b != scene.action_dim:  # b is the (scaled) action sequence itself
             p = dataclasses.replace(p, d_b=scene.action_dim)
         self.preset = p
@@ -494,10 +493,3 @@ def _check(p: Preset, observation: str) -> None:
     if p.gram_batch is not None and not 1 <= p.gram_batch <= code_batch:
         raise ValueError(f"gram_batch must be in [1, {code_batch}] (the code batch size), or None for the whole "
                          f"batch; got {p.gram_batch}")
-
-
-def _known_encoder(name: str) -> str:
-    """``name`` if an encoder of that name is registered; else the registry's error with suggestions."""
-    from empbench.contract.registry import get_plugins
-
-    return get_plugins().encoder(name).name

@@ -24,7 +24,6 @@ max(B, 0) is still a lower bound), in nats.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 from pathlib import Path
@@ -34,6 +33,7 @@ import numpy as np
 import torch
 
 from empbench.contract.estimator import FitContext, NullRecorder, StateBatch
+from empbench.contract.registry import with_encoder
 from empbench.contract.scene import Scene
 from empbench.learning.checkpoints import CheckpointMixin
 from empbench.learning.training import StepLoop, device_for, seeded_build, use_threads
@@ -66,10 +66,7 @@ class VariationalEstimator(CheckpointMixin):
             raise ValueError(f"observation must be 'pixels' or 'state', got {observation!r}")
         self.scene = scene
         p = get_preset(preset, **overrides) if isinstance(preset, str) else preset
-        if encoder is not None and (encoder != p.encoder or encoder_settings):
-            # another representation: the encoder's defaults updated with these settings
-            p = dataclasses.replace(p, encoder=_known_encoder(encoder), encoder_settings=dict(encoder_settings or {}))
-        self.preset = p
+        self.preset = p = with_encoder(p, "encoder", encoder, encoder_settings)
         self.seed = int(seed)
         self.device = device_for(device)
         self.observation = observation
@@ -346,10 +343,3 @@ class VariationalEstimator(CheckpointMixin):
                                              if k.startswith("sampler_")})
             self.loss_history = json.loads(meta.get("loss_history", "[]"))
             self.term_history = [tuple(x) for x in json.loads(meta.get("term_history", "[]"))]
-
-
-def _known_encoder(name: str) -> str:
-    """``name`` if an encoder of that name is registered; else the registry's error with suggestions."""
-    from empbench.contract.registry import get_plugins
-
-    return get_plugins().encoder(name).name
