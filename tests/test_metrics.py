@@ -149,3 +149,19 @@ def test_collapsed_means_zero_everywhere_or_constant_against_a_varying_truth():
     ramp = np.arange(5.0)
     assert collapsed(np.zeros(5), np.full(5, 1.0)) and collapsed(np.full(5, 2.0), ramp)
     assert not collapsed(np.full(5, 2.0), np.full(5, 1.6)) and not collapsed(ramp, ramp)
+
+
+def test_a_row_that_predates_an_absolute_metric_reads_it_as_undefined_across_channels_only():
+    """A result recorded before inside_bracket existed: across channels the metric is undefined all the same (the
+    tables show 'other channel', not a missing value); within one channel nothing is invented for it."""
+    from empbench.contract.registry import get_plugins
+    from empbench.maths.metrics import UNDEFINED, across_channels, judge
+
+    needs = {name: info.needs for name, info in get_plugins().metrics.items()}
+    assert needs["inside_bracket"].absolute
+    old = {"spearman": 0.5, "nrmse_affine": 0.1}
+    other = judge(old, needs, estimate_channel="gaussian", truth_channel="alphabet")
+    assert other["inside_bracket"] is None and across_channels(other[UNDEFINED]["inside_bracket"])
+    assert other["spearman"] == 0.5
+    same = judge(old, needs, estimate_channel="alphabet", truth_channel="alphabet")
+    assert "inside_bracket" not in same and same["nrmse_affine"] == 0.1
