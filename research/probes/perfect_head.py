@@ -86,7 +86,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("env")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--full", action="store_true", help="also the perfect head over the scene's whole alphabet")
+    ap.add_argument("--full", action="store_true", help="also read both out over the scene's whole alphabet")
     ap.add_argument("--noises", default="1", type=lambda t: [float(v) for v in t.split(",")],
                     help="readout noise variances to score, comma-separated (the preset's is 1)")
     ap.add_argument("--out", default=None)
