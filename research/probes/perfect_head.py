@@ -67,7 +67,7 @@ def true_end_codes(est, scene, states: np.ndarray, alphabet: np.ndarray, chunk: 
     return torch.cat(out)
 
 
-def perfect_head(est, scene, grid_codes: torch.Tensor, ends: torch.Tensor, alphabet: np.ndarray,
+def perfect_head(est, grid_codes: torch.Tensor, ends: torch.Tensor, alphabet: np.ndarray,
                  noise: float) -> np.ndarray:
     """The readout's certified lower bound over the true end codes ``ends`` (n, M, d_z) of ``alphabet``."""
     from empbench_latent.alphabet import alphabet_capacity
@@ -128,7 +128,7 @@ def main() -> None:
                 t0 = time.perf_counter()
                 ends[which] = true_end_codes(est, scene, states, alphabet)
                 result[f"true end codes, {which} alphabet, seconds"] = round(time.perf_counter() - t0, 1)
-            result[f"perfect head, {key}"] = scored(perfect_head(est, scene, grid_codes, ends[which], alphabet, noise),
+            result[f"perfect head, {key}"] = scored(perfect_head(est, grid_codes, ends[which], alphabet, noise),
                                                     ref)
             print(json.dumps(result), flush=True)
     if args.out:
