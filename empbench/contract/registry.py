@@ -350,9 +350,3 @@ def with_encoder(preset: Any, field: str, encoder: str | None, settings: Mapping
         return preset
     return dataclasses.replace(preset, **{field: get_plugins().encoder(encoder).name},
                                encoder_settings=dict(settings or {}), **also)
-
-
-def reset_plugins() -> None:
-    """Forget the loaded plugins (the next :func:`get_plugins` reloads the entry points)."""
-    global _SYSTEM
-    _SYSTEM = None

@@ -235,12 +235,6 @@ class LatentModel(nn.Module):
             return b * self.act_half + self.act_mid
         return torch.tanh(self.act_decoder(b)) * self.act_half + self.act_mid
 
-    def alphabet_prediction(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        """The alphabet readout's predicted codes for codes z (B, d_z) and scaled action sequences a (B, k*nu)."""
-        if self.alphabet_head is None:
-            raise ValueError(f"preset {self.p.name!r} has no alphabet head (readout={self.p.readout!r})")
-        return self.alphabet_head(z, a)
-
     def transition(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """z (B, d_z) -> A (B, d_z, d_b) and the offset c (B, d_z) (None without one)."""
         out = self.a_net(z)
