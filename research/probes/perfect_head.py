@@ -1,7 +1,8 @@
 # ruff: noqa: E402  (thread variables are set before numpy and torch are imported)
 """Probe: on any pixel scene, does the `rollout` preset lose to its codes or to its one-step model?
 
-    python research/probes/perfect_head.py ENV [--seed 0] [--full] [--noises 1,0.25,4] [--out RESULT.json]
+    python research/probes/perfect_head.py ENV [--seed 0] [--full] [--noises 1,0.25,4] [--set FIELD=VALUE ...]
+        [--out RESULT.json]
 
 Fits `latent --preset rollout` on ENV (1 thread), then scores against the reference on the scene's grid, in the
 estimator's own units (its codes, its noise variance, its certified lower bound):
@@ -10,7 +11,8 @@ estimator's own units (its codes, its noise variance, its certified lower bound)
 - ``perfect``: the same readout over the *true* end codes: every held-alphabet sequence rolled out from every grid
   state in MuJoCo, the end states rendered and coded by the fitted encoder (a head with no error);
 - with ``--full``, both over the scene's whole alphabet (no hold) too, where it is small enough;
-- with ``--noises``, both at other readout noise variances (the head does not depend on it: one fit serves all).
+- with ``--noises``, both at other readout noise variances (the head does not depend on it: one fit serves all);
+- with ``--set``, rollout with preset fields overridden (``--set n_trajectories=6400``; values are Python literals).
 
 If ``perfect`` is far above ``model``, the model is what fails; if ``perfect`` is low too, the codes (or the held
 alphabet) are. Only public names of empbench and of the latent plugin's estimator are used.
@@ -24,6 +26,7 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
 import argparse
+import ast
 import dataclasses
 import json
 import time
@@ -68,13 +71,18 @@ def true_end_codes(est, scene, states: np.ndarray, alphabet: np.ndarray, chunk: 
 
 
 def perfect_head(est, grid_codes: torch.Tensor, ends: torch.Tensor, alphabet: np.ndarray,
-                 noise: float) -> np.ndarray:
-    """The readout's certified lower bound over the true end codes ``ends`` (n, M, d_z) of ``alphabet``."""
+                 noise: float) -> tuple[np.ndarray, np.ndarray]:
+    """The readout's certified (lower, upper) bounds over the true end codes ``ends`` (n, M, d_z) of ``alphabet``."""
     from empbench_latent.alphabet import alphabet_capacity
 
     scaled = est.model.scale_actions(torch.from_numpy(alphabet.astype(np.float32)))
-    lower, _ = alphabet_capacity(TrueEnds(ends), grid_codes, scaled, noise, tol=est.preset.alphabet_tol)
-    return lower
+    return alphabet_capacity(TrueEnds(ends), grid_codes, scaled, noise, tol=est.preset.alphabet_tol)
+
+
+def bounds_scored(lower: np.ndarray, upper: np.ndarray, ref: np.ndarray, **extra: object) -> dict[str, object]:
+    """The lower bound's score (what the estimator reports), and the Spearman of the upper bound and the midpoint."""
+    return {**scored(lower, ref, **extra), "upper_spearman": round(rank_correlation(upper, ref), 4),
+            "mid_spearman": round(rank_correlation(0.5 * (lower + upper), ref), 4)}
 
 
 def scored(values: np.ndarray, ref: np.ndarray, **extra: object) -> dict[str, object]:
@@ -89,6 +97,8 @@ def main() -> None:
     ap.add_argument("--full", action="store_true", help="also read both out over the scene's whole alphabet")
     ap.add_argument("--noises", default="1", type=lambda t: [float(v) for v in t.split(",")],
                     help="readout noise variances to score, comma-separated (the preset's is 1)")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override one of rollout's preset fields (repeatable)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -102,7 +112,10 @@ def main() -> None:
                                  "reference_seconds": round(time.perf_counter() - t0, 1),
                                  "reference_range": [float(ref.min()), float(ref.max())],
                                  "reference_mean_gap": float(np.mean(land.upper[ok] - land.lower[ok]))}
-    est = get_plugins().estimator("latent").build(scene, preset="rollout", seed=args.seed)
+    overrides = {k: ast.literal_eval(v) for k, v in (item.split("=", 1) for item in args.set)}
+    result["overrides"] = overrides
+    info = get_plugins().estimator("latent")
+    est = info.factory(info.scene_for(scene), preset="rollout", seed=args.seed, **overrides)
     t0 = time.perf_counter()
     est.fit(FitContext(scene=scene, seed=args.seed, progress=False, threads=1))
     result["fit_seconds"] = round(time.perf_counter() - t0, 1)
@@ -123,13 +136,16 @@ def main() -> None:
             est.preset, est.alphabet = dataclasses.replace(est.preset, noise=noise), alphabet
             t0 = time.perf_counter()
             model = est.evaluate_states(states)
-            result[f"model, {key}"] = scored(model, ref, states_per_s=round(len(states) / (time.perf_counter() - t0)))
+            per_s = round(len(states) / (time.perf_counter() - t0))
+            lower, upper = est.alphabet_bounds(frames)
+            result[f"model, {key}"] = bounds_scored(lower, upper, ref, states_per_s=per_s,
+                                                    same_as_evaluate=bool(np.array_equal(lower, model)))
             if which not in ends:
                 t0 = time.perf_counter()
                 ends[which] = true_end_codes(est, scene, states, alphabet)
                 result[f"true end codes, {which} alphabet, seconds"] = round(time.perf_counter() - t0, 1)
-            result[f"perfect head, {key}"] = scored(perfect_head(est, grid_codes, ends[which], alphabet, noise),
-                                                    ref)
+            result[f"perfect head, {key}"] = bounds_scored(*perfect_head(est, grid_codes, ends[which], alphabet,
+                                                                         noise), ref)
             print(json.dumps(result), flush=True)
     if args.out:
         with open(args.out, "w") as f:
