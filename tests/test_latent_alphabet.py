@@ -15,7 +15,15 @@ from empbench.learning.checkpoints import CheckpointError
 from empbench.maths.alphabets import AlphabetTooLarge
 from empbench.maths.channel import gaussian_mixture_capacity
 from empbench.sim.envs import PixelRenderer
-from empbench_latent.alphabet import AlphabetHead, OneStepHead, alphabet_capacity, fit_head, readout_alphabet
+from empbench.suite import truth
+from empbench_latent.alphabet import (
+    AlphabetHead,
+    OneStepHead,
+    alphabet_capacity,
+    alphabet_information,
+    fit_head,
+    readout_alphabet,
+)
 from empbench_latent.estimator import CHECKPOINT, LatentEstimator
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -126,6 +134,23 @@ def test_the_readout_takes_the_noise_as_a_variance_and_counts_distinguishable_ou
         alphabet_capacity(head, z, alphabet, 0.0, tol=1e-6)
 
 
+def test_the_mc_readout_is_the_channels_information_where_the_lower_bound_is_loose():
+    """Four outcomes 2 apart in a plane at noise variance 1, half overlapping: the channel's capacity by quadrature
+    (empbench.suite.truth) lies above the pairwise lower bound, and I(q) by Monte Carlo finds it."""
+    alphabet = torch.tensor([[-1.0, -1.0], [-1.0, 1.0], [1.0, -1.0], [1.0, 1.0]])
+    z = torch.zeros(3, 2)
+    head = ShiftHead(2, 2, 1.0)
+    lower, upper = alphabet_capacity(head, z, alphabet, 1.0, tol=1e-6)
+    value = alphabet_information(head, z, alphabet, 1.0, tol=1e-6, mc_samples=4096)
+    exact, _ = truth.alphabet_capacity(alphabet.double().numpy(), 1.0)
+    assert np.all(lower <= value + 1e-12) and np.all(value <= upper + 1e-12)
+    assert exact - lower[0] > 0.1  # the bound is loose here ...
+    assert np.allclose(value, exact, atol=0.02)  # ... and the estimate is not
+    assert np.array_equal(value, alphabet_information(head, z, alphabet, 1.0, tol=1e-6, mc_samples=4096))
+    with pytest.raises(ValueError, match="mc_samples"):
+        alphabet_information(head, z, alphabet, 1.0, tol=1e-6, mc_samples=0)
+
+
 def test_fit_head_lowers_its_loss_on_a_nonlinear_outcome():
     """A clipped outcome, the tunnel's kind: z' = z + clip(2 a, -1, 1), which no channel linear in a fits."""
     rng = np.random.default_rng(0)
@@ -144,6 +169,8 @@ def test_fit_head_lowers_its_loss_on_a_nonlinear_outcome():
 def test_bad_readouts_are_named_before_anything_is_fitted(pendulum, tunnel):
     with pytest.raises(ValueError, match="readout must be one of 'water-filling', 'alphabet'"):
         LatentEstimator(pendulum, preset="tiny", readout="bracket")
+    with pytest.raises(ValueError, match="alphabet_value must be one of 'lower', 'mc'"):
+        LatentEstimator(pendulum, preset="tiny", readout="alphabet", alphabet_value="upper")
     with pytest.raises(AlphabetTooLarge, match="alphabet_hold"):  # 3 levels over 5 steps x 2 actuators: 59,049
         LatentEstimator(tunnel, preset="tiny", readout="alphabet", alphabet_levels=3)
     untrained = LatentEstimator(pendulum, preset="tiny", **HEAD)

@@ -11,9 +11,12 @@ an MLP g with smooth (SiLU) units and s the codes' standard deviation, is traine
 after the paper's training (the encoder, and so the metric the capacity is read in, stays the one that training
 fixed). At a state the head predicts the code of every alphabet sequence. The empowerment is the capacity of the
 channel a -> pred(z, a) + sqrt(noise) * eps over those inputs, eps ~ N(0, I), where ``noise`` is the preset's latent
-noise VARIANCE. The figure is the certified lower bound of :func:`empbench.maths.channel.gaussian_mixture_capacity`
-(its pairwise-distance bound at the Blahut-Arimoto input distribution), because it is deterministic and certified:
-in 64 latent dimensions I(q) itself has no quadrature. The upper bound is returned beside it.
+noise VARIANCE. The figure is, by default (``alphabet_value="lower"``), the certified lower bound of
+:func:`empbench.maths.channel.gaussian_mixture_capacity` (its pairwise-distance bound at the Blahut-Arimoto input
+distribution), deterministic and certified; the upper bound is returned beside it. In 64 latent dimensions I(q)
+itself has no quadrature: ``alphabet_value="mc"`` estimates it by Monte Carlo with a fixed draw
+(:func:`alphabet_information`), closer to the channel's own capacity where the bound is loose, at some cost in
+speed and a Monte Carlo error of its own.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from empbench.maths.channel import gaussian_mixture_capacity
 
 READOUTS = ("water-filling", "alphabet")
 HEADS = ("k-step", "one-step")  # the alphabet head: one map of the whole sequence, or one control step composed
+VALUES = ("lower", "mc")  # what the alphabet readout reports: the certified lower bound, or I(q) by Monte Carlo
 
 
 def readout_alphabet(scene: Any, levels: int, max_sequences: int | None) -> np.ndarray:
@@ -151,11 +155,34 @@ def alphabet_capacity(predict: Callable[[torch.Tensor, torch.Tensor], torch.Tens
     codes and scaled action sequences to predicted codes (a head, or the model's prediction through one; a head with
     ``predict_alphabet`` gives all the alphabet's end codes at once). Solved
     ``states_per_solve`` states at a time (each state's bounds depend on its own means only)."""
+    lower, upper, _ = _mixture_readout(predict, z, alphabet, noise, tol=tol, mc_samples=None,
+                                       states_per_solve=states_per_solve)
+    return lower, upper
+
+
+def alphabet_information(predict: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], z: torch.Tensor,
+                         alphabet: torch.Tensor, noise: float, *, tol: float, mc_samples: int,
+                         states_per_solve: int = 16) -> np.ndarray:
+    """The same channel's information I(q) in nats at the Blahut-Arimoto input distribution q, by Monte Carlo with
+    ``mc_samples`` noise draws per input (common random numbers: one fixed draw shared by every state), clipped into
+    the certified bracket of :func:`alphabet_capacity` (:func:`empbench.maths.channel.gaussian_mixture_capacity`'s
+    ``value``). It is closer to the channel's capacity than the lower bound, which is loose where outcomes half
+    overlap, and it is deterministic, but it carries Monte Carlo error of its own."""
+    if mc_samples < 1:
+        raise ValueError(f"the readout's Monte Carlo needs mc_samples >= 1; got {mc_samples!r}")
+    return _mixture_readout(predict, z, alphabet, noise, tol=tol, mc_samples=mc_samples,
+                            states_per_solve=states_per_solve)[2]
+
+
+def _mixture_readout(predict: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], z: torch.Tensor,
+                     alphabet: torch.Tensor, noise: float, *, tol: float, mc_samples: int | None,
+                     states_per_solve: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lower, upper, value) of the predicted outcomes' mixture channel, ``states_per_solve`` states at a time."""
     if not noise > 0:
         raise ValueError(f"the latent noise variance must be positive; got {noise!r}")
     sigma = math.sqrt(noise)  # the mixture's noise is a standard deviation
     m = len(alphabet)
-    lower, upper = np.zeros(len(z)), np.zeros(len(z))
+    lower, upper, value = np.zeros(len(z)), np.zeros(len(z)), np.zeros(len(z))
     by_prefix = getattr(predict, "predict_alphabet", None)  # a one-step head steps each distinct prefix once
     with torch.inference_mode():
         every = by_prefix(z, alphabet) if by_prefix is not None else None  # all states' end codes in one pass
@@ -165,6 +192,7 @@ def alphabet_capacity(predict: Callable[[torch.Tensor, torch.Tensor], torch.Tens
                 means = every[s:s + states_per_solve]
             else:
                 means = predict(zc.repeat_interleave(m, 0), alphabet.repeat(len(zc), 1)).reshape(len(zc), m, -1)
-            res = gaussian_mixture_capacity(means.double().cpu().numpy(), sigma, tol=tol, mc_samples=None)
-            lower[s:s + len(zc)], upper[s:s + len(zc)] = res.lower, res.upper
-    return lower, upper
+            res = gaussian_mixture_capacity(means.double().cpu().numpy(), sigma, tol=tol, mc_samples=mc_samples)
+            sl = slice(s, s + len(zc))
+            lower[sl], upper[sl], value[sl] = res.lower, res.upper, res.value
+    return lower, upper, value

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +25,15 @@ from empbench.learning.training import StepLoop, check_schedule, device_for, see
 from empbench.maths.alphabets import default_levels
 from empbench.sim.collect import Dataset, collect_shared
 from empbench_latent import learned
-from empbench_latent.alphabet import HEADS, READOUTS, alphabet_capacity, fit_head, readout_alphabet
+from empbench_latent.alphabet import (
+    HEADS,
+    READOUTS,
+    VALUES,
+    alphabet_capacity,
+    alphabet_information,
+    fit_head,
+    readout_alphabet,
+)
 from empbench_latent.evaluation import FusedPCAMap, channel_capacity
 from empbench_latent.model import LatentModel
 from empbench_latent.presets import DEFAULT_PRESETS, LEARNED_FIELDS, Preset, get_preset
@@ -360,6 +369,8 @@ class LatentEstimator(CheckpointMixin):
         model.eval()
         obs = batch.pixels if self.observation == "pixels" else batch.states
         if model.alphabet_head is not None:
+            if self.preset.alphabet_value == "mc":
+                return self.alphabet_information(obs)
             return self.alphabet_bounds(obs)[0]
         n = len(obs)
         out = np.empty(n)
@@ -375,7 +386,25 @@ class LatentEstimator(CheckpointMixin):
 
     def alphabet_bounds(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """readout="alphabet": certified (lower, upper) capacity bounds (nats) of the head's predictions over the
-        action alphabet, for observations (frames or raw states); ``evaluate`` returns the lower one."""
+        action alphabet, for observations (frames or raw states); ``evaluate`` returns the lower one (with
+        ``alphabet_value="lower"``)."""
+        lower, upper = np.empty(len(obs)), np.empty(len(obs))
+        for sl, head, z, alphabet in self._alphabet_chunks(obs):
+            lower[sl], upper[sl] = alphabet_capacity(head, z, alphabet, self.preset.noise, tol=self.preset.alphabet_tol)
+        return lower, upper
+
+    def alphabet_information(self, obs: np.ndarray) -> np.ndarray:
+        """readout="alphabet": the head's channel information I(q) (nats) at the Blahut-Arimoto input distribution,
+        by Monte Carlo with the preset's ``alphabet_mc_samples`` (a fixed draw), inside the certified bracket; what
+        ``evaluate`` returns with ``alphabet_value="mc"``."""
+        out = np.empty(len(obs))
+        for sl, head, z, alphabet in self._alphabet_chunks(obs):
+            out[sl] = alphabet_information(head, z, alphabet, self.preset.noise, tol=self.preset.alphabet_tol,
+                                           mc_samples=self.preset.alphabet_mc_samples)
+        return out
+
+    def _alphabet_chunks(self, obs: np.ndarray) -> Iterator[tuple[slice, Any, torch.Tensor, torch.Tensor]]:
+        """(slice, head, codes, scaled alphabet) for each ``eval_chunk`` of observations, under inference mode."""
         model = self._model()
         head = model.alphabet_head
         if head is None or self.alphabet is None:
@@ -383,15 +412,11 @@ class LatentEstimator(CheckpointMixin):
         if int(head.steps_done) == 0:
             raise ValueError("the alphabet head is untrained: fit the estimator (or load its checkpoint) first")
         alphabet = model.scale_actions(torch.from_numpy(self.alphabet.astype(np.float32)).to(self.device))
-        lower, upper = np.empty(len(obs)), np.empty(len(obs))
         step = self.preset.eval_chunk
         with torch.inference_mode():
             for s in range(0, len(obs), step):
                 z = model.encode(self.inputs(obs[s:s + step])).float()
-                lo, hi = alphabet_capacity(head, z, alphabet, self.preset.noise,
-                                           tol=self.preset.alphabet_tol)
-                lower[s:s + len(lo)], upper[s:s + len(hi)] = lo, hi
-        return lower, upper
+                yield slice(s, s + len(z)), head, z, alphabet
 
     def fused_pca_map(self) -> FusedPCAMap | None:
         """The fused evaluation path of a frozen encoder affine in pooled pixels, on the CPU (None otherwise)."""
@@ -476,6 +501,10 @@ def _check(p: Preset, observation: str) -> None:
         raise ValueError(f"readout must be one of {', '.join(map(repr, READOUTS))}; got {p.readout!r}")
     if p.head not in HEADS:
         raise ValueError(f"head must be one of {', '.join(map(repr, HEADS))}; got {p.head!r}")
+    if p.alphabet_value not in VALUES:
+        raise ValueError(f"alphabet_value must be one of {', '.join(map(repr, VALUES))}; got {p.alphabet_value!r}")
+    if p.alphabet_value == "mc" and p.alphabet_mc_samples < 1:
+        raise ValueError(f"alphabet_mc_samples must be >= 1; got {p.alphabet_mc_samples!r}")
     if p.readout_sequences is not None and p.readout_sequences < 2:
         raise ValueError(f"readout_sequences must be >= 2 (or None for the scene's alphabet); got "
                          f"{p.readout_sequences}")

@@ -77,6 +77,9 @@ class Preset:
     readout_sequences: int | None = None            # hold each action for the fewest steps that keep the readout's
                                                     # alphabet within this many sequences (None: the scene's alphabet)
     alphabet_tol: float = 1e-3                      # Blahut-Arimoto stopping gap (nats) of the readout
+    alphabet_value: str = "lower"                   # what the readout reports: "lower" (the certified lower bound) or
+                                                    # "mc" (I(q) at Blahut-Arimoto's q by Monte Carlo, in the bracket)
+    alphabet_mc_samples: int = 256                  # alphabet_value="mc": noise draws per input (one fixed draw)
     # --- data
     n_trajectories: int = 400
     steps_per_trajectory: int = 25
@@ -115,6 +118,8 @@ PRESETS: dict[str, Preset] = {
     "rollout": _ROLLOUT,
     # rollout's fit, read out with half the latent noise variance (the readout is the only place noise enters)
     "rollout-half-noise": dataclasses.replace(_ROLLOUT, name="rollout-half-noise", noise=0.5),
+    # rollout's fit, read out as I(q) itself (Monte Carlo, 256 draws an input) instead of its lower bound
+    "rollout-mc": dataclasses.replace(_ROLLOUT, name="rollout-mc", alphabet_value="mc"),
     "cpu-pca": Preset(name="cpu-pca", encoder="pca", trunk="none", pool=4, blur=1.0, d_z=64, action_code="identity",
                       d_b=5, a_net=(512, 512), n_trajectories=3200, batch_size=512, lr_schedule="cosine",
                       steps=20_000, threads=1),
@@ -145,6 +150,10 @@ INFO: dict[str, PresetInfo] = {p.name: p for p in (
                "in a 3-seed probe it ranked the tunnel at 0.872 (rollout 0.808) and the pendulum at 0.868 (0.871); "
                "the variance was chosen against the reference on those two scenes", "as rollout's (the same fit)",
                "alphabet"),
+    PresetInfo("rollout-mc", "experimental", "rollout read out as the information I(q) itself (Monte Carlo, 256 "
+               "draws an input) instead of its certified lower bound, at rollout's unit noise: on rollout's fits it "
+               "ranked the tunnel at 0.877 (rollout 0.808) and the pendulum at 0.861 (0.871); 3-4x slower to evaluate",
+               "as rollout's (the same fit)", "alphabet"),
     PresetInfo("cpu-pca", "recommended", "the paper's water-filling on a fixed PCA embedding of blurred frames (no "
                "learned metric to warp): the Gaussian channel from pixels, fast and steady on both scenes",
                "450 s pendulum, 478 s tunnel (1 thread, Intel Xeon)", _WATER),
