@@ -152,7 +152,7 @@ INFO: dict[str, PresetInfo] = {p.name: p for p in (
                "alphabet"),
     PresetInfo("rollout-mc", "experimental", "rollout read out as the information I(q) itself (Monte Carlo, 256 "
                "draws an input) instead of its certified lower bound, at rollout's unit noise: on rollout's fits it "
-               "ranked the tunnel at 0.877 (rollout 0.808) and the pendulum at 0.861 (0.871); 3-4x slower to evaluate",
+               "ranked the tunnel at 0.877 (rollout 0.808) and the pendulum at 0.861 (0.871); 3-12x slower to evaluate",
                "as rollout's (the same fit)", "alphabet"),
     PresetInfo("cpu-pca", "recommended", "the paper's water-filling on a fixed PCA embedding of blurred frames (no "
                "learned metric to warp): the Gaussian channel from pixels, fast and steady on both scenes",
