@@ -72,6 +72,31 @@ def test_provenance_commands_hold_nothing_machine_specific():
     assert provenance.provenance(cmd)["command"] == provenance.rerunnable(cmd)
 
 
+def test_the_commit_is_dirty_for_code_changes_only(tmp_path):
+    """Rows record the commit they ran at: result files and prose written beside a run leave it clean, a changed
+    code file marks it ``-dirty``."""
+    import subprocess
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    files = {"empbench/a.py": "x = 1\n", "docs/a.md": "a\n", "research/n.md": "n\n", "README.md": "r\n",
+             "leaderboards/r.json": "{}\n"}
+    for name, text in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    git("init", "-q")
+    git("add", "-A")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "start")
+    head = provenance.git_commit(tmp_path / "empbench")
+    assert head is not None and len(head) == 40
+    for name in ("docs/a.md", "research/n.md", "README.md", "leaderboards/r.json"):
+        (tmp_path / name).write_text("changed\n")
+    assert provenance.git_commit(tmp_path / "empbench") == head
+    (tmp_path / "empbench/a.py").write_text("x = 2\n")
+    assert provenance.git_commit(tmp_path / "empbench") == head + "-dirty"
+
+
 @pytest.mark.parametrize("seed", [-1, 2**32, 2**64 + 5, True, 1.5])
 def test_seed_range_is_refused_naming_the_flag_and_limit(seed):
     with pytest.raises(EmpbenchError, match=r"--seed must be a whole number from 0 to 4294967295.*smaller seed"):

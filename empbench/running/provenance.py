@@ -45,14 +45,20 @@ def package_versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
     return out
 
 
-def git_commit() -> str | None:
-    src = Path(__file__).resolve().parent
+# what a run's result cannot depend on: the result files runs write, and prose (the docs, the research record and
+# the top level's Markdown); a change to anything else marks the commit ``-dirty``
+NOT_CODE = ("leaderboards", "docs", "research", "*.md")
+
+
+def git_commit(src: Path | None = None) -> str | None:
+    """HEAD of the checkout that holds ``src`` (default: this package's), ``-dirty`` where a tracked file outside
+    :data:`NOT_CODE` differs from it; None outside a git checkout."""
+    src = src or Path(__file__).resolve().parent
     try:
         out = subprocess.run(["git", "-C", str(src), "rev-parse", "HEAD"], capture_output=True, text=True,
                              timeout=5)
-        # result files written by runs (leaderboards/) do not make the code dirty
-        dirty = subprocess.run(["git", "-C", str(src), "status", "--porcelain", "--untracked-files=no", "--",
-                                ":/", ":(exclude,top)leaderboards"],
+        dirty = subprocess.run(["git", "-C", str(src), "status", "--porcelain", "--untracked-files=no", "--", ":/",
+                                *(f":(exclude,top){path}" for path in NOT_CODE)],
                                capture_output=True, text=True, timeout=5)
     except (OSError, subprocess.SubprocessError):
         return None
