@@ -370,10 +370,11 @@ def judge(values: Mapping[str, Any], needs: Mapping[str, Needs], *, estimate: np
                                truth_channel=truth_channel)
         if why is not None:
             out[key], undefined[key] = None, why
-    for metric, need in needs.items():  # an absolute error a row predates is undefined across channels all the same
-        if metric not in out and need.absolute and estimate_channel != truth_channel:
-            out[metric] = None
-            undefined[metric] = undefined_reason(need, estimate_channel=estimate_channel, truth_channel=truth_channel)
+    for metric, need in needs.items():  # a metric a row predates is undefined where the channels alone say so
+        if metric not in out:
+            why = undefined_reason(need, estimate_channel=estimate_channel, truth_channel=truth_channel)
+            if why is not None:
+                out[metric], undefined[metric] = None, why
     for key, value in out.items():
         if value is None and key not in undefined:
             undefined[key] = "undefined when it was scored"
