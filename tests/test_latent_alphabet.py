@@ -18,6 +18,7 @@ from empbench.sim.envs import PixelRenderer
 from empbench.suite import truth
 from empbench_latent.alphabet import (
     AlphabetHead,
+    ControlAffineHead,
     OneStepHead,
     alphabet_capacity,
     alphabet_information,
@@ -216,6 +217,25 @@ def test_the_one_step_head_composes_one_step_and_reads_every_prefix_once():
         OneStepHead(3, 5, (16,), nu=2)
 
 
+def test_the_control_affine_head_is_affine_in_each_steps_action_but_not_in_the_sequence():
+    """rollout-affine's head: one step's change is f(z) + G(z) a exactly (so the midpoint of two actions lands at the
+    midpoint of their codes), while k steps composed are not affine in the sequence; it reads out through the same
+    prefix tree."""
+    torch.manual_seed(0)
+    head = ControlAffineHead(3, 6, (16,), nu=2)
+    head.scale.fill_(2.0)
+    z = torch.randn(5, 3)
+    a1, a2 = torch.rand(5, 2) * 2 - 1, torch.rand(5, 2) * 2 - 1
+    mid = head.step(z, (a1 + a2) / 2)
+    assert torch.allclose(mid, (head.step(z, a1) + head.step(z, a2)) / 2, atol=1e-6)
+    s1, s2 = torch.rand(5, 6) * 2 - 1, torch.rand(5, 6) * 2 - 1
+    assert not torch.allclose(head(z, (s1 + s2) / 2), (head(z, s1) + head(z, s2)) / 2, atol=1e-3)
+    held = torch.tensor([[x, y, x, y, u, v] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for u in (-1.0, 1.0)
+                         for v in (-1.0, 1.0)])
+    pairs = head(z.repeat_interleave(len(held), 0), held.repeat(len(z), 1)).reshape(len(z), len(held), 3)
+    assert torch.allclose(head.predict_alphabet(z, held), pairs, atol=1e-6)
+
+
 def test_the_readout_alphabet_holds_actions_to_fit_its_sequence_cap(pendulum, tunnel):
     from empbench.maths.alphabets import action_alphabet, default_levels
 
@@ -242,3 +262,5 @@ def test_the_rollout_preset_fits_only_its_one_step_head_on_the_pca_codes(pendulu
     assert values.shape == (25,) and np.all(np.isfinite(values)) and np.all(values >= 0)
     with pytest.raises(ValueError, match="head must be one of"):
         LatentEstimator(pendulum, preset="tiny", head="two-step")
+    affine = LatentEstimator(pendulum, preset="rollout-affine", head_hidden=(32,), d_z=8)
+    assert isinstance(affine.build(8).alphabet_head, ControlAffineHead)

@@ -34,7 +34,8 @@ from empbench.maths import alphabets
 from empbench.maths.channel import gaussian_mixture_capacity
 
 READOUTS = ("water-filling", "alphabet")
-HEADS = ("k-step", "one-step")  # the alphabet head: one map of the whole sequence, or one control step composed
+# the alphabet head: one map of the whole sequence, one control step composed, or that step affine in its action
+HEADS = ("k-step", "one-step", "control-affine")
 VALUES = ("lower", "mc")  # what the alphabet readout reports: the certified lower bound, or I(q) by Monte Carlo
 
 
@@ -59,9 +60,14 @@ class AlphabetHead(nn.Module):
 
     def __init__(self, d_z: int, action_dim: int, hidden: tuple[int, ...]) -> None:
         super().__init__()
-        self.net = mlp([d_z + action_dim, *hidden, d_z], act="silu")
+        self.net = mlp(self.widths(d_z, action_dim, hidden), act="silu")
         self.register_buffer("scale", torch.tensor(1.0))  # the codes' std, set when training starts
         self.register_buffer("steps_done", torch.tensor(0, dtype=torch.int64))
+
+    @staticmethod
+    def widths(d_z: int, action_dim: int, hidden: tuple[int, ...]) -> list[int]:
+        """The MLP g's layer widths: codes and actions in, a code's change out."""
+        return [d_z + action_dim, *hidden, d_z]
 
     def forward(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         return z + self.scale * self.net(torch.cat([z / self.scale, a], dim=-1))
@@ -113,6 +119,22 @@ class OneStepHead(AlphabetHead):
             codes = self.step(prev, steps[first, t].repeat(n, 1)).reshape(n, len(uniq), -1)
             parent = inverse
         return codes[:, parent]
+
+
+class ControlAffineHead(OneStepHead):
+    """One control step affine in its action, z_{t+1} = z_t + s * (f(z_t / s) + G(z_t / s) a_t), f and the d_z x nu
+    matrix G one MLP's outputs, composed over the k steps like :class:`OneStepHead`. MuJoCo's actuators enter the
+    equations of motion linearly, so over one short step the code's change is close to affine in the action, and the
+    head need not learn that form from data. Across the k steps the outcome stays nonlinear in the sequence (G
+    depends on the state)."""
+
+    @staticmethod
+    def widths(d_z: int, action_dim: int, hidden: tuple[int, ...]) -> list[int]:
+        return [d_z, *hidden, d_z * (1 + action_dim)]  # action_dim is nu here: the drift and G's columns
+
+    def step(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        out = self.net(z / self.scale).reshape(len(z), 1 + self.nu, -1)  # (B, 1 + nu, d_z)
+        return z + self.scale * (out[:, 0] + torch.einsum("bn,bnd->bd", a, out[:, 1:]))
 
 
 def fit_head(head: AlphabetHead, z_t: torch.Tensor, a: torch.Tensor, z_tk: torch.Tensor, *, steps: int, batch: int,

@@ -29,7 +29,7 @@ from empbench.learning.nn import (
     pool_frames,
     principal_directions,
 )
-from empbench_latent.alphabet import AlphabetHead, OneStepHead
+from empbench_latent.alphabet import AlphabetHead, ControlAffineHead, OneStepHead
 from empbench_latent.presets import Preset
 
 TRUNKS = ("cnn", "mlp", "pca-init", "none")
@@ -204,7 +204,8 @@ class LatentModel(nn.Module):
         # built last, so that every other part starts from the same draws as without it
         self.alphabet_head: AlphabetHead | None = None
         if p.readout == "alphabet":
-            self.alphabet_head = (OneStepHead(p.d_z, action_dim, p.head_hidden, nu=len(lo)) if p.head == "one-step"
+            steps = {"one-step": OneStepHead, "control-affine": ControlAffineHead}.get(p.head)
+            self.alphabet_head = (steps(p.d_z, action_dim, p.head_hidden, nu=len(lo)) if steps is not None
                                   else AlphabetHead(p.d_z, action_dim, p.head_hidden))
 
     # ------------------------------------------------------------------------------------------ parts

@@ -120,6 +120,8 @@ PRESETS: dict[str, Preset] = {
     "rollout-half-noise": dataclasses.replace(_ROLLOUT, name="rollout-half-noise", noise=0.5),
     # rollout's fit, read out as I(q) itself (Monte Carlo, 256 draws an input) instead of its lower bound
     "rollout-mc": dataclasses.replace(_ROLLOUT, name="rollout-mc", alphabet_value="mc"),
+    # rollout with each control step's change affine in its action (empbench_latent.alphabet.ControlAffineHead)
+    "rollout-affine": dataclasses.replace(_ROLLOUT, name="rollout-affine", head="control-affine"),
     "cpu-pca": Preset(name="cpu-pca", encoder="pca", trunk="none", pool=4, blur=1.0, d_z=64, action_code="identity",
                       d_b=5, a_net=(512, 512), n_trajectories=3200, batch_size=512, lr_schedule="cosine",
                       steps=20_000, threads=1),
@@ -154,6 +156,8 @@ INFO: dict[str, PresetInfo] = {p.name: p for p in (
                "draws an input) instead of its certified lower bound, at rollout's unit noise: on rollout's fits it "
                "ranked the tunnel at 0.877 (rollout 0.808) and the pendulum at 0.861 (0.871); 3-12x slower to evaluate",
                "as rollout's (the same fit)", "alphabet"),
+    PresetInfo("rollout-affine", "experimental", "rollout with each control step's change affine in its action, "
+               "f(z) + G(z) a, as MuJoCo's actuators enter the dynamics", "not yet measured", "alphabet"),
     PresetInfo("cpu-pca", "recommended", "the paper's water-filling on a fixed PCA embedding of blurred frames (no "
                "learned metric to warp): the Gaussian channel from pixels, fast and steady on both scenes",
                "450 s pendulum, 478 s tunnel (1 thread, Intel Xeon)", _WATER),
