@@ -17,7 +17,6 @@ from empbench.maths.channel import gaussian_mixture_capacity
 from empbench.sim.envs import PixelRenderer
 from empbench.suite import truth
 from empbench_latent.alphabet import (
-    AffineResidualHead,
     AlphabetHead,
     ControlAffineHead,
     OneStepHead,
@@ -237,24 +236,6 @@ def test_the_control_affine_head_is_affine_in_each_steps_action_but_not_in_the_s
     assert torch.allclose(head.predict_alphabet(z, held), pairs, atol=1e-6)
 
 
-def test_the_affine_residual_head_starts_affine_and_trains_its_correction():
-    """rollout-affine-residual's head starts as its affine part (the correction's last layer is zero) and training
-    moves both parts: afterwards one step is no longer affine in its action."""
-    torch.manual_seed(0)
-    head = AffineResidualHead(3, 2, (16,), nu=1, residual_hidden=(8,))
-    z, a1, a2 = torch.randn(64, 3), torch.rand(64, 1) * 2 - 1, torch.rand(64, 1) * 2 - 1
-    with torch.no_grad():
-        assert torch.equal(head.step(z, a1), ControlAffineHead.step(head, z, a1))
-    a = torch.rand(512, 2) * 2 - 1
-    z0 = torch.randn(512, 3)
-    z2 = z0 + torch.stack([a[:, 0].abs() + a[:, 1].abs(), z0[:, 0] * a[:, 0], a[:, 1] ** 2], 1)  # |a|, a^2: not affine
-    fit_head(head, z0, a, z2, steps=60, batch=128, lr=1e-2, rng=np.random.default_rng(0))
-    assert float(head.residual[-1].weight.detach().abs().sum()) > 0
-    with torch.no_grad():
-        gap = head.step(z, (a1 + a2) / 2) - (head.step(z, a1) + head.step(z, a2)) / 2
-    assert float(gap.abs().max()) > 1e-3
-
-
 def test_the_readout_alphabet_holds_actions_to_fit_its_sequence_cap(pendulum, tunnel):
     from empbench.maths.alphabets import action_alphabet, default_levels
 
@@ -283,5 +264,3 @@ def test_the_rollout_preset_fits_only_its_one_step_head_on_the_pca_codes(pendulu
         LatentEstimator(pendulum, preset="tiny", head="two-step")
     affine = LatentEstimator(pendulum, preset="rollout-affine", head_hidden=(32,), d_z=8)
     assert isinstance(affine.build(8).alphabet_head, ControlAffineHead)
-    hybrid = LatentEstimator(pendulum, preset="rollout-affine-residual", head_hidden=(32,), d_z=8)
-    assert isinstance(hybrid.build(8).alphabet_head, AffineResidualHead)

@@ -34,9 +34,8 @@ from empbench.maths import alphabets
 from empbench.maths.channel import gaussian_mixture_capacity
 
 READOUTS = ("water-filling", "alphabet")
-# the alphabet head: one map of the whole sequence, one control step composed, that step affine in its action, or
-# affine with a small nonlinear correction
-HEADS = ("k-step", "one-step", "control-affine", "affine-residual")
+# the alphabet head: one map of the whole sequence, one control step composed, or that step affine in its action
+HEADS = ("k-step", "one-step", "control-affine")
 VALUES = ("lower", "mc")  # what the alphabet readout reports: the certified lower bound, or I(q) by Monte Carlo
 
 
@@ -136,25 +135,6 @@ class ControlAffineHead(OneStepHead):
     def step(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         out = self.net(z / self.scale).reshape(len(z), 1 + self.nu, -1)  # (B, 1 + nu, d_z)
         return z + self.scale * (out[:, 0] + torch.einsum("bn,bnd->bd", a, out[:, 1:]))
-
-
-class AffineResidualHead(ControlAffineHead):
-    """:class:`ControlAffineHead` plus a small MLP r of the code and the action, z_{t+1} = z_t + s * (f(z_t / s) +
-    G(z_t / s) a_t + r([z_t / s, a_t])), r's last layer starting at zero (so training starts from the affine head):
-    the affine part carries the actuators' linear effect, r what contacts make of it (a wall stops a push one way
-    only)."""
-
-    def __init__(self, d_z: int, action_dim: int, hidden: tuple[int, ...], *, nu: int,
-                 residual_hidden: tuple[int, ...]) -> None:
-        super().__init__(d_z, action_dim, hidden, nu=nu)
-        self.residual = mlp([d_z + nu, *residual_hidden, d_z], act="silu")
-        last = self.residual[-1]
-        assert isinstance(last, nn.Linear)
-        nn.init.zeros_(last.weight)
-        nn.init.zeros_(last.bias)
-
-    def step(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        return super().step(z, a) + self.scale * self.residual(torch.cat([z / self.scale, a], dim=-1))
 
 
 def fit_head(head: AlphabetHead, z_t: torch.Tensor, a: torch.Tensor, z_tk: torch.Tensor, *, steps: int, batch: int,

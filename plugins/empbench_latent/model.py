@@ -29,7 +29,7 @@ from empbench.learning.nn import (
     pool_frames,
     principal_directions,
 )
-from empbench_latent.alphabet import AffineResidualHead, AlphabetHead, ControlAffineHead, OneStepHead
+from empbench_latent.alphabet import AlphabetHead, ControlAffineHead, OneStepHead
 from empbench_latent.presets import Preset
 
 TRUNKS = ("cnn", "mlp", "pca-init", "none")
@@ -205,11 +205,9 @@ class LatentModel(nn.Module):
         self.alphabet_head: AlphabetHead | None = None
         if p.readout == "alphabet":
             nu, widths = len(lo), p.head_hidden
-            self.alphabet_head = (
-                AffineResidualHead(p.d_z, action_dim, widths, nu=nu, residual_hidden=p.head_residual_hidden)
-                if p.head == "affine-residual" else ControlAffineHead(p.d_z, action_dim, widths, nu=nu)
-                if p.head == "control-affine" else OneStepHead(p.d_z, action_dim, widths, nu=nu)
-                if p.head == "one-step" else AlphabetHead(p.d_z, action_dim, widths))
+            steps = {"one-step": OneStepHead, "control-affine": ControlAffineHead}.get(p.head)
+            self.alphabet_head = (steps(p.d_z, action_dim, widths, nu=nu) if steps is not None
+                                  else AlphabetHead(p.d_z, action_dim, widths))
 
     # ------------------------------------------------------------------------------------------ parts
     def prep(self, obs: torch.Tensor) -> torch.Tensor:

@@ -70,7 +70,6 @@ class Preset:
     head: str = "k-step"                            # readout="alphabet": "k-step" (the whole sequence in one map) or
                                                     # "one-step" (one control step, composed over the k steps)
     head_hidden: tuple[int, ...] = (512, 512)       # readout="alphabet": the head's hidden widths (SiLU)
-    head_residual_hidden: tuple[int, ...] = (128, 128)  # head="affine-residual": its correction's widths
     head_steps: int = 6_000                         # its training steps (Adam, cosine decay from head_lr)
     head_batch: int = 512
     head_lr: float = 1e-3
@@ -123,8 +122,6 @@ PRESETS: dict[str, Preset] = {
     "rollout-mc": dataclasses.replace(_ROLLOUT, name="rollout-mc", alphabet_value="mc"),
     # rollout with each control step's change affine in its action (empbench_latent.alphabet.ControlAffineHead)
     "rollout-affine": dataclasses.replace(_ROLLOUT, name="rollout-affine", head="control-affine"),
-    # that head with a small nonlinear correction of code and action (empbench_latent.alphabet.AffineResidualHead)
-    "rollout-affine-residual": dataclasses.replace(_ROLLOUT, name="rollout-affine-residual", head="affine-residual"),
     "cpu-pca": Preset(name="cpu-pca", encoder="pca", trunk="none", pool=4, blur=1.0, d_z=64, action_code="identity",
                       d_b=5, a_net=(512, 512), n_trajectories=3200, batch_size=512, lr_schedule="cosine",
                       steps=20_000, threads=1),
@@ -160,9 +157,9 @@ INFO: dict[str, PresetInfo] = {p.name: p for p in (
                "ranked the tunnel at 0.877 (rollout 0.808) and the pendulum at 0.861 (0.871); 3-12x slower to evaluate",
                "as rollout's (the same fit)", "alphabet"),
     PresetInfo("rollout-affine", "experimental", "rollout with each control step's change affine in its action, "
-               "f(z) + G(z) a, as MuJoCo's actuators enter the dynamics", "not yet measured", "alphabet"),
-    PresetInfo("rollout-affine-residual", "experimental", "rollout-affine plus a small MLP of code and action "
-               "(128-128, starting at zero) for what contacts do to the affine step", "not yet measured", "alphabet"),
+               "f(z) + G(z) a, as MuJoCo's actuators enter the dynamics: the pendulum's best pixel ranking (0.877; "
+               "rollout 0.871 on the same CPU), but 0.598 in the tunnel, whose walls make a step non-affine",
+               "563-605 s pendulum, 576-619 s tunnel (1 thread, AMD EPYC, two fits at a time)", "alphabet"),
     PresetInfo("cpu-pca", "recommended", "the paper's water-filling on a fixed PCA embedding of blurred frames (no "
                "learned metric to warp): the Gaussian channel from pixels, fast and steady on both scenes",
                "450 s pendulum, 478 s tunnel (1 thread, Intel Xeon)", _WATER),
