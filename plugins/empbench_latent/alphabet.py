@@ -145,7 +145,7 @@ def fit_head(head: AlphabetHead, z_t: torch.Tensor, a: torch.Tensor, z_tk: torch
     if steps < 1 or batch < 1:
         raise ValueError(f"the alphabet head needs steps >= 1 and batch >= 1; got steps={steps}, batch={batch}")
     head.scale.fill_(float(z_t.std()))
-    opt = torch.optim.Adam(head.parameters(), lr=lr)
+    opt = torch.optim.Adam(head.net.parameters(), lr=lr)
     n = len(z_t)
     losses: list[float] = []
     head.train()

@@ -204,10 +204,9 @@ class LatentModel(nn.Module):
         # built last, so that every other part starts from the same draws as without it
         self.alphabet_head: AlphabetHead | None = None
         if p.readout == "alphabet":
-            nu, widths = len(lo), p.head_hidden
-            steps = {"one-step": OneStepHead, "control-affine": ControlAffineHead}.get(p.head)
-            self.alphabet_head = (steps(p.d_z, action_dim, widths, nu=nu) if steps is not None
-                                  else AlphabetHead(p.d_z, action_dim, widths))
+            steps = {"one-step": OneStepHead, "control-affine": ControlAffineHead}.get(p.head)  # one step composed
+            self.alphabet_head = (steps(p.d_z, action_dim, p.head_hidden, nu=len(lo)) if steps is not None
+                                  else AlphabetHead(p.d_z, action_dim, p.head_hidden))
 
     # ------------------------------------------------------------------------------------------ parts
     def prep(self, obs: torch.Tensor) -> torch.Tensor:
