@@ -35,19 +35,9 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
 from perfect_head import true_end_codes  # the sibling probe's MuJoCo roll-out of the alphabet
-from readout_variants import end_codes  # the sibling probe's head predictions
+from readout_variants import end_codes, load_run, readouts  # the sibling probe's run loading, predictions, readout
 
-from empbench.contract.registry import get_plugins
-from empbench.maths.channel import gaussian_mixture_capacity
 from empbench.maths.metrics import rank_correlation
-from empbench.running.runner import reference_for
-from empbench.sim.envs import PixelRenderer
-from empbench.sim.scenes import load_scene
-
-
-def lower_bound(means: np.ndarray, tol: float, chunk: int = 16) -> np.ndarray:
-    return np.concatenate([gaussian_mixture_capacity(means[s:s + chunk], 1.0, tol=tol, mc_samples=None).lower
-                           for s in range(0, len(means), chunk)])
 
 
 def main() -> None:
@@ -56,26 +46,16 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    info = get_plugins().estimator("latent")
     results = []
     for run in args.runs:
-        meta = json.loads((run / "metrics.json").read_text())
-        scene = load_scene(meta["env"])
-        grid = scene.grid()
-        _, land = reference_for(scene, grid)
-        ok = grid.mask.ravel() & np.isfinite(land.value)
-        ref, states = land.value[ok], grid.points[ok]
-        est = info.factory(info.scene_for(scene), preset=meta["preset"], seed=meta["seed"])
-        est.load_checkpoint(run / "work" / "latent_checkpoint.safetensors")
-        with PixelRenderer(scene) as renderer:
-            frames = renderer.render(states)
+        meta, scene, ref, states, est, frames = load_run(run)
         model = end_codes(est, frames).double().numpy()
         perfect = true_end_codes(est, scene, states, est.alphabet).double().numpy()
         centre_m, centre_p = model.mean(1, keepdims=True), perfect.mean(1, keepdims=True)
         dm, dp = model - centre_m, perfect - centre_p
         scale = (dm * dp).sum((1, 2)) / (dp * dp).sum((1, 2))
         tol = est.preset.alphabet_tol
-        scores = {name: round(rank_correlation(lower_bound(means, tol), ref), 4) for name, means in (
+        scores = {name: round(rank_correlation(readouts(means, 1.0, None, tol)["lower"], ref), 4) for name, means in (
             ("model", model), ("perfect", perfect), ("model / s", centre_m + dm / scale[:, None, None]),
             ("perfect · s", centre_p + dp * scale[:, None, None]))}
         shape_error = np.sqrt(((dm / scale[:, None, None] - dp) ** 2).sum(-1).mean(-1) / (dp ** 2).sum(-1).mean(-1))

@@ -48,6 +48,23 @@ def end_codes(est, frames: np.ndarray) -> torch.Tensor:
         return model.alphabet_head.predict_alphabet(z, alphabet)
 
 
+def load_run(run: Path) -> tuple[dict, object, np.ndarray, np.ndarray, object, np.ndarray]:
+    """A finished run folder's (metrics, scene, reference values and states on the scene's grid, the estimator with
+    its fitted checkpoint loaded, the states' rendered frames)."""
+    meta = json.loads((run / "metrics.json").read_text())
+    scene = load_scene(meta["env"])
+    grid = scene.grid()
+    _, land = reference_for(scene, grid)
+    ok = grid.mask.ravel() & np.isfinite(land.value)
+    ref, states = land.value[ok], grid.points[ok]
+    info = get_plugins().estimator("latent")
+    est = info.factory(info.scene_for(scene), preset=meta["preset"], seed=meta["seed"])
+    est.load_checkpoint(run / "work" / "latent_checkpoint.safetensors")
+    with PixelRenderer(scene) as renderer:
+        frames = renderer.render(states)
+    return meta, scene, ref, states, est, frames
+
+
 def readouts(means: np.ndarray, noise: float, mc: int, tol: float, chunk: int = 16) -> dict[str, np.ndarray]:
     lower, upper, value = (np.zeros(len(means)) for _ in range(3))
     for s in range(0, len(means), chunk):
@@ -64,19 +81,9 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    info = get_plugins().estimator("latent")
     results = []
     for run in args.runs:
-        meta = json.loads((run / "metrics.json").read_text())
-        scene = load_scene(meta["env"])
-        grid = scene.grid()
-        _, land = reference_for(scene, grid)
-        ok = grid.mask.ravel() & np.isfinite(land.value)
-        ref, states = land.value[ok], grid.points[ok]
-        est = info.factory(info.scene_for(scene), preset=meta["preset"], seed=meta["seed"])
-        est.load_checkpoint(run / "work" / "latent_checkpoint.safetensors")
-        with PixelRenderer(scene) as renderer:
-            frames = renderer.render(states)
+        meta, _, ref, _, est, frames = load_run(run)
         means = end_codes(est, frames).double().numpy()
         row: dict[str, object] = {"run": run.name, "env": meta["env"], "seed": meta["seed"],
                                   "committed_spearman": meta["metrics"].get("spearman")}
